@@ -1,0 +1,57 @@
+//! `smagrip eval`.
+
+use super::PlantArg;
+use anyhow::Context;
+use clap::Args;
+use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::eval::{Protocol, evaluate};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    pub controller: ControllerKind,
+    #[command(flatten)]
+    pub plant: PlantArg,
+    /// Seed of the plant's sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the machine-readable JSON report instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write every test's canonical recording (sp35.csv … sp70.csv, tracking.csv) here.
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let plant = args.plant.load()?;
+    let settings = ControllerSettings::default();
+    let started = std::time::Instant::now();
+    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
+        build_controller(args.controller, &settings)
+    });
+    tracing::info!(
+        elapsed_s = started.elapsed().as_secs_f64(),
+        "evaluation finished"
+    );
+    if let Some(dir) = &args.record_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (sp, rec) in &recordings.setpoints {
+            let path = dir.join(format!("sp{sp:.0}.csv"));
+            rec.write_path(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        let path = dir.join("tracking.csv");
+        recordings
+            .tracking
+            .write_path(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.to_table());
+    }
+    Ok(())
+}

@@ -1,0 +1,86 @@
+//! Command-line interface: one binary, one subcommand per job.
+
+mod calibrate;
+mod eval;
+mod plant;
+mod run;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use smagrip::plant::PlantParams;
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "smagrip",
+    version,
+    about = "Temperature control for SMA-spring grippers: DQN, PID and bang-bang on a simulated plant or the real MCU"
+)]
+pub struct Cli {
+    #[command(flatten)]
+    pub log: LogArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Args, Debug)]
+pub struct LogArgs {
+    /// Log format on stderr.
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Human, env = "SMAGRIP_LOG_FORMAT")]
+    pub log_format: LogFormat,
+    /// Log filter (tracing EnvFilter syntax), e.g. `info` or `smagrip=debug`.
+    #[arg(long, global = true, default_value = "info", env = "SMAGRIP_LOG")]
+    pub log: String,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum LogFormat {
+    Human,
+    Json,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run the paper's evaluation protocol on the simulator (lockstep, seconds).
+    Eval(eval::EvalArgs),
+    /// Run the control loop on the simulated plant and record the run.
+    Run(run::RunArgs),
+    /// Compute h (fan off / fan on) from a constant-power recording (the paper's Eq. 3).
+    Calibrate(calibrate::CalibrateArgs),
+    /// Show the effective plant file and what follows from it.
+    Plant(plant::PlantArgs),
+}
+
+/// `--plant FILE`, shared by every subcommand that simulates.
+#[derive(Args, Debug, Clone)]
+pub struct PlantArg {
+    /// Plant file (TOML); default: the compiled-in nominal plant (models/plant-nominal.toml).
+    #[arg(long, value_name = "FILE", env = "SMAGRIP_PLANT")]
+    pub plant: Option<PathBuf>,
+}
+
+impl PlantArg {
+    pub fn load(&self) -> anyhow::Result<PlantParams> {
+        Ok(PlantParams::load_or_nominal(self.plant.as_deref())?)
+    }
+}
+
+pub fn init_logging(args: &LogArgs) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_new(&args.log).unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match args.log_format {
+        LogFormat::Human => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Eval(a) => eval::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Plant(a) => plant::run(a),
+    }
+}

@@ -1,0 +1,138 @@
+//! `smagrip run`: the control loop on the simulated plant, in real or accelerated
+//! time (or lockstep), with the run recorded in the canonical CSV.
+
+use super::PlantArg;
+use anyhow::Context;
+use clap::Args;
+use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::engine::recorder::spawn_recorder;
+use smagrip::engine::{
+    ControlCore, CoreConfig, Engine, EngineConfig, EngineEvent, Pacing, SimBackend,
+};
+use smagrip::recording::ExtraColumns;
+use smagrip::safety::SafetyConfig;
+use std::path::PathBuf;
+use tokio::sync::broadcast::error::RecvError;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Temperature to hold.
+    #[arg(long, default_value_t = 50.0)]
+    pub setpoint_c: f64,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    pub controller: ControllerKind,
+    #[command(flatten)]
+    pub plant: PlantArg,
+    /// Wall-clock acceleration of the simulated plant (1 = real time).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "lockstep")]
+    pub speed: f64,
+    /// No sleeping at all: run as fast as the CPU allows.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Control period.
+    #[arg(long, default_value_t = 0.5)]
+    pub period_s: f64,
+    /// Stop after this much plant time (default: until Ctrl-C).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Canonical recording of the run.
+    #[arg(long, default_value = "data/run.csv")]
+    pub record: PathBuf,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print a status line every this many seconds of plant time.
+    #[arg(long, default_value_t = 10.0)]
+    pub report_every_s: f64,
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed must be a positive number, got {}",
+        args.speed
+    );
+    anyhow::ensure!(
+        args.period_s.is_finite() && (0.01..=10.0).contains(&args.period_s),
+        "--period-s must be within 0.01–10 s, got {}",
+        args.period_s
+    );
+    let plant = args.plant.load()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(async move {
+        let cfg = CoreConfig {
+            period_s: args.period_s,
+            ..CoreConfig::default()
+        };
+        let controller = build_controller(args.controller, &ControllerSettings::default());
+        let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
+        let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
+        core.set_setpoint(Some(args.setpoint_c))?;
+        let (rows, recorder) = spawn_recorder(args.record.clone(), ExtraColumns { ambient_c: true, true_temp_c: true })
+            .with_context(|| format!("creating {}", args.record.display()))?;
+        let pacing = if args.lockstep { Pacing::Lockstep } else { Pacing::RealTime { speed: args.speed } };
+        let engine = Engine::spawn(
+            core,
+            EngineConfig {
+                pacing,
+                stop_after_s: args.duration_s,
+                ..EngineConfig::default()
+            },
+            Some(rows),
+        );
+        tracing::info!(
+            plant = %plant.name,
+            controller = %args.controller,
+            setpoint_c = args.setpoint_c,
+            ?pacing,
+            record = %args.record.display(),
+            "control loop running; Ctrl-C stops it in the safe state"
+        );
+        let mut events = engine.handle.subscribe();
+        let handle = engine.handle.clone();
+        let reporter = tokio::spawn(async move {
+            let mut next_report = 0.0;
+            loop {
+                match events.recv().await {
+                    Ok(EngineEvent::Sample(s)) if s.t_s >= next_report => {
+                        next_report = s.t_s + args.report_every_s;
+                        println!(
+                            "t={:>7.1}s  T={:>6.2}°C  sp={:>5.1}°C  {}  {:?}",
+                            s.t_s,
+                            s.temp_c,
+                            s.setpoint_c.unwrap_or(f64::NAN),
+                            s.action,
+                            s.state
+                        );
+                    }
+                    Ok(_) => {}
+                    Err(RecvError::Lagged(_)) => {}
+                    Err(RecvError::Closed) => break,
+                }
+            }
+        });
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {
+                tracing::info!("interrupted; stopping the loop");
+                handle.shutdown();
+            }
+            _ = async { while !engine.task.is_finished() { tokio::time::sleep(std::time::Duration::from_millis(50)).await } } => {}
+        }
+        let core = engine.task.await.context("control loop task failed")?;
+        drop(core);
+        drop(handle);
+        reporter.abort();
+        let written = recorder.await.context("recorder task failed")??;
+        let stats = engine.handle.stats();
+        tracing::info!(
+            rows = written,
+            ticks = stats.ticks.load(std::sync::atomic::Ordering::Relaxed),
+            overruns = stats.overruns.load(std::sync::atomic::Ordering::Relaxed),
+            "run recorded to {}",
+            args.record.display()
+        );
+        Ok(())
+    })
+}

@@ -1,0 +1,233 @@
+//! One control tick, synchronously: the heart of the engine.
+//!
+//! `poll backend → supervisor → controller → supervisor's final say →
+//! actuate → telemetry`. The async engine ([`super::Engine`]) wraps this with
+//! a pacer and channels; evaluation and training drive it directly in
+//! lockstep. Nothing here blocks or allocates beyond the returned sample.
+
+use super::backend::{Backend, BackendError};
+use super::telemetry::{EngineState, TelemetrySample};
+use crate::actions::Action;
+use crate::control::{Controller, ControllerKind, ObservationBuilder};
+use crate::recording::RecordingRow;
+use crate::safety::{Fault, SafetyConfig, Supervisor, SupervisorInput};
+use std::time::Instant;
+
+/// Loop settings that are not the controller's or the supervisor's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoreConfig {
+    /// Control period.
+    pub period_s: f64,
+    /// While idle the fan runs until the spring is below this.
+    pub idle_cool_to_c: f64,
+}
+
+impl Default for CoreConfig {
+    fn default() -> Self {
+        CoreConfig {
+            period_s: 0.5,
+            idle_cool_to_c: 30.0,
+        }
+    }
+}
+
+/// A setpoint the supervisor's envelope refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("setpoint {setpoint_c} °C is outside the safety envelope {min_c}–{max_c} °C")]
+pub struct SetpointRejected {
+    pub setpoint_c: f64,
+    pub min_c: f64,
+    pub max_c: f64,
+}
+
+/// The outcome of one tick.
+#[derive(Debug, Clone)]
+pub struct Tick {
+    pub sample: TelemetrySample,
+    /// The canonical recording row, while a setpoint is set (a run is in progress).
+    pub row: Option<RecordingRow>,
+    pub new_faults: Vec<Fault>,
+}
+
+/// Backend, controller and supervisor wired together.
+pub struct ControlCore {
+    cfg: CoreConfig,
+    backend: Box<dyn Backend>,
+    controller: Box<dyn Controller>,
+    supervisor: Supervisor,
+    observer: ObservationBuilder,
+    setpoint_c: Option<f64>,
+    last_action: Action,
+    last_t_s: Option<f64>,
+    pending_backend_error: Option<BackendError>,
+    /// Regulation restarts from scratch on the next tick (after idle or a fault).
+    fresh_start: bool,
+    /// A new controller takes over bumplessly on the next tick.
+    handover: bool,
+}
+
+impl ControlCore {
+    pub fn new(
+        cfg: CoreConfig,
+        backend: Box<dyn Backend>,
+        controller: Box<dyn Controller>,
+        safety: SafetyConfig,
+    ) -> Self {
+        ControlCore {
+            cfg,
+            backend,
+            controller,
+            supervisor: Supervisor::new(safety),
+            observer: ObservationBuilder::new(),
+            setpoint_c: None,
+            last_action: Action::OFF,
+            last_t_s: None,
+            pending_backend_error: None,
+            fresh_start: true,
+            handover: false,
+        }
+    }
+
+    pub fn config(&self) -> &CoreConfig {
+        &self.cfg
+    }
+
+    pub fn setpoint_c(&self) -> Option<f64> {
+        self.setpoint_c
+    }
+
+    pub fn controller_kind(&self) -> ControllerKind {
+        self.controller.kind()
+    }
+
+    pub fn backend(&self) -> &dyn Backend {
+        self.backend.as_ref()
+    }
+
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// Set or clear (`None` → idle) the setpoint.
+    pub fn set_setpoint(&mut self, setpoint_c: Option<f64>) -> Result<(), SetpointRejected> {
+        if let Some(sp) = setpoint_c
+            && !self.supervisor.setpoint_allowed(sp)
+        {
+            let c = self.supervisor.config();
+            return Err(SetpointRejected {
+                setpoint_c: sp,
+                min_c: c.min_temp_c,
+                max_c: c.max_temp_c,
+            });
+        }
+        if self.setpoint_c.is_none() {
+            self.fresh_start = true;
+        }
+        self.setpoint_c = setpoint_c;
+        Ok(())
+    }
+
+    /// Replace the controller; it takes over from the last applied action.
+    pub fn set_controller(&mut self, controller: Box<dyn Controller>) {
+        self.controller = controller;
+        self.handover = true;
+    }
+
+    /// Clear latched faults; regulation restarts fresh.
+    pub fn clear_faults(&mut self) -> Vec<Fault> {
+        self.fresh_start = true;
+        self.supervisor.clear()
+    }
+
+    /// Leave the plant safe: heater off, fan on (shutdown, loop exit).
+    pub fn enter_safe_state(&mut self) {
+        self.last_action = Action::SAFE;
+        if let Err(e) = self.backend.actuate(Action::SAFE.actuation()) {
+            tracing::error!("could not command the safe state: {e}");
+        }
+    }
+
+    /// Run one control period starting at engine time `t_s`.
+    pub fn tick(&mut self, t_s: f64) -> Tick {
+        let started = Instant::now();
+        let dt_s = self.last_t_s.map_or(self.cfg.period_s, |last| t_s - last);
+        self.last_t_s = Some(t_s);
+
+        let polled = self.backend.poll(t_s);
+        let (sample, poll_error) = match polled {
+            Ok(s) => (s, None),
+            Err(e) => (None, Some(e)),
+        };
+        let backend_error = poll_error.or_else(|| self.pending_backend_error.take());
+        let error_text = backend_error.as_ref().map(|e| e.to_string());
+        let temp_c = sample.map(|s| s.temp_c);
+        let new_faults = self.supervisor.check(&SupervisorInput {
+            t_s,
+            temp_c,
+            sample_age_s: sample.map_or(f64::INFINITY, |s| s.age_s),
+            applied: self.last_action.actuation(),
+            setpoint_c: self.setpoint_c,
+            backend_error: error_text.as_deref(),
+        });
+        let temp = temp_c.unwrap_or(f64::NAN);
+
+        let (state, proposed) = if self.supervisor.is_latched() {
+            self.fresh_start = true;
+            (EngineState::Fault, Action::SAFE)
+        } else if let Some(sp) = self.setpoint_c {
+            if self.fresh_start {
+                self.controller.reset();
+                self.observer.reset();
+                self.fresh_start = false;
+                self.handover = false;
+            }
+            let obs = self.observer.observe(t_s, dt_s, sp, temp);
+            if self.handover {
+                self.controller.take_over(&obs, self.last_action);
+                self.handover = false;
+            }
+            (EngineState::Regulating, self.controller.decide(&obs))
+        } else {
+            let cooling = temp > self.cfg.idle_cool_to_c;
+            (
+                EngineState::Idle,
+                if cooling { Action::FAN_ON } else { Action::OFF },
+            )
+        };
+        let action = self.supervisor.limit_action(proposed, temp);
+        if let Err(e) = self.backend.actuate(action.actuation()) {
+            self.pending_backend_error = Some(e);
+        }
+        self.last_action = action;
+        let tick_latency_s = started.elapsed().as_secs_f64();
+
+        let row = self.setpoint_c.map(|sp| {
+            let truth = self.backend.truth();
+            RecordingRow {
+                t_s,
+                setpoint_c: Some(sp),
+                action: Some(action),
+                duty_pct: action.duty_pct(),
+                fan: action.is_fan(),
+                temp_c: temp,
+                ambient_c: truth.map(|t| t.ambient_c),
+                true_temp_c: truth.map(|t| t.true_temp_c),
+            }
+        });
+        Tick {
+            sample: TelemetrySample {
+                t_s,
+                setpoint_c: self.setpoint_c,
+                temp_c: temp,
+                action,
+                duty_pct: action.duty_pct(),
+                fan: action.is_fan(),
+                controller: self.controller.kind(),
+                state,
+                tick_latency_s,
+            },
+            row,
+            new_faults,
+        }
+    }
+}

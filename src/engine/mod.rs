@@ -1,0 +1,330 @@
+//! The control engine: a tokio task that owns the control loop.
+//!
+//! ```text
+//!            commands (mpsc, try_recv)          events (broadcast) ──▶ WebSocket, logs
+//!  API ───────────────────────────▶ ┌────────┐ ──────────────────────▶
+//!                                   │ engine │  latest (watch) ───────▶ status, metrics
+//!  pacer (interval / lockstep) ───▶ │  task  │  rows (mpsc) ──────────▶ recorder thread
+//!                                   └───┬────┘
+//!                          ControlCore::tick (sync: backend → safety → controller)
+//! ```
+//!
+//! The loop's only await is its pacer. Commands are drained with `try_recv`,
+//! telemetry goes out with `watch::send_replace` and `broadcast::send` (a
+//! lagging subscriber loses samples, the loop never waits for it), recording
+//! rows with `try_send` (a full queue drops the row and counts it). Only in
+//! lockstep mode, where there is no wall clock to keep, does the loop wait for
+//! the recorder, so offline runs never lose rows.
+//!
+//! Tick timing is measured every tick: compute latency, lateness against the
+//! schedule, and overruns (a tick that started or finished more than one
+//! period late), in [`EngineStats`].
+
+pub mod backend;
+pub mod core;
+pub mod recorder;
+pub mod sim_backend;
+pub mod telemetry;
+
+pub use backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
+pub use core::{ControlCore, CoreConfig, SetpointRejected, Tick};
+pub use sim_backend::SimBackend;
+pub use telemetry::{EngineEvent, EngineState, TelemetrySample};
+
+use crate::control::Controller;
+use crate::recording::RecordingRow;
+use crate::safety::Fault;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
+use tokio::time::{Instant, MissedTickBehavior};
+
+/// How engine time relates to wall time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// Tick every `period / speed` of wall time; the plant advances one period per tick.
+    /// `speed = 1` is real time; hardware must run at 1.
+    RealTime { speed: f64 },
+    /// No sleeping: as fast as the CPU allows (evaluation, training, tests).
+    Lockstep,
+}
+
+/// Engine settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EngineConfig {
+    pub pacing: Pacing,
+    /// Stop by itself after this much engine time.
+    pub stop_after_s: Option<f64>,
+    /// Broadcast capacity: how far a subscriber may lag before it loses samples.
+    pub event_capacity: usize,
+    /// Command queue depth.
+    pub command_capacity: usize,
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig {
+            pacing: Pacing::RealTime { speed: 1.0 },
+            stop_after_s: None,
+            event_capacity: 1024,
+            command_capacity: 64,
+        }
+    }
+}
+
+/// Requests to the loop; each carries a oneshot for the answer.
+pub enum EngineCommand {
+    SetSetpoint {
+        setpoint_c: Option<f64>,
+        reply: oneshot::Sender<Result<(), SetpointRejected>>,
+    },
+    SetController {
+        controller: Box<dyn Controller>,
+        reply: oneshot::Sender<()>,
+    },
+    ClearFaults {
+        reply: oneshot::Sender<Vec<Fault>>,
+    },
+    Shutdown,
+}
+
+/// The engine stopped or its queue is full.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    #[error("the control engine is not running")]
+    Stopped,
+    #[error("the control engine's command queue is full; try again")]
+    Busy,
+    #[error(transparent)]
+    Setpoint(#[from] SetpointRejected),
+}
+
+/// Loop timing counters, shared lock-free with whoever exports them.
+#[derive(Debug, Default)]
+pub struct EngineStats {
+    pub ticks: AtomicU64,
+    pub overruns: AtomicU64,
+    pub last_latency_ns: AtomicU64,
+    pub max_latency_ns: AtomicU64,
+    pub max_lateness_ns: AtomicU64,
+    pub rows_dropped: AtomicU64,
+    pub events_without_subscriber: AtomicU64,
+}
+
+impl EngineStats {
+    fn record_tick(&self, latency: Duration, lateness: Duration, budget: Duration) {
+        let lat = latency.as_nanos() as u64;
+        self.ticks.fetch_add(1, Ordering::Relaxed);
+        self.last_latency_ns.store(lat, Ordering::Relaxed);
+        self.max_latency_ns.fetch_max(lat, Ordering::Relaxed);
+        self.max_lateness_ns
+            .fetch_max(lateness.as_nanos() as u64, Ordering::Relaxed);
+        if latency > budget || lateness > budget {
+            self.overruns.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Talk to a running engine.
+#[derive(Clone)]
+pub struct EngineHandle {
+    commands: mpsc::Sender<EngineCommand>,
+    events: broadcast::Sender<EngineEvent>,
+    latest: watch::Receiver<Option<TelemetrySample>>,
+    stats: Arc<EngineStats>,
+}
+
+impl EngineHandle {
+    async fn request<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<T>) -> EngineCommand,
+    ) -> Result<T, EngineError> {
+        let (tx, rx) = oneshot::channel();
+        self.commands.try_send(make(tx)).map_err(|e| match e {
+            mpsc::error::TrySendError::Full(_) => EngineError::Busy,
+            mpsc::error::TrySendError::Closed(_) => EngineError::Stopped,
+        })?;
+        rx.await.map_err(|_| EngineError::Stopped)
+    }
+
+    /// Set the setpoint (`None`: idle). Takes effect on the next tick.
+    pub async fn set_setpoint(&self, setpoint_c: Option<f64>) -> Result<(), EngineError> {
+        self.request(|reply| EngineCommand::SetSetpoint { setpoint_c, reply })
+            .await??;
+        Ok(())
+    }
+
+    /// Switch controllers live (bumpless).
+    pub async fn set_controller(&self, controller: Box<dyn Controller>) -> Result<(), EngineError> {
+        self.request(|reply| EngineCommand::SetController { controller, reply })
+            .await
+    }
+
+    /// Clear latched faults; returns what was cleared.
+    pub async fn clear_faults(&self) -> Result<Vec<Fault>, EngineError> {
+        self.request(|reply| EngineCommand::ClearFaults { reply })
+            .await
+    }
+
+    /// Ask the loop to stop (it leaves the plant in the safe state).
+    pub fn shutdown(&self) {
+        let _ = self.commands.try_send(EngineCommand::Shutdown);
+    }
+
+    pub fn subscribe(&self) -> broadcast::Receiver<EngineEvent> {
+        self.events.subscribe()
+    }
+
+    /// The most recent tick, if any.
+    pub fn latest(&self) -> Option<TelemetrySample> {
+        self.latest.borrow().clone()
+    }
+
+    pub fn watch_latest(&self) -> watch::Receiver<Option<TelemetrySample>> {
+        self.latest.clone()
+    }
+
+    pub fn stats(&self) -> &Arc<EngineStats> {
+        &self.stats
+    }
+}
+
+/// A spawned engine: its handle and the task, which returns the core when it stops.
+pub struct Engine {
+    pub handle: EngineHandle,
+    pub task: JoinHandle<ControlCore>,
+}
+
+impl Engine {
+    /// Start the loop on the current tokio runtime. `rows` receives the
+    /// canonical recording rows while a setpoint is set.
+    pub fn spawn(
+        core: ControlCore,
+        cfg: EngineConfig,
+        rows: Option<mpsc::Sender<RecordingRow>>,
+    ) -> Engine {
+        let (cmd_tx, cmd_rx) = mpsc::channel(cfg.command_capacity.max(1));
+        let (events, _) = broadcast::channel(cfg.event_capacity.max(1));
+        let (latest_tx, latest_rx) = watch::channel(None);
+        let stats = Arc::new(EngineStats::default());
+        let handle = EngineHandle {
+            commands: cmd_tx,
+            events: events.clone(),
+            latest: latest_rx,
+            stats: stats.clone(),
+        };
+        let task = tokio::spawn(run_loop(core, cfg, cmd_rx, events, latest_tx, rows, stats));
+        Engine { handle, task }
+    }
+}
+
+async fn run_loop(
+    mut core: ControlCore,
+    cfg: EngineConfig,
+    mut commands: mpsc::Receiver<EngineCommand>,
+    events: broadcast::Sender<EngineEvent>,
+    latest: watch::Sender<Option<TelemetrySample>>,
+    rows: Option<mpsc::Sender<RecordingRow>>,
+    stats: Arc<EngineStats>,
+) -> ControlCore {
+    let period_s = core.config().period_s;
+    let (wall_period, speed) = match cfg.pacing {
+        Pacing::RealTime { speed } => (Duration::from_secs_f64(period_s / speed), speed),
+        Pacing::Lockstep => (Duration::from_secs_f64(period_s), f64::INFINITY),
+    };
+    let mut interval = tokio::time::interval(wall_period);
+    interval.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let start = Instant::now();
+    let publish = |event: EngineEvent| {
+        if events.send(event).is_err() {
+            stats
+                .events_without_subscriber
+                .fetch_add(1, Ordering::Relaxed);
+        }
+    };
+
+    let mut k: u64 = 0;
+    'ticks: loop {
+        let (t_s, lateness) = match cfg.pacing {
+            Pacing::RealTime { .. } => {
+                let scheduled = interval.tick().await;
+                let engine_t = (scheduled - start).as_secs_f64() * speed;
+                // Quantise onto the period grid so the simulated plant stays deterministic.
+                (
+                    (engine_t / period_s).round() * period_s,
+                    scheduled.elapsed(),
+                )
+            }
+            Pacing::Lockstep => {
+                if k % 256 == 0 {
+                    tokio::task::yield_now().await;
+                }
+                (k as f64 * period_s, Duration::ZERO)
+            }
+        };
+        if cfg.stop_after_s.is_some_and(|stop| t_s > stop + 1e-9) {
+            break;
+        }
+
+        loop {
+            match commands.try_recv() {
+                Ok(EngineCommand::SetSetpoint { setpoint_c, reply }) => {
+                    let result = core.set_setpoint(setpoint_c);
+                    if result.is_ok() {
+                        publish(EngineEvent::SetpointChanged { t_s, setpoint_c });
+                    }
+                    let _ = reply.send(result);
+                }
+                Ok(EngineCommand::SetController { controller, reply }) => {
+                    let kind = controller.kind();
+                    core.set_controller(controller);
+                    publish(EngineEvent::ControllerChanged {
+                        t_s,
+                        controller: kind,
+                    });
+                    let _ = reply.send(());
+                }
+                Ok(EngineCommand::ClearFaults { reply }) => {
+                    let cleared = core.clear_faults();
+                    publish(EngineEvent::FaultsCleared {
+                        t_s,
+                        cleared: cleared.len(),
+                    });
+                    let _ = reply.send(cleared);
+                }
+                Ok(EngineCommand::Shutdown) => break 'ticks,
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                // Every handle is gone: nobody can ever stop us, so stop now.
+                Err(mpsc::error::TryRecvError::Disconnected) => break 'ticks,
+            }
+        }
+
+        let tick = core.tick(t_s);
+        stats.record_tick(
+            Duration::from_secs_f64(tick.sample.tick_latency_s),
+            lateness,
+            wall_period,
+        );
+        for fault in tick.new_faults {
+            tracing::error!(kind = %fault.kind, t_s = fault.t_s, "fault latched: {}", fault.detail);
+            publish(EngineEvent::Fault { fault });
+        }
+        latest.send_replace(Some(tick.sample.clone()));
+        publish(EngineEvent::Sample(tick.sample));
+        if let (Some(row), Some(tx)) = (tick.row, rows.as_ref()) {
+            let delivered = match cfg.pacing {
+                Pacing::Lockstep => tx.send(row).await.is_ok(),
+                Pacing::RealTime { .. } => tx.try_send(row).is_ok(),
+            };
+            if !delivered {
+                stats.rows_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        k += 1;
+    }
+    core.enter_safe_state();
+    tracing::info!(ticks = k, "control loop stopped; heater off, fan on");
+    core
+}

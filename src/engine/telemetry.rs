@@ -1,0 +1,57 @@
+//! What the control loop publishes: one sample per tick, plus events.
+
+use crate::actions::Action;
+use crate::control::ControllerKind;
+use crate::safety::Fault;
+use serde::Serialize;
+
+/// The loop's mode, as the API reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EngineState {
+    /// No setpoint: heater off, fan until cool.
+    Idle,
+    /// Holding a setpoint.
+    Regulating,
+    /// A latched fault holds the safe state.
+    Fault,
+}
+
+/// One control tick, as published on the telemetry channels.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TelemetrySample {
+    /// Engine seconds since start (plant time for a simulator).
+    pub t_s: f64,
+    pub setpoint_c: Option<f64>,
+    /// Measured temperature; non-finite on a sensor fault (null in JSON).
+    pub temp_c: f64,
+    pub action: Action,
+    pub duty_pct: f64,
+    pub fan: bool,
+    pub controller: ControllerKind,
+    pub state: EngineState,
+    /// Wall time from the start of the tick until the command was handed to the backend.
+    pub tick_latency_s: f64,
+}
+
+/// Everything on the broadcast channel.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum EngineEvent {
+    Sample(TelemetrySample),
+    SetpointChanged {
+        t_s: f64,
+        setpoint_c: Option<f64>,
+    },
+    ControllerChanged {
+        t_s: f64,
+        controller: ControllerKind,
+    },
+    Fault {
+        fault: Fault,
+    },
+    FaultsCleared {
+        t_s: f64,
+        cleared: usize,
+    },
+}

@@ -1,0 +1,29 @@
+//! # smagrip
+//!
+//! Holds the two-way NiTi springs of a tendon-driven gripper at a commanded
+//! temperature — with the Deep Q-Network of Dang et al. (2026), or PID and
+//! bang-bang baselines — on a simulated plant or the real MCU.
+//!
+//! ## Layout
+//!
+//! | module | job |
+//! |---|---|
+//! | [`actions`] | the paper's 12 discrete actions and the physical actuation behind them |
+//! | [`plant`] | the one physics model: heat balance of composable terms, RK4, sensor, Eq. 3 calibration |
+//! | [`control`] | the controller trait, the observation `[e, ė]`, PID and bang-bang |
+//! | [`safety`] | the supervisor: limits, sensor faults, heater runaway, stale data, safe state |
+//! | [`engine`] | the control loop: backends, one synchronous tick, the async task and its channels |
+//! | [`recording`] | the canonical CSV every run writes and every tool reads |
+//! | [`eval`] | the paper's evaluation protocol and metrics |
+//!
+//! The dependency direction is strictly downward in that table: `engine`
+//! knows controllers and backends only through their traits, and nothing
+//! below `engine` knows about tokio.
+
+pub mod actions;
+pub mod control;
+pub mod engine;
+pub mod eval;
+pub mod plant;
+pub mod recording;
+pub mod safety;

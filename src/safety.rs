@@ -1,0 +1,555 @@
+//! The safety supervisor: independent of the policy, checked every tick.
+//!
+//! Whatever the controller asks for, the supervisor watches the sample stream
+//! and the actuation actually applied, and latches a fault when
+//!
+//! - the spring is hotter than the hard limit (`max_temp_c`, default 80 °C, the
+//!   top of the paper's 25–80 °C envelope);
+//! - the sensor reads NaN/∞ (ADC rail: thermistor open or shorted), or a
+//!   temperature outside the physically possible range;
+//! - the reading is bit-for-bit stuck for `stuck_window_s` while the heater or
+//!   fan is working — a live thermistor always moves by a count or two;
+//! - **heater runaway** (as Klipper's `verify_heater`): well below the
+//!   setpoint and heated at a high mean duty for `runaway_window_s`, the
+//!   temperature rose less than `runaway_min_rise_c` — a detached thermistor
+//!   or an open heater circuit;
+//! - **uncommanded heating**: the heater has been off, yet the temperature
+//!   climbs by more than `uncommanded_rise_c` in a window — a shorted MOSFET;
+//! - the latest sample is older than `stale_after_s`, or the backend failed.
+//!
+//! A latched fault forces the safe state, heater off and fan on
+//! ([`Action::SAFE`]), until [`Supervisor::clear`]; if the condition persists
+//! it latches again on the next tick. The low edge of the envelope
+//! (`min_temp_c`, 25 °C) is not a fault — a cold spring is harmless and a lab
+//! may be colder than 25 °C — but setpoints below it are refused and the fan
+//! is not run to cool the spring below it ([`Supervisor::limit_action`]).
+
+use crate::actions::{Action, Actuation};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// Limits and windows. Defaults are the paper's envelope and the nominal plant's time scales.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    pub max_temp_c: f64,
+    pub min_temp_c: f64,
+    /// Readings outside this range cannot be a spring in a room: sensor fault.
+    pub sensor_min_c: f64,
+    pub sensor_max_c: f64,
+    pub stuck_window_s: f64,
+    pub stale_after_s: f64,
+    pub runaway_window_s: f64,
+    pub runaway_min_duty_pct: f64,
+    pub runaway_min_rise_c: f64,
+    /// Runaway is only checked this far below the setpoint (near it, a flat trace is the goal).
+    pub runaway_margin_c: f64,
+    pub uncommanded_rise_c: f64,
+    /// Time after the heater switches off before uncommanded heating is watched
+    /// (thermal lag may still raise the sensor briefly).
+    pub uncommanded_grace_s: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig {
+            max_temp_c: 80.0,
+            min_temp_c: 25.0,
+            sensor_min_c: -20.0,
+            sensor_max_c: 150.0,
+            stuck_window_s: 30.0,
+            stale_after_s: 2.0,
+            runaway_window_s: 20.0,
+            runaway_min_duty_pct: 50.0,
+            runaway_min_rise_c: 2.0,
+            runaway_margin_c: 3.0,
+            uncommanded_rise_c: 5.0,
+            uncommanded_grace_s: 10.0,
+        }
+    }
+}
+
+/// What went wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    OverTemperature,
+    SensorInvalid,
+    SensorOutOfRange,
+    SensorStuck,
+    HeaterRunaway,
+    UncommandedHeating,
+    StaleSample,
+    Backend,
+}
+
+impl FaultKind {
+    pub const ALL: [FaultKind; 8] = [
+        FaultKind::OverTemperature,
+        FaultKind::SensorInvalid,
+        FaultKind::SensorOutOfRange,
+        FaultKind::SensorStuck,
+        FaultKind::HeaterRunaway,
+        FaultKind::UncommandedHeating,
+        FaultKind::StaleSample,
+        FaultKind::Backend,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FaultKind::OverTemperature => "over_temperature",
+            FaultKind::SensorInvalid => "sensor_invalid",
+            FaultKind::SensorOutOfRange => "sensor_out_of_range",
+            FaultKind::SensorStuck => "sensor_stuck",
+            FaultKind::HeaterRunaway => "heater_runaway",
+            FaultKind::UncommandedHeating => "uncommanded_heating",
+            FaultKind::StaleSample => "stale_sample",
+            FaultKind::Backend => "backend",
+        }
+    }
+}
+
+impl fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A latched fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    pub kind: FaultKind,
+    /// Engine time when it latched.
+    pub t_s: f64,
+    pub detail: String,
+}
+
+/// One tick's evidence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SupervisorInput<'a> {
+    pub t_s: f64,
+    /// The measured temperature, or `None` when the backend has no sample.
+    pub temp_c: Option<f64>,
+    /// Age of that sample.
+    pub sample_age_s: f64,
+    /// The actuation in force over the period that just ended.
+    pub applied: Actuation,
+    pub setpoint_c: Option<f64>,
+    /// Set when the backend reported an error this tick.
+    pub backend_error: Option<&'a str>,
+}
+
+/// A rolling window: start time, temperature at the start, duty integral.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    t0_s: f64,
+    temp0_c: f64,
+    duty_sum_pct_s: f64,
+    last_t_s: f64,
+}
+
+impl Window {
+    fn start(t_s: f64, temp_c: f64) -> Window {
+        Window {
+            t0_s: t_s,
+            temp0_c: temp_c,
+            duty_sum_pct_s: 0.0,
+            last_t_s: t_s,
+        }
+    }
+
+    fn accumulate(&mut self, t_s: f64, duty_pct: f64) {
+        self.duty_sum_pct_s += duty_pct * (t_s - self.last_t_s).max(0.0);
+        self.last_t_s = t_s;
+    }
+
+    fn elapsed_s(&self) -> f64 {
+        self.last_t_s - self.t0_s
+    }
+
+    fn mean_duty_pct(&self) -> f64 {
+        if self.elapsed_s() > 0.0 {
+            self.duty_sum_pct_s / self.elapsed_s()
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The supervisor's state.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SafetyConfig,
+    faults: Vec<Fault>,
+    stuck: Option<(u64, f64)>,
+    runaway: Option<Window>,
+    heater_off_since_s: Option<f64>,
+    uncommanded: Option<Window>,
+}
+
+impl Supervisor {
+    pub fn new(cfg: SafetyConfig) -> Supervisor {
+        Supervisor {
+            cfg,
+            faults: Vec::new(),
+            stuck: None,
+            runaway: None,
+            heater_off_since_s: None,
+            uncommanded: None,
+        }
+    }
+
+    pub fn config(&self) -> &SafetyConfig {
+        &self.cfg
+    }
+
+    /// True while any fault is latched: the engine must apply [`Action::SAFE`].
+    pub fn is_latched(&self) -> bool {
+        !self.faults.is_empty()
+    }
+
+    pub fn faults(&self) -> &[Fault] {
+        &self.faults
+    }
+
+    /// Forget latched faults and the detectors' history; returns what was cleared.
+    pub fn clear(&mut self) -> Vec<Fault> {
+        self.stuck = None;
+        self.runaway = None;
+        self.uncommanded = None;
+        self.heater_off_since_s = None;
+        std::mem::take(&mut self.faults)
+    }
+
+    /// Whether a setpoint lies inside the hard envelope.
+    pub fn setpoint_allowed(&self, setpoint_c: f64) -> bool {
+        setpoint_c.is_finite() && (self.cfg.min_temp_c..=self.cfg.max_temp_c).contains(&setpoint_c)
+    }
+
+    /// Final say on an action: the safe state while latched, and no fan below
+    /// the envelope's lower edge.
+    pub fn limit_action(&self, proposed: Action, temp_c: f64) -> Action {
+        if self.is_latched() {
+            Action::SAFE
+        } else if proposed.is_fan() && temp_c < self.cfg.min_temp_c {
+            Action::OFF
+        } else {
+            proposed
+        }
+    }
+
+    /// Check one tick; returns the faults that latched on it.
+    pub fn check(&mut self, input: &SupervisorInput<'_>) -> Vec<Fault> {
+        let mut found: Vec<(FaultKind, String)> = Vec::new();
+        let c = self.cfg;
+        if let Some(err) = input.backend_error {
+            found.push((FaultKind::Backend, err.to_owned()));
+        }
+        match input.temp_c {
+            None => found.push((FaultKind::StaleSample, "no sample from the backend".into())),
+            Some(_) if input.sample_age_s > c.stale_after_s => found.push((
+                FaultKind::StaleSample,
+                format!(
+                    "latest sample is {:.2} s old (limit {} s)",
+                    input.sample_age_s, c.stale_after_s
+                ),
+            )),
+            Some(t) if !t.is_finite() => found.push((
+                FaultKind::SensorInvalid,
+                format!("sensor reads {t} (thermistor open or shorted)"),
+            )),
+            Some(t) if t < c.sensor_min_c || t > c.sensor_max_c => found.push((
+                FaultKind::SensorOutOfRange,
+                format!(
+                    "sensor reads {t:.2} °C, outside {}–{} °C",
+                    c.sensor_min_c, c.sensor_max_c
+                ),
+            )),
+            Some(t) => {
+                if t > c.max_temp_c {
+                    found.push((
+                        FaultKind::OverTemperature,
+                        format!("{t:.2} °C exceeds the {} °C limit", c.max_temp_c),
+                    ));
+                }
+                self.track_plausibility(input, t, &mut found);
+            }
+        }
+        let mut latched = Vec::new();
+        for (kind, detail) in found {
+            if self.faults.iter().any(|f| f.kind == kind) {
+                continue;
+            }
+            let fault = Fault {
+                kind,
+                t_s: input.t_s,
+                detail,
+            };
+            self.faults.push(fault.clone());
+            latched.push(fault);
+        }
+        latched
+    }
+
+    /// The detectors that need history: stuck sensor, runaway, uncommanded heating.
+    fn track_plausibility(
+        &mut self,
+        input: &SupervisorInput<'_>,
+        temp_c: f64,
+        found: &mut Vec<(FaultKind, String)>,
+    ) {
+        let c = self.cfg;
+        let t_s = input.t_s;
+        let duty = input.applied.duty_pct;
+
+        // Stuck: identical reading while the actuators work.
+        let active = duty > 0.0 || input.applied.fan;
+        let bits = temp_c.to_bits();
+        self.stuck = match self.stuck {
+            Some((b, since)) if active && b == bits => {
+                if t_s - since >= c.stuck_window_s {
+                    found.push((
+                        FaultKind::SensorStuck,
+                        format!(
+                            "reading frozen at {temp_c:.3} °C for {:.0} s while actuated",
+                            t_s - since
+                        ),
+                    ));
+                }
+                Some((b, since))
+            }
+            _ if active => Some((bits, t_s)),
+            _ => None,
+        };
+
+        // Runaway: well below the setpoint, heated hard, no rise.
+        let below = input
+            .setpoint_c
+            .is_some_and(|sp| temp_c < sp - c.runaway_margin_c);
+        self.runaway = if below {
+            let mut w = self.runaway.unwrap_or_else(|| Window::start(t_s, temp_c));
+            w.accumulate(t_s, duty);
+            if temp_c >= w.temp0_c + c.runaway_min_rise_c {
+                Some(Window::start(t_s, temp_c))
+            } else if w.elapsed_s() >= c.runaway_window_s {
+                if w.mean_duty_pct() >= c.runaway_min_duty_pct {
+                    found.push((
+                        FaultKind::HeaterRunaway,
+                        format!(
+                            "heated at {:.0} % mean duty for {:.0} s but rose only {:.2} °C (need {} °C)",
+                            w.mean_duty_pct(),
+                            w.elapsed_s(),
+                            temp_c - w.temp0_c,
+                            c.runaway_min_rise_c
+                        ),
+                    ));
+                }
+                Some(Window::start(t_s, temp_c))
+            } else {
+                Some(w)
+            }
+        } else {
+            None
+        };
+
+        // Uncommanded heating: heater off (after a grace period), temperature climbing.
+        if duty > 0.0 {
+            self.heater_off_since_s = None;
+            self.uncommanded = None;
+        } else {
+            let off_since = *self.heater_off_since_s.get_or_insert(t_s);
+            if t_s - off_since >= c.uncommanded_grace_s {
+                let mut w = self
+                    .uncommanded
+                    .unwrap_or_else(|| Window::start(t_s, temp_c));
+                w.accumulate(t_s, duty);
+                let rise = temp_c - w.temp0_c;
+                if rise > c.uncommanded_rise_c {
+                    found.push((
+                        FaultKind::UncommandedHeating,
+                        format!(
+                            "rose {rise:.2} °C in {:.0} s with the heater off",
+                            w.elapsed_s()
+                        ),
+                    ));
+                }
+                self.uncommanded = if w.elapsed_s() >= c.runaway_window_s {
+                    Some(Window::start(t_s, temp_c))
+                } else {
+                    Some(w)
+                };
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.5;
+
+    fn input(
+        t_s: f64,
+        temp_c: f64,
+        duty_pct: f64,
+        setpoint_c: Option<f64>,
+    ) -> SupervisorInput<'static> {
+        SupervisorInput {
+            t_s,
+            temp_c: Some(temp_c),
+            sample_age_s: 0.0,
+            applied: Actuation {
+                duty_pct,
+                fan: false,
+            },
+            setpoint_c,
+            backend_error: None,
+        }
+    }
+
+    fn kinds(faults: &[Fault]) -> Vec<FaultKind> {
+        faults.iter().map(|f| f.kind).collect()
+    }
+
+    /// Every fault must drive the safe state and stay latched until cleared.
+    fn assert_safe_state(s: &Supervisor, kind: FaultKind) {
+        assert!(s.is_latched());
+        assert!(kinds(s.faults()).contains(&kind), "{:?}", s.faults());
+        for a in Action::all() {
+            assert_eq!(s.limit_action(a, 50.0), Action::SAFE);
+        }
+        assert_eq!(
+            Action::SAFE.actuation(),
+            Actuation {
+                duty_pct: 0.0,
+                fan: true
+            }
+        );
+    }
+
+    #[test]
+    fn healthy_regulation_raises_nothing() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        // Heating from 25 to 60 at 2 °C/s then holding with a wobbling reading.
+        let mut temp: f64 = 25.0;
+        for k in 0..2000 {
+            let t = k as f64 * DT;
+            let duty = if temp < 60.0 { 100.0 } else { 30.0 };
+            temp = (temp + 1.0).min(60.0) + if k % 2 == 0 { 0.03 } else { -0.03 };
+            assert!(
+                s.check(&input(t, temp, duty, Some(60.0))).is_empty(),
+                "tick {k}"
+            );
+        }
+        assert!(!s.is_latched());
+    }
+
+    #[test]
+    fn over_temperature_latches_until_cleared() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        assert_eq!(
+            kinds(&s.check(&input(0.0, 80.5, 0.0, None))),
+            vec![FaultKind::OverTemperature]
+        );
+        assert_safe_state(&s, FaultKind::OverTemperature);
+        // Back in range: still latched.
+        assert!(s.check(&input(0.5, 60.0, 0.0, None)).is_empty());
+        assert!(s.is_latched());
+        assert_eq!(s.clear().len(), 1);
+        assert!(!s.is_latched());
+        assert!(s.check(&input(1.0, 60.0, 0.0, None)).is_empty());
+        // Still hot after a clear: latches again.
+        assert!(!s.check(&input(1.5, 81.0, 0.0, None)).is_empty());
+    }
+
+    #[test]
+    fn nan_and_rail_readings_are_sensor_faults() {
+        for (temp, kind) in [
+            (f64::NAN, FaultKind::SensorInvalid),
+            (f64::INFINITY, FaultKind::SensorInvalid),
+            (-273.15, FaultKind::SensorOutOfRange),
+            (400.0, FaultKind::SensorOutOfRange),
+        ] {
+            let mut s = Supervisor::new(SafetyConfig::default());
+            assert_eq!(
+                kinds(&s.check(&input(0.0, temp, 0.0, None))),
+                vec![kind],
+                "{temp}"
+            );
+            assert_safe_state(&s, kind);
+        }
+    }
+
+    #[test]
+    fn frozen_reading_while_actuated_is_stuck() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut latched = Vec::new();
+        for k in 0..70 {
+            latched.extend(s.check(&input(k as f64 * DT, 42.125, 20.0, Some(42.0))));
+        }
+        assert_eq!(kinds(&latched), vec![FaultKind::SensorStuck]);
+        assert_safe_state(&s, FaultKind::SensorStuck);
+        // At idle a constant reading is normal.
+        let mut s = Supervisor::new(SafetyConfig::default());
+        for k in 0..200 {
+            assert!(s.check(&input(k as f64 * DT, 24.0, 0.0, None)).is_empty());
+        }
+    }
+
+    #[test]
+    fn heating_without_rise_is_runaway() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut latched = Vec::new();
+        for k in 0..50 {
+            // 100 % duty, far below setpoint, the reading creeps 0.01 °C per tick.
+            let temp = 30.0 + 0.01 * k as f64 + if k % 2 == 0 { 0.02 } else { 0.0 };
+            latched.extend(s.check(&input(k as f64 * DT, temp, 100.0, Some(60.0))));
+        }
+        assert_eq!(kinds(&latched), vec![FaultKind::HeaterRunaway]);
+        assert_safe_state(&s, FaultKind::HeaterRunaway);
+    }
+
+    #[test]
+    fn rising_with_heater_off_is_uncommanded_heating() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut latched = Vec::new();
+        for k in 0..80 {
+            let temp = 30.0 + 0.2 * k as f64 + if k % 2 == 0 { 0.02 } else { 0.0 };
+            latched.extend(s.check(&input(k as f64 * DT, temp, 0.0, None)));
+        }
+        assert_eq!(kinds(&latched), vec![FaultKind::UncommandedHeating]);
+        assert_safe_state(&s, FaultKind::UncommandedHeating);
+    }
+
+    #[test]
+    fn stale_missing_and_backend_errors_fault() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut i = input(0.0, 40.0, 0.0, None);
+        i.sample_age_s = 5.0;
+        assert_eq!(kinds(&s.check(&i)), vec![FaultKind::StaleSample]);
+        assert_safe_state(&s, FaultKind::StaleSample);
+
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut i = input(0.0, 40.0, 0.0, None);
+        i.temp_c = None;
+        assert_eq!(kinds(&s.check(&i)), vec![FaultKind::StaleSample]);
+
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let mut i = input(0.0, 40.0, 0.0, None);
+        i.backend_error = Some("serial port vanished");
+        assert_eq!(kinds(&s.check(&i)), vec![FaultKind::Backend]);
+        assert_safe_state(&s, FaultKind::Backend);
+    }
+
+    #[test]
+    fn envelope_refuses_setpoints_and_cooling_below_it() {
+        let s = Supervisor::new(SafetyConfig::default());
+        assert!(s.setpoint_allowed(50.0));
+        assert!(!s.setpoint_allowed(85.0));
+        assert!(!s.setpoint_allowed(20.0));
+        assert!(!s.setpoint_allowed(f64::NAN));
+        assert_eq!(s.limit_action(Action::FAN_ON, 24.0), Action::OFF);
+        assert_eq!(s.limit_action(Action::FAN_ON, 40.0), Action::FAN_ON);
+    }
+}
