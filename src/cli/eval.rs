@@ -1,9 +1,9 @@
 //! `smagrip eval`.
 
-use super::PlantArg;
+use super::{ControllerConfigArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::control::{ControllerKind, build_controller};
 use smagrip::eval::{Protocol, evaluate};
 use std::path::PathBuf;
 
@@ -13,6 +13,8 @@ pub struct EvalArgs {
     pub controller: ControllerKind,
     #[command(flatten)]
     pub plant: PlantArg,
+    #[command(flatten)]
+    pub tuning: ControllerConfigArg,
     /// Seed of the plant's sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -26,7 +28,7 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
-    let settings = ControllerSettings::default();
+    let settings = args.tuning.load()?;
     let started = std::time::Instant::now();
     let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
         build_controller(args.controller, &settings)

@@ -5,6 +5,7 @@ mod eval;
 mod plant;
 mod run;
 
+use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use smagrip::plant::PlantParams;
 use std::path::PathBuf;
@@ -61,6 +62,28 @@ pub struct PlantArg {
 impl PlantArg {
     pub fn load(&self) -> anyhow::Result<PlantParams> {
         Ok(PlantParams::load_or_nominal(self.plant.as_deref())?)
+    }
+}
+
+/// `--controller-config FILE`: tuning of the baseline controllers.
+#[derive(Args, Debug, Clone)]
+pub struct ControllerConfigArg {
+    /// TOML with `[pid]` and `[bangbang]` tables (see docs/controllers.md); default: built-in tuning.
+    #[arg(long, value_name = "FILE")]
+    pub controller_config: Option<PathBuf>,
+}
+
+impl ControllerConfigArg {
+    pub fn load(&self) -> anyhow::Result<smagrip::control::ControllerSettings> {
+        match &self.controller_config {
+            None => Ok(Default::default()),
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text)
+                    .with_context(|| format!("parsing controller config {}", path.display()))
+            }
+        }
     }
 }
 

@@ -1,10 +1,10 @@
 //! `smagrip run`: the control loop on the simulated plant, in real or accelerated
 //! time (or lockstep), with the run recorded in the canonical CSV.
 
-use super::PlantArg;
+use super::{ControllerConfigArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::control::{ControllerKind, build_controller};
 use smagrip::engine::recorder::spawn_recorder;
 use smagrip::engine::{
     ControlCore, CoreConfig, Engine, EngineConfig, EngineEvent, Pacing, SimBackend,
@@ -23,6 +23,8 @@ pub struct RunArgs {
     pub controller: ControllerKind,
     #[command(flatten)]
     pub plant: PlantArg,
+    #[command(flatten)]
+    pub tuning: ControllerConfigArg,
     /// Wall-clock acceleration of the simulated plant (1 = real time).
     #[arg(long, default_value_t = 1.0, conflicts_with = "lockstep")]
     pub speed: f64,
@@ -66,7 +68,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             period_s: args.period_s,
             ..CoreConfig::default()
         };
-        let controller = build_controller(args.controller, &ControllerSettings::default());
+        let controller = build_controller(args.controller, &args.tuning.load()?);
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
         let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
         core.set_setpoint(Some(args.setpoint_c))?;

@@ -33,12 +33,16 @@ pub struct PidConfig {
 }
 
 impl Default for PidConfig {
-    /// Tuned on the nominal plant (gain ≈ 1.17 °C/%, τ ≈ 50 s fan off) by
-    /// IMC rules: `Ti = τ`, `Kp = τ / (K·λ)` with λ ≈ 12 s; see docs/results.md.
+    /// Tuned on the nominal plant (gain K ≈ 1.17 °C/%, τ ≈ 50 s fan off):
+    /// `Kp = 10 %/°C` is a closed-loop time constant of τ/(1 + K·Kp) ≈ 4 s,
+    /// `Ti = Kp/Ki ≈ 33 s` the fastest integral action that keeps overshoot
+    /// below 0.4 °C; the gain sweep is in docs/controllers.md. The small
+    /// derivative gain does nothing on the lag-free nominal plant but damps
+    /// the thermistor lag of real hardware.
     fn default() -> Self {
         PidConfig {
-            kp_pct_per_c: 3.5,
-            ki_pct_per_c_s: 0.07,
+            kp_pct_per_c: 10.0,
+            ki_pct_per_c_s: 0.3,
             kd_pct_s_per_c: 2.0,
             derivative_filter_s: 2.0,
             fan_above_c: 1.0,

@@ -104,6 +104,11 @@ impl ControlCore {
         self.backend.as_ref()
     }
 
+    /// The action applied most recently (the safe state after the loop stops).
+    pub fn last_action(&self) -> Action {
+        self.last_action
+    }
+
     pub fn supervisor(&self) -> &Supervisor {
         &self.supervisor
     }

@@ -1,0 +1,147 @@
+//! The binary's subcommands, run as a user runs them.
+
+use std::process::Command;
+
+fn smagrip(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_smagrip"))
+        .args(args)
+        .env("SMAGRIP_LOG", "warn")
+        .output()
+        .expect("run smagrip")
+}
+
+#[test]
+fn eval_json_meets_the_pid_acceptance_on_every_setpoint() {
+    let out = smagrip(&["eval", "--controller", "pid", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["controller"], "pid");
+    let setpoints = report["setpoints"].as_array().unwrap();
+    let expected: Vec<f64> = (0..8).map(|i| 35.0 + 5.0 * i as f64).collect();
+    assert_eq!(
+        setpoints
+            .iter()
+            .map(|s| s["setpoint_c"].as_f64().unwrap())
+            .collect::<Vec<_>>(),
+        expected
+    );
+    for s in setpoints {
+        for key in [
+            "steady_state_error_c",
+            "mae_c",
+            "rms_c",
+            "overshoot_c",
+            "rise_time_s",
+            "settling_time_s",
+            "switches_per_min",
+            "fan_toggles_per_min",
+            "energy_j",
+        ] {
+            assert!(s[key].is_number(), "{key} missing in {s}");
+        }
+        assert!(s["steady_state_error_c"].as_f64().unwrap() <= 0.3, "{s}");
+        assert!(s["overshoot_c"].as_f64().unwrap() <= 1.0, "{s}");
+    }
+    assert!(report["summary"]["sse_below_50_c"].is_number());
+    assert!(report["summary"]["sse_50_to_70_c"].is_number());
+}
+
+#[test]
+fn eval_is_deterministic_for_a_seed() {
+    let a = smagrip(&["eval", "--controller", "bangbang", "--json", "--seed", "9"]);
+    let b = smagrip(&["eval", "--controller", "bangbang", "--json", "--seed", "9"]);
+    assert!(a.status.success());
+    assert_eq!(a.stdout, b.stdout);
+}
+
+#[test]
+fn a_bad_plant_file_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        smagrip::plant::params::NOMINAL_PLANT_TOML.replace("mass_kg = 1.030e-3", "mass_kg = 0.0"),
+    )
+    .unwrap();
+    let out = smagrip(&["eval", "--plant", path.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("spring.mass_kg"), "{err}");
+}
+
+#[test]
+fn calibrate_recovers_h_from_a_recorded_run() {
+    // Record fan-off heating at 30 % with the simulator, then calibrate from the file.
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("cal.csv");
+    let mut plant = smagrip::plant::Plant::new(smagrip::plant::PlantParams::nominal(), 4);
+    let act = smagrip::actions::Action::heat_level(3);
+    let rows = (0..1400)
+        .map(|k| {
+            let r = plant.measure();
+            plant.step(act.actuation(), 0.5);
+            smagrip::recording::RecordingRow {
+                t_s: k as f64 * 0.5,
+                setpoint_c: None,
+                action: Some(act),
+                duty_pct: act.duty_pct(),
+                fan: false,
+                temp_c: r.temp_c,
+                ambient_c: None,
+                true_temp_c: None,
+            }
+        })
+        .collect();
+    smagrip::recording::Recording { rows }
+        .write_path(&rec)
+        .unwrap();
+    let out_plant = dir.path().join("calibrated.toml");
+    let out = smagrip(&[
+        "calibrate",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--json",
+        "--write-plant",
+        out_plant.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cal: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let h = cal["h_natural_w_per_m2_k"].as_f64().unwrap();
+    assert!((h / 20.0 - 1.0).abs() < 0.01, "h {h}");
+    assert!(cal["h_forced_w_per_m2_k"].is_null());
+    let written = smagrip::plant::PlantParams::load(&out_plant).unwrap();
+    assert_eq!(written.convection.h_natural_w_per_m2_k, h);
+}
+
+#[test]
+fn run_records_a_lockstep_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("run.csv");
+    let out = smagrip(&[
+        "run",
+        "--lockstep",
+        "--duration-s",
+        "120",
+        "--setpoint-c",
+        "40",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&rec).unwrap();
+    assert!(text.starts_with("t_s,setpoint_c,action,duty_pct,fan,temp_c,ambient_c,true_temp_c\n"));
+    let recording = smagrip::recording::Recording::read_path(&rec).unwrap();
+    assert_eq!(recording.rows.len(), 241);
+}
