@@ -9,6 +9,16 @@
 //! that the MCU executes. Every action maps to one actuation; not every
 //! actuation is an action (the calibration runs of the paper's Eq. 3 heat with
 //! the fan on), which is why recordings carry both.
+//!
+//! ```
+//! use smagrip::actions::Action;
+//!
+//! let a = Action::try_from(3u8).unwrap();
+//! assert_eq!(a.duty_pct(), 30.0);
+//! assert!(!a.is_fan());
+//! assert!(Action::FAN_ON.actuation().fan);
+//! assert!(Action::try_from(12u8).is_err());
+//! ```
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -105,7 +115,7 @@ impl Action {
             return (duty == 0.0).then_some(Action::FAN_ON);
         }
         let level = duty / 10.0;
-        (level.fract() == 0.0 && (0.0..=10.0).contains(&level)).then(|| Action(level as u8))
+        (level.fract() == 0.0 && (0.0..=10.0).contains(&level)).then_some(Action(level as u8))
     }
 }
 

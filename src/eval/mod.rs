@@ -292,7 +292,7 @@ impl EvalReport {
         for m in &self.setpoints {
             let _ = writeln!(
                 s,
-                "{:>6.1} {:>8.3} {:>7.3} {:>7.3} {:>9.3} {:>7} {:>8} {:>8.1} {:>7.2} {:>8.0}",
+                "{:>6.1} {:>8.4} {:>7.3} {:>7.3} {:>9.3} {:>7} {:>8} {:>8.1} {:>7.2} {:>8.0}",
                 m.setpoint_c,
                 m.steady_state_error_c,
                 m.mae_c,
@@ -307,7 +307,7 @@ impl EvalReport {
         }
         let _ = writeln!(
             s,
-            "summary: SSE below 50 °C {:.3} °C (paper 0.26), 50–70 °C {:.3} °C (paper 0.41), max overshoot {:.3} °C",
+            "summary: SSE below 50 °C {:.4} °C (paper 0.26), 50–70 °C {:.4} °C (paper 0.41), max overshoot {:.3} °C",
             self.summary.sse_below_50_c, self.summary.sse_50_to_70_c, self.summary.max_overshoot_c
         );
         let t = &self.tracking;

@@ -10,6 +10,18 @@
 //! - [`model`]: the heat balance as a sum of physics terms, and the RK4 integrator.
 //! - [`sensor`]: thermistor, divider and ADC quantisation, plus white noise.
 //! - [`calibrate`]: the paper's Eq. 3, `h = P_in / (A·(T_steady − T_amb))`, as code.
+//!
+//! ```
+//! use smagrip::actions::Action;
+//! use smagrip::plant::{Plant, PlantParams};
+//!
+//! let mut plant = Plant::new(PlantParams::nominal(), 42);
+//! for _ in 0..60 {
+//!     plant.step(Action::FULL_HEAT.actuation(), 0.5); // 30 s at 100 % duty
+//! }
+//! let reading = plant.measure();
+//! assert!(reading.temp_c > 70.0);
+//! ```
 
 pub mod calibrate;
 pub mod model;
