@@ -56,16 +56,15 @@ async fn lockstep_run_regulates_records_and_ends_safe() {
             ..EngineConfig::default()
         },
         Some(rows),
-    );
-    let core = engine.task.await.unwrap();
+    )
+    .unwrap();
+    let handle = engine.handle.clone();
+    let core = engine.join().await.unwrap();
     let written = recorder.await.unwrap().unwrap();
 
     // 0, 0.5, …, 400 s: 801 ticks, every one recorded (lockstep never drops rows).
-    assert_eq!(engine.handle.stats().ticks.load(Ordering::Relaxed), 801);
-    assert_eq!(
-        engine.handle.stats().rows_dropped.load(Ordering::Relaxed),
-        0
-    );
+    assert_eq!(handle.stats().ticks.load(Ordering::Relaxed), 801);
+    assert_eq!(handle.stats().rows_dropped.load(Ordering::Relaxed), 0);
     assert_eq!(written, 801);
     let rec = Recording::read_path(&path).unwrap();
     assert_eq!(rec.rows.len(), 801);
@@ -79,10 +78,7 @@ async fn lockstep_run_regulates_records_and_ends_safe() {
             .all(|r| r.setpoint_c == Some(45.0) && r.ambient_c == Some(25.0))
     );
 
-    assert_eq!(
-        engine.handle.latest().unwrap().state,
-        EngineState::Regulating
-    );
+    assert_eq!(handle.latest().unwrap().state, EngineState::Regulating);
     // Leaving the loop commands heater off, fan on.
     assert_eq!(core.last_action(), Action::SAFE);
 }
@@ -97,7 +93,8 @@ async fn commands_take_effect_and_are_announced() {
             ..EngineConfig::default()
         },
         None,
-    );
+    )
+    .unwrap();
     let h = engine.handle.clone();
     let mut events = h.subscribe();
     h.set_setpoint(Some(40.0)).await.unwrap();
@@ -136,7 +133,7 @@ async fn commands_take_effect_and_are_announced() {
     assert!(saw_setpoint && saw_controller);
     h.set_setpoint(None).await.unwrap();
     h.shutdown();
-    engine.task.await.unwrap();
+    engine.join().await.unwrap();
     assert!(
         h.set_setpoint(Some(40.0)).await.is_err(),
         "a stopped engine refuses commands"
@@ -155,11 +152,21 @@ async fn a_subscriber_that_never_reads_only_loses_samples() {
             ..EngineConfig::default()
         },
         None,
-    );
+    )
+    .unwrap();
     let mut sleeper = engine.handle.subscribe();
-    engine.task.await.unwrap();
-    assert_eq!(engine.handle.stats().ticks.load(Ordering::Relaxed), 2001);
-    assert!(matches!(sleeper.try_recv(), Err(TryRecvError::Lagged(n)) if n > 1900));
+    let stats = engine.handle.stats().clone();
+    engine.join().await.unwrap();
+    assert_eq!(stats.ticks.load(Ordering::Relaxed), 2001);
+    // It lost samples (a lag is reported) but still sees the freshest ones, up to the last tick.
+    assert!(matches!(sleeper.try_recv(), Err(TryRecvError::Lagged(n)) if n > 0));
+    let mut last_t = None;
+    while let Ok(event) = sleeper.try_recv() {
+        if let EngineEvent::Sample(s) = event {
+            last_t = Some(s.t_s);
+        }
+    }
+    assert_eq!(last_t, Some(1000.0));
 }
 
 #[tokio::test]

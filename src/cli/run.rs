@@ -72,9 +72,19 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
         let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
         core.set_setpoint(Some(args.setpoint_c))?;
-        let (rows, recorder) = spawn_recorder(args.record.clone(), ExtraColumns { ambient_c: true, true_temp_c: true })
-            .with_context(|| format!("creating {}", args.record.display()))?;
-        let pacing = if args.lockstep { Pacing::Lockstep } else { Pacing::RealTime { speed: args.speed } };
+        let (rows, recorder) = spawn_recorder(
+            args.record.clone(),
+            ExtraColumns {
+                ambient_c: true,
+                true_temp_c: true,
+            },
+        )
+        .with_context(|| format!("creating {}", args.record.display()))?;
+        let pacing = if args.lockstep {
+            Pacing::Lockstep
+        } else {
+            Pacing::RealTime { speed: args.speed }
+        };
         let engine = Engine::spawn(
             core,
             EngineConfig {
@@ -83,7 +93,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 ..EngineConfig::default()
             },
             Some(rows),
-        );
+        )?;
         tracing::info!(
             plant = %plant.name,
             controller = %args.controller,
@@ -115,19 +125,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
             }
         });
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {
+        let stopper = tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
                 tracing::info!("interrupted; stopping the loop");
                 handle.shutdown();
             }
-            _ = async { while !engine.task.is_finished() { tokio::time::sleep(std::time::Duration::from_millis(50)).await } } => {}
-        }
-        let core = engine.task.await.context("control loop task failed")?;
-        drop(core);
-        drop(handle);
+        });
+        let stats = engine.handle.stats().clone();
+        drop(engine.join().await.context("control loop")?);
+        stopper.abort();
         reporter.abort();
         let written = recorder.await.context("recorder task failed")??;
-        let stats = engine.handle.stats();
         tracing::info!(
             rows = written,
             ticks = stats.ticks.load(std::sync::atomic::Ordering::Relaxed),

@@ -9,7 +9,8 @@
 //!                          ControlCore::tick (sync: backend → safety → controller)
 //! ```
 //!
-//! The loop's only await is its pacer. Commands are drained with `try_recv`,
+//! The loop runs on a dedicated OS thread with its own single-threaded
+//! runtime ([`Engine::spawn`]). Its only await is its pacer. Commands are drained with `try_recv`,
 //! telemetry goes out with `watch::send_replace` and `broadcast::send` (a
 //! lagging subscriber loses samples, the loop never waits for it), recording
 //! rows with `try_send` (a full queue drops the row and counts it). Only in
@@ -38,7 +39,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
-use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
 /// How engine time relates to wall time.
@@ -114,16 +114,20 @@ pub struct EngineStats {
 }
 
 impl EngineStats {
-    fn record_tick(&self, latency: Duration, lateness: Duration, budget: Duration) {
+    /// Count one tick; returns whether it overran its budget.
+    #[must_use]
+    fn record_tick(&self, latency: Duration, lateness: Duration, budget: Duration) -> bool {
         let lat = latency.as_nanos() as u64;
         self.ticks.fetch_add(1, Ordering::Relaxed);
         self.last_latency_ns.store(lat, Ordering::Relaxed);
         self.max_latency_ns.fetch_max(lat, Ordering::Relaxed);
         self.max_lateness_ns
             .fetch_max(lateness.as_nanos() as u64, Ordering::Relaxed);
-        if latency > budget || lateness > budget {
+        let overrun = latency > budget || lateness > budget;
+        if overrun {
             self.overruns.fetch_add(1, Ordering::Relaxed);
         }
+        overrun
     }
 }
 
@@ -194,17 +198,26 @@ impl EngineHandle {
 /// A spawned engine: its handle and the task, which returns the core when it stops.
 pub struct Engine {
     pub handle: EngineHandle,
-    pub task: JoinHandle<ControlCore>,
+    done: oneshot::Receiver<ControlCore>,
+    thread: std::thread::JoinHandle<()>,
 }
 
+/// The loop's thread died without handing the core back (a panic in it).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the control loop thread ended abnormally")]
+pub struct EngineCrashed;
+
 impl Engine {
-    /// Start the loop on the current tokio runtime. `rows` receives the
-    /// canonical recording rows while a setpoint is set.
+    /// Start the loop on its own OS thread (`smagrip-control`) with a
+    /// single-threaded tokio runtime of its own, so API, WebSocket and
+    /// database work on the main runtime can never delay a tick by occupying
+    /// the worker it would run on. `rows` receives the canonical recording
+    /// rows while a setpoint is set.
     pub fn spawn(
         core: ControlCore,
         cfg: EngineConfig,
         rows: Option<mpsc::Sender<RecordingRow>>,
-    ) -> Engine {
+    ) -> std::io::Result<Engine> {
         let (cmd_tx, cmd_rx) = mpsc::channel(cfg.command_capacity.max(1));
         let (events, _) = broadcast::channel(cfg.event_capacity.max(1));
         let (latest_tx, latest_rx) = watch::channel(None);
@@ -215,8 +228,35 @@ impl Engine {
             latest: latest_rx,
             stats: stats.clone(),
         };
-        let task = tokio::spawn(run_loop(core, cfg, cmd_rx, events, latest_tx, rows, stats));
-        Engine { handle, task }
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()?;
+        let (done_tx, done) = oneshot::channel();
+        let thread = std::thread::Builder::new()
+            .name("smagrip-control".into())
+            .spawn(move || {
+                let core =
+                    runtime.block_on(run_loop(core, cfg, cmd_rx, events, latest_tx, rows, stats));
+                let _ = done_tx.send(core);
+            })?;
+        Ok(Engine {
+            handle,
+            done,
+            thread,
+        })
+    }
+
+    /// Whether the loop has stopped.
+    pub fn is_finished(&self) -> bool {
+        self.thread.is_finished()
+    }
+
+    /// Wait for the loop to stop; returns the core (backend, controller, supervisor).
+    pub async fn join(self) -> Result<ControlCore, EngineCrashed> {
+        let core = self.done.await.map_err(|_| EngineCrashed)?;
+        // The thread has sent the core and is about to return.
+        let _ = self.thread.join();
+        Ok(core)
     }
 }
 
@@ -302,11 +342,10 @@ async fn run_loop(
         }
 
         let tick = core.tick(t_s);
-        stats.record_tick(
-            Duration::from_secs_f64(tick.sample.tick_latency_s),
-            lateness,
-            wall_period,
-        );
+        let latency = Duration::from_secs_f64(tick.sample.tick_latency_s);
+        if stats.record_tick(latency, lateness, wall_period) {
+            tracing::warn!(t_s, ?lateness, ?latency, budget = ?wall_period, "control tick overran its period");
+        }
         for fault in tick.new_faults {
             tracing::error!(kind = %fault.kind, t_s = fault.t_s, "fault latched: {}", fault.detail);
             publish(EngineEvent::Fault { fault });
