@@ -1,20 +1,17 @@
 //! `smagrip eval`.
 
-use super::{ControllerConfigArg, PlantArg};
+use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::control::{ControllerKind, build_controller};
 use smagrip::eval::{Protocol, evaluate};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
-    pub controller: ControllerKind,
+    #[command(flatten)]
+    pub controller: ControllerArg,
     #[command(flatten)]
     pub plant: PlantArg,
-    #[command(flatten)]
-    pub tuning: ControllerConfigArg,
     /// Seed of the plant's sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -28,11 +25,9 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
-    let settings = args.tuning.load()?;
+    let make_controller = args.controller.factory()?;
     let started = std::time::Instant::now();
-    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
-        build_controller(args.controller, &settings)
-    });
+    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), make_controller);
     tracing::info!(
         elapsed_s = started.elapsed().as_secs_f64(),
         "evaluation finished"

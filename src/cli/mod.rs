@@ -7,6 +7,7 @@ mod run;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use smagrip::control::{Controller, ControllerKind, ControllerSettings, build_controller};
 use smagrip::plant::PlantParams;
 use std::path::PathBuf;
 
@@ -65,18 +66,20 @@ impl PlantArg {
     }
 }
 
-/// `--controller-config FILE`: tuning of the baseline controllers.
+/// `--controller KIND [--controller-config FILE]`, shared by every subcommand that controls.
 #[derive(Args, Debug, Clone)]
-pub struct ControllerConfigArg {
+pub struct ControllerArg {
+    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    pub controller: ControllerKind,
     /// TOML with `[pid]` and `[bangbang]` tables (see docs/controllers.md); default: built-in tuning.
     #[arg(long, value_name = "FILE")]
     pub controller_config: Option<PathBuf>,
 }
 
-impl ControllerConfigArg {
-    pub fn load(&self) -> anyhow::Result<smagrip::control::ControllerSettings> {
+impl ControllerArg {
+    pub fn settings(&self) -> anyhow::Result<ControllerSettings> {
         match &self.controller_config {
-            None => Ok(Default::default()),
+            None => Ok(ControllerSettings::default()),
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("reading {}", path.display()))?;
@@ -84,6 +87,13 @@ impl ControllerConfigArg {
                     .with_context(|| format!("parsing controller config {}", path.display()))
             }
         }
+    }
+
+    /// A factory of fresh controllers of the chosen kind and tuning.
+    pub fn factory(&self) -> anyhow::Result<impl FnMut() -> Box<dyn Controller> + use<>> {
+        let settings = self.settings()?;
+        let kind = self.controller;
+        Ok(move || build_controller(kind, &settings))
     }
 }
 

@@ -1,10 +1,9 @@
 //! `smagrip run`: the control loop on the simulated plant, in real or accelerated
 //! time (or lockstep), with the run recorded in the canonical CSV.
 
-use super::{ControllerConfigArg, PlantArg};
+use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::control::{ControllerKind, build_controller};
 use smagrip::engine::recorder::spawn_recorder;
 use smagrip::engine::{
     ControlCore, CoreConfig, Engine, EngineConfig, EngineEvent, Pacing, SimBackend,
@@ -19,12 +18,10 @@ pub struct RunArgs {
     /// Temperature to hold.
     #[arg(long, default_value_t = 50.0)]
     pub setpoint_c: f64,
-    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
-    pub controller: ControllerKind,
+    #[command(flatten)]
+    pub controller: ControllerArg,
     #[command(flatten)]
     pub plant: PlantArg,
-    #[command(flatten)]
-    pub tuning: ControllerConfigArg,
     /// Wall-clock acceleration of the simulated plant (1 = real time).
     #[arg(long, default_value_t = 1.0, conflicts_with = "lockstep")]
     pub speed: f64,
@@ -68,7 +65,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             period_s: args.period_s,
             ..CoreConfig::default()
         };
-        let controller = build_controller(args.controller, &args.tuning.load()?);
+        let controller = (args.controller.factory()?)();
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
         let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
         core.set_setpoint(Some(args.setpoint_c))?;
@@ -96,7 +93,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         )?;
         tracing::info!(
             plant = %plant.name,
-            controller = %args.controller,
+            controller = %args.controller.controller,
             setpoint_c = args.setpoint_c,
             ?pacing,
             record = %args.record.display(),
