@@ -1,7 +1,7 @@
 //! Wall time of the whole evaluation protocol: `cargo bench --bench eval`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::control::{ControllerKind, ControllerSettings, build_baseline};
 use smagrip::eval::{Protocol, evaluate};
 use smagrip::plant::PlantParams;
 use std::hint::black_box;
@@ -15,7 +15,13 @@ fn full_eval(c: &mut Criterion) {
     for kind in [ControllerKind::Pid, ControllerKind::BangBang] {
         group.bench_function(format!("full_protocol_{kind}"), |b| {
             b.iter(|| {
-                black_box(evaluate(&plant, 1, &protocol, || build_controller(kind, &settings)).0)
+                black_box(
+                    evaluate(&plant, 1, &protocol, || {
+                        build_baseline(kind, &settings).ok_or("no such baseline")
+                    })
+                    .unwrap()
+                    .0,
+                )
             })
         });
     }

@@ -11,6 +11,8 @@
 //! | [`actions`] | the paper's 12 discrete actions and the physical actuation behind them |
 //! | [`plant`] | the one physics model: heat balance of composable terms, RK4, sensor, Eq. 3 calibration |
 //! | [`control`] | the controller trait, the observation `[e, ė]`, PID and bang-bang |
+//! | [`controllers`] | the factory that builds any controller kind (baselines, DQN when a model is loaded) |
+//! | [`dqn`] | the paper's DQN: training in the simulator, ONNX export, inference through `ort` |
 //! | [`safety`] | the supervisor: limits, sensor faults, heater runaway, stale data, safe state |
 //! | [`engine`] | the control loop: backends, one synchronous tick, the async task and its channels |
 //! | [`recording`] | the canonical CSV every run writes and every tool reads |
@@ -22,8 +24,11 @@
 
 pub mod actions;
 pub mod control;
+pub mod controllers;
+pub mod dqn;
 pub mod engine;
 pub mod eval;
 pub mod plant;
+pub mod plot;
 pub mod recording;
 pub mod safety;

@@ -6,6 +6,14 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
+    if matches!(args.command, cli::Command::Train(_))
+        && std::env::var_os("RAYON_NUM_THREADS").is_none()
+    {
+        // The Q-network's matrices are tiny: handing them to a thread pool
+        // costs more than it saves (measured 1000 vs 670 gradient steps/s).
+        // SAFETY: no other thread exists yet (logging, runtimes and rayon start later).
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     cli::init_logging(&args.log);
     match cli::run(args) {
         Ok(()) => std::process::ExitCode::SUCCESS,

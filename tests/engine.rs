@@ -2,7 +2,7 @@
 //! commands, telemetry channels and the recorder.
 
 use smagrip::actions::Action;
-use smagrip::control::{ControllerKind, ControllerSettings, build_controller};
+use smagrip::control::{Controller, ControllerKind, ControllerSettings, build_baseline};
 use smagrip::engine::recorder::spawn_recorder;
 use smagrip::engine::{
     ControlCore, CoreConfig, Engine, EngineConfig, EngineEvent, EngineState, Pacing, SimBackend,
@@ -13,12 +13,17 @@ use smagrip::safety::SafetyConfig;
 use std::sync::atomic::Ordering;
 use tokio::sync::broadcast::error::TryRecvError;
 
+/// A fresh baseline controller.
+fn baseline(kind: ControllerKind) -> Box<dyn Controller> {
+    build_baseline(kind, &ControllerSettings::default()).expect("baseline kind")
+}
+
 fn core(kind: ControllerKind, seed: u64) -> ControlCore {
     let backend = Box::new(SimBackend::new(PlantParams::nominal(), seed));
     ControlCore::new(
         CoreConfig::default(),
         backend,
-        build_controller(kind, &ControllerSettings::default()),
+        baseline(kind),
         SafetyConfig::default(),
     )
 }
@@ -29,7 +34,7 @@ fn hot_core(temp_c: f64) -> ControlCore {
     ControlCore::new(
         CoreConfig::default(),
         Box::new(SimBackend::from_plant(plant)),
-        build_controller(ControllerKind::Pid, &ControllerSettings::default()),
+        baseline(ControllerKind::Pid),
         SafetyConfig::default(),
     )
 }
@@ -101,12 +106,9 @@ async fn commands_take_effect_and_are_announced() {
     // Out of the envelope: refused with the limits in the message.
     let err = h.set_setpoint(Some(95.0)).await.unwrap_err();
     assert!(err.to_string().contains("25–80"), "{err}");
-    h.set_controller(build_controller(
-        ControllerKind::BangBang,
-        &ControllerSettings::default(),
-    ))
-    .await
-    .unwrap();
+    h.set_controller(baseline(ControllerKind::BangBang))
+        .await
+        .unwrap();
     assert!(h.clear_faults().await.unwrap().is_empty());
 
     let mut saw_setpoint = false;

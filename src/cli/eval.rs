@@ -25,9 +25,12 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
-    let make_controller = args.controller.factory()?;
+    let factory = args.controller.factory()?;
+    let kind = args.controller.controller;
     let started = std::time::Instant::now();
-    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), make_controller);
+    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
+        factory.build(kind)
+    })?;
     tracing::info!(
         elapsed_s = started.elapsed().as_secs_f64(),
         "evaluation finished"

@@ -4,10 +4,13 @@ mod calibrate;
 mod eval;
 mod plant;
 mod run;
+mod train;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use smagrip::control::{Controller, ControllerKind, ControllerSettings, build_controller};
+use smagrip::control::{ControllerKind, ControllerSettings};
+use smagrip::controllers::ControllerFactory;
+use smagrip::dqn::inference::{BackendRequest, DqnModel, init_runtime};
 use smagrip::plant::PlantParams;
 use std::path::PathBuf;
 
@@ -44,6 +47,8 @@ pub enum LogFormat {
 pub enum Command {
     /// Run the paper's evaluation protocol on the simulator (lockstep, seconds).
     Eval(eval::EvalArgs),
+    /// Train the DQN in the simulator and export it as ONNX with its model card.
+    Train(train::TrainArgs),
     /// Run the control loop on the simulated plant and record the run.
     Run(run::RunArgs),
     /// Compute h (fan off / fan on) from a constant-power recording (the paper's Eq. 3).
@@ -66,7 +71,8 @@ impl PlantArg {
     }
 }
 
-/// `--controller KIND [--controller-config FILE]`, shared by every subcommand that controls.
+/// `--controller KIND` and everything needed to build it, shared by every
+/// subcommand that controls.
 #[derive(Args, Debug, Clone)]
 pub struct ControllerArg {
     #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
@@ -74,6 +80,46 @@ pub struct ControllerArg {
     /// TOML with `[pid]` and `[bangbang]` tables (see docs/controllers.md); default: built-in tuning.
     #[arg(long, value_name = "FILE")]
     pub controller_config: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArg,
+}
+
+/// Where the DQN model comes from and what runs it.
+#[derive(Args, Debug, Clone)]
+pub struct ModelArg {
+    /// ONNX model trained by `smagrip train`; default: the embedded models/dqn.onnx.
+    #[arg(long, value_name = "FILE", env = "SMAGRIP_MODEL")]
+    pub model: Option<PathBuf>,
+    /// Inference engine: ONNX Runtime when its library is found (auto), or force one.
+    #[arg(long, value_enum, default_value_t = InferenceChoice::Auto, env = "SMAGRIP_INFERENCE")]
+    pub inference: InferenceChoice,
+    /// ONNX Runtime shared library (libonnxruntime.so.*); also SMAGRIP_ONNXRUNTIME_LIB or ORT_DYLIB_PATH.
+    #[arg(long, value_name = "PATH")]
+    pub onnxruntime_lib: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum InferenceChoice {
+    Auto,
+    Tract,
+    Onnxruntime,
+}
+
+impl ModelArg {
+    /// Initialise the inference backend and load the model.
+    pub fn load(&self) -> anyhow::Result<DqnModel> {
+        let request = match self.inference {
+            InferenceChoice::Auto => BackendRequest::Auto {
+                onnxruntime_lib: self.onnxruntime_lib.clone(),
+            },
+            InferenceChoice::Tract => BackendRequest::Tract,
+            InferenceChoice::Onnxruntime => BackendRequest::OnnxRuntime {
+                lib: self.onnxruntime_lib.clone(),
+            },
+        };
+        init_runtime(&request)?;
+        Ok(DqnModel::load_or_embedded(self.model.as_deref())?)
+    }
 }
 
 impl ControllerArg {
@@ -89,11 +135,14 @@ impl ControllerArg {
         }
     }
 
-    /// A factory of fresh controllers of the chosen kind and tuning.
-    pub fn factory(&self) -> anyhow::Result<impl FnMut() -> Box<dyn Controller> + use<>> {
-        let settings = self.settings()?;
-        let kind = self.controller;
-        Ok(move || build_controller(kind, &settings))
+    /// The controller factory, with the DQN model loaded when the DQN is asked for.
+    pub fn factory(&self) -> anyhow::Result<ControllerFactory> {
+        let dqn = if self.controller == ControllerKind::Dqn {
+            Some(self.model.load()?)
+        } else {
+            None
+        };
+        Ok(ControllerFactory::new(self.settings()?, dqn))
     }
 }
 
@@ -113,6 +162,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(a) => eval::run(a),
         Command::Run(a) => run::run(a),
+        Command::Train(a) => train::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Plant(a) => plant::run(a),
     }

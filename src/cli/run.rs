@@ -65,7 +65,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             period_s: args.period_s,
             ..CoreConfig::default()
         };
-        let controller = (args.controller.factory()?)();
+        let controller = args
+            .controller
+            .factory()?
+            .build(args.controller.controller)?;
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
         let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
         core.set_setpoint(Some(args.setpoint_c))?;

@@ -90,6 +90,7 @@ impl ObservationBuilder {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerKind {
+    Dqn,
     Pid,
     #[value(name = "bangbang")]
     BangBang,
@@ -98,6 +99,7 @@ pub enum ControllerKind {
 impl ControllerKind {
     pub fn as_str(self) -> &'static str {
         match self {
+            ControllerKind::Dqn => "dqn",
             ControllerKind::Pid => "pid",
             ControllerKind::BangBang => "bangbang",
         }
@@ -118,14 +120,16 @@ pub struct ControllerSettings {
     pub bangbang: BangBangConfig,
 }
 
-/// Build a fresh controller of a kind.
-pub fn build_controller(
+/// Build a fresh classical controller; `None` for kinds that need a trained
+/// model (the DQN, see [`crate::controllers`]).
+pub fn build_baseline(
     kind: ControllerKind,
     settings: &ControllerSettings,
-) -> Box<dyn Controller> {
+) -> Option<Box<dyn Controller>> {
     match kind {
-        ControllerKind::Pid => Box::new(Pid::new(settings.pid)),
-        ControllerKind::BangBang => Box::new(BangBang::new(settings.bangbang)),
+        ControllerKind::Dqn => None,
+        ControllerKind::Pid => Some(Box::new(Pid::new(settings.pid))),
+        ControllerKind::BangBang => Some(Box::new(BangBang::new(settings.bangbang))),
     }
 }
 

@@ -139,18 +139,18 @@ pub fn run_schedule(
 }
 
 /// Run the whole protocol. `make_controller` builds a fresh controller per test.
-pub fn evaluate(
+pub fn evaluate<E>(
     plant: &PlantParams,
     seed: u64,
     protocol: &Protocol,
-    mut make_controller: impl FnMut() -> Box<dyn Controller>,
-) -> (EvalReport, EvalRecordings) {
+    mut make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
+) -> Result<(EvalReport, EvalRecordings), E> {
     let power = plant.heater.power_at_full_duty_w;
     let mut setpoints = Vec::new();
     let mut recordings = Vec::new();
     let mut kind = String::new();
     for (i, &sp) in protocol.setpoints_c.iter().enumerate() {
-        let controller = make_controller();
+        let controller = make_controller()?;
         kind = controller.kind().to_string();
         let duration = protocol.settle_s + protocol.window_s;
         let rows = run_schedule(
@@ -192,7 +192,7 @@ pub fn evaluate(
     let tracking_rows = run_schedule(
         plant,
         seed.wrapping_add(1000),
-        make_controller(),
+        make_controller()?,
         protocol.period_s,
         &protocol.tracking_steps,
         protocol.tracking_duration_s,
@@ -207,7 +207,7 @@ pub fn evaluate(
         summary,
         tracking,
     };
-    (
+    Ok((
         report,
         EvalRecordings {
             setpoints: recordings,
@@ -215,7 +215,7 @@ pub fn evaluate(
                 rows: tracking_rows,
             },
         },
-    )
+    ))
 }
 
 fn tracking_metrics(rows: &[RecordingRow], protocol: &Protocol, power: f64) -> TrackingMetrics {

@@ -1,0 +1,271 @@
+//! The training environment: the shared plant model, the daemon's observation
+//! builder, and the paper's reward.
+//!
+//! An episode draws a setpoint uniformly from the operating range and a start
+//! temperature anywhere between ambient and 75 °C (so the agent learns to cool
+//! as well as to heat, as the tracking task demands), then runs up to
+//! `max_steps` control periods. The agent observes the *measured* temperature
+//! through [`ObservationBuilder`], exactly as in deployment; the reward is
+//! computed on the spring's *true* temperature, the quantity the controller
+//! is meant to hold (sensor noise should not be punished).
+//!
+//! With `randomize`, every episode samples its own plant (domain
+//! randomisation, the paper's future work in Section 4.3).
+
+use super::spec::{GoalMode, RewardConfig, STATE_DIM, StateScaling};
+use crate::actions::Action;
+use crate::control::ObservationBuilder;
+use crate::plant::{Plant, PlantParams};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Ranges for domain randomisation, relative to the base plant where marked.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Randomization {
+    /// h (both fan states) scaled by 1 ± this.
+    pub h_rel: f64,
+    /// Heater power scaled by 1 ± this.
+    pub power_rel: f64,
+    /// Heat capacity (mass) scaled by 1 ± this.
+    pub heat_capacity_rel: f64,
+    pub ambient_min_c: f64,
+    pub ambient_max_c: f64,
+    pub noise_std_min_c: f64,
+    pub noise_std_max_c: f64,
+}
+
+impl Default for Randomization {
+    /// Somewhat wider than the evaluation's perturbations (h ±20 %, power
+    /// ±10 %, ambient 18–30 °C) so those lie inside the training distribution.
+    fn default() -> Self {
+        Randomization {
+            h_rel: 0.25,
+            power_rel: 0.15,
+            heat_capacity_rel: 0.15,
+            ambient_min_c: 17.0,
+            ambient_max_c: 31.0,
+            noise_std_min_c: 0.02,
+            noise_std_max_c: 0.12,
+        }
+    }
+}
+
+impl Randomization {
+    /// One plant drawn from the ranges around `base`.
+    pub fn sample<R: Rng>(&self, base: &PlantParams, rng: &mut R) -> PlantParams {
+        let mut p = base.clone();
+        let mut rel = |r: f64| 1.0 + rng.random_range(-r..=r);
+        let h = rel(self.h_rel);
+        p.convection.h_natural_w_per_m2_k *= h;
+        p.convection.h_forced_w_per_m2_k *= h;
+        p.heater.power_at_full_duty_w *= rel(self.power_rel);
+        p.spring.mass_kg *= rel(self.heat_capacity_rel);
+        p.environment.ambient_c = rng.random_range(self.ambient_min_c..=self.ambient_max_c);
+        p.sensor.noise_std_c = rng.random_range(self.noise_std_min_c..=self.noise_std_max_c);
+        p
+    }
+}
+
+/// Episode set-up.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    pub max_steps: usize,
+    pub period_s: f64,
+    pub setpoint_min_c: f64,
+    pub setpoint_max_c: f64,
+    /// Start temperatures are drawn from [ambient, this].
+    pub start_max_c: f64,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            max_steps: 300,
+            period_s: 0.5,
+            setpoint_min_c: 35.0,
+            setpoint_max_c: 70.0,
+            start_max_c: 75.0,
+        }
+    }
+}
+
+/// The outcome of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    pub state: [f32; STATE_DIM],
+    pub reward: f64,
+    /// A true terminal state (goal reached in the paper's mode): no bootstrap.
+    pub terminal: bool,
+    /// The step limit: the episode stops but the state is not terminal.
+    pub truncated: bool,
+}
+
+pub struct TrainingEnv {
+    base: PlantParams,
+    cfg: EnvConfig,
+    reward: RewardConfig,
+    scaling: StateScaling,
+    randomize: Option<Randomization>,
+    rng: ChaCha8Rng,
+    plant: Plant,
+    observer: ObservationBuilder,
+    setpoint_c: f64,
+    previous: Option<Action>,
+    steps: usize,
+}
+
+impl TrainingEnv {
+    pub fn new(
+        base: PlantParams,
+        cfg: EnvConfig,
+        reward: RewardConfig,
+        scaling: StateScaling,
+        randomize: Option<Randomization>,
+        seed: u64,
+    ) -> TrainingEnv {
+        let plant = Plant::new(base.clone(), seed);
+        TrainingEnv {
+            base,
+            cfg,
+            reward,
+            scaling,
+            randomize,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_E11F),
+            plant,
+            observer: ObservationBuilder::new(),
+            setpoint_c: 50.0,
+            previous: None,
+            steps: 0,
+        }
+    }
+
+    pub fn setpoint_c(&self) -> f64 {
+        self.setpoint_c
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Start a new episode; returns the first state.
+    pub fn reset(&mut self) -> [f32; STATE_DIM] {
+        let params = match &self.randomize {
+            Some(r) => r.sample(&self.base, &mut self.rng),
+            None => self.base.clone(),
+        };
+        let ambient = params.environment.ambient_c;
+        let noise_seed = self.rng.random();
+        self.plant = Plant::new(params, noise_seed);
+        self.setpoint_c = self
+            .rng
+            .random_range(self.cfg.setpoint_min_c..=self.cfg.setpoint_max_c);
+        let start = self
+            .rng
+            .random_range(ambient..=self.cfg.start_max_c.max(ambient));
+        self.plant.set_temperature(start);
+        self.observer.reset();
+        self.previous = None;
+        self.steps = 0;
+        self.observe()
+    }
+
+    fn observe(&mut self) -> [f32; STATE_DIM] {
+        let temp = self.plant.measure().temp_c;
+        let obs = self
+            .observer
+            .observe(self.plant.t_s(), self.cfg.period_s, self.setpoint_c, temp);
+        self.scaling.state(&obs)
+    }
+
+    /// Apply `action` for one control period.
+    pub fn step(&mut self, action: Action) -> Step {
+        self.plant.step(action.actuation(), self.cfg.period_s);
+        let r = self.reward.reward(
+            self.plant.true_temp_c(),
+            self.setpoint_c,
+            action,
+            self.previous,
+        );
+        self.previous = Some(action);
+        self.steps += 1;
+        let terminal = r.in_goal && self.reward.goal_mode == GoalMode::Terminate;
+        Step {
+            state: self.observe(),
+            reward: r.total,
+            terminal,
+            truncated: !terminal && self.steps >= self.cfg.max_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episodes_are_reproducible_and_varied() {
+        let make = || {
+            TrainingEnv::new(
+                PlantParams::nominal(),
+                EnvConfig::default(),
+                RewardConfig::default(),
+                StateScaling::default(),
+                Some(Randomization::default()),
+                11,
+            )
+        };
+        let (mut a, mut b) = (make(), make());
+        let mut setpoints = Vec::new();
+        for _ in 0..5 {
+            assert_eq!(a.reset(), b.reset());
+            assert_eq!(a.setpoint_c(), b.setpoint_c());
+            setpoints.push(a.setpoint_c());
+            for k in 0..20 {
+                let act = Action::from_index(k % 12).unwrap();
+                assert_eq!(a.step(act), b.step(act));
+            }
+        }
+        assert!(setpoints.windows(2).all(|w| w[0] != w[1]));
+        assert!(setpoints.iter().all(|s| (35.0..=70.0).contains(s)));
+    }
+
+    #[test]
+    fn paper_mode_terminates_in_the_band_hold_mode_truncates() {
+        let mut reward = RewardConfig {
+            goal_mode: GoalMode::Terminate,
+            ..RewardConfig::default()
+        };
+        let mut env = TrainingEnv::new(
+            PlantParams::nominal(),
+            EnvConfig::default(),
+            reward,
+            StateScaling::default(),
+            None,
+            1,
+        );
+        env.reset();
+        env.plant.set_temperature(env.setpoint_c());
+        let s = env.step(Action::OFF);
+        assert!(s.terminal && !s.truncated);
+
+        reward.goal_mode = GoalMode::Hold;
+        let mut env = TrainingEnv::new(
+            PlantParams::nominal(),
+            EnvConfig::default(),
+            reward,
+            StateScaling::default(),
+            None,
+            1,
+        );
+        env.reset();
+        let mut last = None;
+        for _ in 0..300 {
+            last = Some(env.step(Action::OFF));
+            assert!(!last.unwrap().terminal);
+        }
+        assert!(last.unwrap().truncated);
+    }
+}

@@ -1,0 +1,362 @@
+//! DQN inference through `ort`, on one of two backends chosen once per process:
+//!
+//! - **ONNX Runtime** itself, loaded at run time from a shared library
+//!   (`libonnxruntime.so.*`, which ships inside PyPI's `onnxruntime` wheel;
+//!   `deploy/fetch-onnxruntime.sh` extracts it). Its path comes from
+//!   `--onnxruntime-lib`, `SMAGRIP_ONNXRUNTIME_LIB` or `ORT_DYLIB_PATH`.
+//! - **ort-tract**, the pure-Rust tract engine behind the same `ort` API: the
+//!   zero-setup fallback, so a fresh build runs the DQN with no native library.
+//!
+//! `ort` keeps one global API table, so the backend is fixed at the first
+//! [`init_runtime`]; the choice is logged and reported by
+//! [`runtime_backend`] for the status endpoint and metrics.
+
+use super::card::{CARD_KEY, ModelCard};
+use super::network::greedy;
+use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_metadata};
+use super::spec::{STATE_DIM, StateScaling};
+use crate::actions::{ACTION_COUNT, Action};
+use crate::control::{Controller, ControllerKind, Observation};
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::TensorRef;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The shipped default model, trained by `smagrip train` (see docs/training.md).
+pub const EMBEDDED_MODEL: &[u8] = include_bytes!("../../models/dqn.onnx");
+
+/// Which engine runs the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InferenceBackend {
+    #[serde(rename = "onnxruntime")]
+    OnnxRuntime,
+    Tract,
+}
+
+impl InferenceBackend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            InferenceBackend::OnnxRuntime => "onnxruntime",
+            InferenceBackend::Tract => "tract",
+        }
+    }
+}
+
+impl std::fmt::Display for InferenceBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What the user asked for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BackendRequest {
+    /// ONNX Runtime if its library can be found and loaded, else tract.
+    Auto {
+        onnxruntime_lib: Option<PathBuf>,
+    },
+    /// ONNX Runtime or an error.
+    OnnxRuntime {
+        lib: Option<PathBuf>,
+    },
+    Tract,
+}
+
+/// Why inference cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum InferenceError {
+    #[error(
+        "no ONNX Runtime library given: pass --onnxruntime-lib or set SMAGRIP_ONNXRUNTIME_LIB (deploy/fetch-onnxruntime.sh fetches one)"
+    )]
+    NoLibrary,
+    #[error("cannot load ONNX Runtime from {path}: {reason}")]
+    Load { path: String, reason: String },
+    #[error("the inference backend is already {active}; it is chosen once per process")]
+    AlreadyChosen { active: InferenceBackend },
+    #[error("cannot read model {path}: {source}")]
+    ModelIo {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("model is not a valid smagrip DQN: {0}")]
+    BadModel(String),
+    #[error(transparent)]
+    Ort(#[from] ort::Error),
+}
+
+struct Runtime {
+    backend: InferenceBackend,
+    env: ort::environment::Environment,
+}
+
+static RUNTIME: OnceLock<Runtime> = OnceLock::new();
+
+/// The backend in use, if one was chosen.
+pub fn runtime_backend() -> Option<InferenceBackend> {
+    RUNTIME.get().map(|r| r.backend)
+}
+
+fn library_from_env() -> Option<PathBuf> {
+    ["SMAGRIP_ONNXRUNTIME_LIB", "ORT_DYLIB_PATH"]
+        .iter()
+        .filter_map(|k| std::env::var_os(k))
+        .find(|v| !v.is_empty())
+        .map(PathBuf::from)
+}
+
+/// Load ONNX Runtime's C API from a shared library and hand it to `ort`.
+fn load_onnxruntime(path: &Path) -> Result<(), InferenceError> {
+    let fail = |reason: String| InferenceError::Load {
+        path: path.display().to_string(),
+        reason,
+    };
+    // SAFETY: loading a shared library runs its initialisers; the library is
+    // ONNX Runtime, named explicitly by the operator.
+    let lib = unsafe { libloading::Library::new(path) }.map_err(|e| fail(e.to_string()))?;
+    // SAFETY: `OrtGetApiBase` has this signature in every ONNX Runtime release.
+    let api = unsafe {
+        let get_base: libloading::Symbol<unsafe extern "C" fn() -> *const ort::sys::OrtApiBase> =
+            lib.get(b"OrtGetApiBase")
+                .map_err(|e| fail(format!("not an ONNX Runtime library: {e}")))?;
+        let base = get_base();
+        if base.is_null() {
+            return Err(fail("OrtGetApiBase returned null".into()));
+        }
+        let version = std::ffi::CStr::from_ptr(((*base).GetVersionString)())
+            .to_string_lossy()
+            .into_owned();
+        let api = ((*base).GetApi)(ort::sys::ORT_API_VERSION);
+        if api.is_null() {
+            return Err(fail(format!(
+                "ONNX Runtime {version} does not provide API version {} (need ≥ 1.{})",
+                ort::sys::ORT_API_VERSION,
+                ort::sys::ORT_API_VERSION
+            )));
+        }
+        tracing::info!(path = %path.display(), version, "loaded ONNX Runtime");
+        (*api).clone()
+    };
+    // The API table points into the library: it must stay loaded for the process.
+    std::mem::forget(lib);
+    ort::set_api(api);
+    Ok(())
+}
+
+/// Choose and initialise the inference backend (once per process).
+pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, InferenceError> {
+    if let Some(r) = RUNTIME.get() {
+        let wanted = match request {
+            BackendRequest::Tract => Some(InferenceBackend::Tract),
+            BackendRequest::OnnxRuntime { .. } => Some(InferenceBackend::OnnxRuntime),
+            BackendRequest::Auto { .. } => None,
+        };
+        return match wanted {
+            Some(w) if w != r.backend => Err(InferenceError::AlreadyChosen { active: r.backend }),
+            _ => Ok(r.backend),
+        };
+    }
+    let backend = match request {
+        BackendRequest::Tract => {
+            ort::set_api(ort_tract::api());
+            InferenceBackend::Tract
+        }
+        BackendRequest::OnnxRuntime { lib } => {
+            let path = lib
+                .clone()
+                .or_else(library_from_env)
+                .ok_or(InferenceError::NoLibrary)?;
+            load_onnxruntime(&path)?;
+            InferenceBackend::OnnxRuntime
+        }
+        BackendRequest::Auto { onnxruntime_lib } => {
+            match onnxruntime_lib.clone().or_else(library_from_env) {
+                Some(path) => match load_onnxruntime(&path) {
+                    Ok(()) => InferenceBackend::OnnxRuntime,
+                    Err(e) => {
+                        tracing::warn!("{e}; falling back to tract");
+                        ort::set_api(ort_tract::api());
+                        InferenceBackend::Tract
+                    }
+                },
+                None => {
+                    ort::set_api(ort_tract::api());
+                    InferenceBackend::Tract
+                }
+            }
+        }
+    };
+    let env = ort::init().with_name("smagrip").build()?;
+    let runtime = RUNTIME.get_or_init(|| Runtime { backend, env });
+    tracing::info!(backend = %runtime.backend, "DQN inference backend ready");
+    Ok(runtime.backend)
+}
+
+/// A loaded, validated DQN model: its bytes and card.
+#[derive(Debug, Clone)]
+pub struct DqnModel {
+    bytes: std::sync::Arc<Vec<u8>>,
+    card: ModelCard,
+    source: String,
+}
+
+impl DqnModel {
+    /// The model compiled into the binary.
+    pub fn embedded() -> Result<DqnModel, InferenceError> {
+        DqnModel::from_bytes(EMBEDDED_MODEL.to_vec(), "<embedded models/dqn.onnx>")
+    }
+
+    pub fn load(path: &Path) -> Result<DqnModel, InferenceError> {
+        let bytes = std::fs::read(path).map_err(|source| InferenceError::ModelIo {
+            path: path.display().to_string(),
+            source,
+        })?;
+        DqnModel::from_bytes(bytes, &path.display().to_string())
+    }
+
+    /// `path` if given, else the embedded model.
+    pub fn load_or_embedded(path: Option<&Path>) -> Result<DqnModel, InferenceError> {
+        match path {
+            Some(p) => DqnModel::load(p),
+            None => DqnModel::embedded(),
+        }
+    }
+
+    pub fn from_bytes(bytes: Vec<u8>, source: &str) -> Result<DqnModel, InferenceError> {
+        let bad = |why: String| InferenceError::BadModel(format!("{source}: {why}"));
+        let meta = read_metadata(&bytes).map_err(|e| bad(format!("not an ONNX protobuf ({e})")))?;
+        let card_json = meta
+            .iter()
+            .find(|(k, _)| k == CARD_KEY)
+            .map(|(_, v)| v.as_str())
+            .ok_or_else(|| bad(format!("no `{CARD_KEY}` metadata (not trained by smagrip)")))?;
+        let card: ModelCard = serde_json::from_str(card_json)
+            .map_err(|e| bad(format!("unreadable model card: {e}")))?;
+        if !card.matches_current_definitions() {
+            tracing::warn!(
+                source,
+                "model card's state/reward definitions differ from this build's; retrain the model"
+            );
+        }
+        Ok(DqnModel {
+            bytes: std::sync::Arc::new(bytes),
+            card,
+            source: source.to_owned(),
+        })
+    }
+
+    pub fn card(&self) -> &ModelCard {
+        &self.card
+    }
+
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// A new inference session on the process's backend.
+    pub fn session(&self) -> Result<DqnSession, InferenceError> {
+        let runtime = RUNTIME.get().ok_or(InferenceError::BadModel(
+            "inference backend not initialised (call init_runtime first)".into(),
+        ))?;
+        let session = Session::builder(&runtime.env)?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(ort::Error::from)?
+            .with_intra_threads(1)
+            .map_err(ort::Error::from)?
+            .commit_from_memory(&self.bytes)?;
+        Ok(DqnSession {
+            session,
+            backend: runtime.backend,
+        })
+    }
+
+    /// A controller for the engine.
+    pub fn controller(&self) -> Result<DqnController, InferenceError> {
+        Ok(DqnController {
+            session: self.session()?,
+            scaling: self.card.state_scaling,
+        })
+    }
+}
+
+/// One ONNX session.
+pub struct DqnSession {
+    session: Session,
+    backend: InferenceBackend,
+}
+
+impl DqnSession {
+    pub fn backend(&self) -> InferenceBackend {
+        self.backend
+    }
+
+    /// Q-values for a batch of scaled states.
+    pub fn q_values_batch(
+        &mut self,
+        states: &[[f32; STATE_DIM]],
+    ) -> Result<Vec<[f32; ACTION_COUNT]>, InferenceError> {
+        let flat: Vec<f32> = states.iter().flatten().copied().collect();
+        let input = TensorRef::from_array_view(([states.len(), STATE_DIM], flat.as_slice()))?;
+        let outputs = self.session.run(ort::inputs![INPUT_NAME => input])?;
+        let (shape, data) = outputs[OUTPUT_NAME].try_extract_tensor::<f32>()?;
+        if shape.len() != 2
+            || shape[1] != ACTION_COUNT as i64
+            || data.len() != states.len() * ACTION_COUNT
+        {
+            return Err(InferenceError::BadModel(format!(
+                "q_values has shape {shape:?}"
+            )));
+        }
+        Ok(data
+            .chunks_exact(ACTION_COUNT)
+            .map(|c| {
+                let mut q = [0f32; ACTION_COUNT];
+                q.copy_from_slice(c);
+                q
+            })
+            .collect())
+    }
+
+    pub fn q_values(
+        &mut self,
+        state: [f32; STATE_DIM],
+    ) -> Result<[f32; ACTION_COUNT], InferenceError> {
+        let mut batch = self.q_values_batch(&[state])?;
+        batch
+            .pop()
+            .ok_or_else(|| InferenceError::BadModel("empty output".into()))
+    }
+}
+
+/// The DQN as a [`Controller`]: greedy on the network's Q-values.
+pub struct DqnController {
+    session: DqnSession,
+    scaling: StateScaling,
+}
+
+impl DqnController {
+    pub fn backend(&self) -> InferenceBackend {
+        self.session.backend()
+    }
+}
+
+impl Controller for DqnController {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Dqn
+    }
+
+    fn decide(&mut self, obs: &Observation) -> Action {
+        match self.session.q_values(self.scaling.state(obs)) {
+            Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
+            Err(e) => {
+                // The supervisor still guards the plant; heater off is the conservative answer.
+                tracing::error!("DQN inference failed, heater off this tick: {e}");
+                Action::OFF
+            }
+        }
+    }
+
+    fn reset(&mut self) {}
+}
