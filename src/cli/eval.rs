@@ -3,7 +3,7 @@
 use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::eval::{Protocol, evaluate};
+use smagrip::eval::{Protocol, evaluate, robustness};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -21,12 +21,29 @@ pub struct EvalArgs {
     /// Also write every test's canonical recording (sp35.csv … sp70.csv, tracking.csv) here.
     #[arg(long, value_name = "DIR")]
     pub record_dir: Option<PathBuf>,
+    /// Also draw the tracking run and the 50 °C steady-state test as SVG here.
+    #[arg(long, value_name = "DIR")]
+    pub plot_dir: Option<PathBuf>,
+    /// Run the protocol on the perturbed plants (h ±20 %, power ±10 %, ambient 18/30 °C) instead.
+    #[arg(long)]
+    pub robustness: bool,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
     let factory = args.controller.factory()?;
     let kind = args.controller.controller;
+    if args.robustness {
+        let report = robustness(&plant, args.seed, &Protocol::default(), || {
+            factory.build(kind)
+        })?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        } else {
+            print!("{}", report.to_table());
+        }
+        return Ok(());
+    }
     let started = std::time::Instant::now();
     let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
         factory.build(kind)
@@ -47,6 +64,27 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .tracking
             .write_path(&path)
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(dir) = &args.plot_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let title = |what: &str| {
+            format!(
+                "{}: {what} (simulation, plant {})",
+                report.controller, plant.name
+            )
+        };
+        smagrip::plot::trajectory(
+            &dir.join(format!("{kind}-tracking.svg")),
+            &title("dynamic setpoint tracking"),
+            &recordings.tracking.rows,
+        )?;
+        if let Some((_, rec)) = recordings.setpoints.iter().find(|(sp, _)| *sp == 50.0) {
+            smagrip::plot::trajectory(
+                &dir.join(format!("{kind}-steady-50.svg")),
+                &title("holding 50 °C"),
+                &rec.rows,
+            )?;
+        }
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

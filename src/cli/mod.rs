@@ -1,5 +1,6 @@
 //! Command-line interface: one binary, one subcommand per job.
 
+mod bench;
 mod calibrate;
 mod eval;
 mod plant;
@@ -53,6 +54,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Compute h (fan off / fan on) from a constant-power recording (the paper's Eq. 3).
     Calibrate(calibrate::CalibrateArgs),
+    /// Measure latencies that need percentiles (DQN inference).
+    Bench(bench::BenchArgs),
     /// Show the effective plant file and what follows from it.
     Plant(plant::PlantArgs),
 }
@@ -165,5 +168,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Plant(a) => plant::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }

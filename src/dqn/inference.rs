@@ -102,7 +102,7 @@ pub fn runtime_backend() -> Option<InferenceBackend> {
 fn library_from_env() -> Option<PathBuf> {
     ["SMAGRIP_ONNXRUNTIME_LIB", "ORT_DYLIB_PATH"]
         .iter()
-        .filter_map(|k| std::env::var_os(k))
+        .filter_map(std::env::var_os)
         .find(|v| !v.is_empty())
         .map(PathBuf::from)
 }

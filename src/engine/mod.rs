@@ -298,7 +298,7 @@ async fn run_loop(
                 )
             }
             Pacing::Lockstep => {
-                if k % 256 == 0 {
+                if k.is_multiple_of(256) {
                     tokio::task::yield_now().await;
                 }
                 (k as f64 * period_s, Duration::ZERO)

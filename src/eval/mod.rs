@@ -325,3 +325,109 @@ impl EvalReport {
         s
     }
 }
+
+/// The perturbed plants of the robustness study (the paper's Section 4.3
+/// risk): every corner of h ±20 %, heater power ±10 % and ambient 18 / 30 °C.
+pub fn perturbed_plants(base: &PlantParams) -> Vec<(String, PlantParams)> {
+    let mut out = Vec::new();
+    for h in [0.8, 1.2] {
+        for power in [0.9, 1.1] {
+            for ambient in [18.0, 30.0] {
+                let mut p = base.clone();
+                p.convection.h_natural_w_per_m2_k *= h;
+                p.convection.h_forced_w_per_m2_k *= h;
+                p.heater.power_at_full_duty_w *= power;
+                p.environment.ambient_c = ambient;
+                p.name = format!("h×{h} P×{power} T_amb {ambient} °C");
+                out.push((p.name.clone(), p));
+            }
+        }
+    }
+    out
+}
+
+/// One plant's line in the robustness table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobustnessRow {
+    pub plant: String,
+    pub summary: Summary,
+    pub tracking_mae_c: f64,
+}
+
+/// The protocol on every perturbed plant.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobustnessReport {
+    pub controller: String,
+    pub rows: Vec<RobustnessRow>,
+    /// Means over the perturbed plants.
+    pub mean_sse_below_50_c: f64,
+    pub mean_sse_50_to_70_c: f64,
+    pub worst_overshoot_c: f64,
+    pub mean_tracking_mae_c: f64,
+}
+
+/// Run the protocol on each of [`perturbed_plants`].
+pub fn robustness<E>(
+    base: &PlantParams,
+    seed: u64,
+    protocol: &Protocol,
+    mut make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
+) -> Result<RobustnessReport, E> {
+    let mut rows = Vec::new();
+    let mut controller = String::new();
+    for (name, plant) in perturbed_plants(base) {
+        let (report, _) = evaluate(&plant, seed, protocol, &mut make_controller)?;
+        controller = report.controller.clone();
+        rows.push(RobustnessRow {
+            plant: name,
+            summary: report.summary,
+            tracking_mae_c: report.tracking.mae_c,
+        });
+    }
+    let n = rows.len().max(1) as f64;
+    Ok(RobustnessReport {
+        controller,
+        mean_sse_below_50_c: rows.iter().map(|r| r.summary.sse_below_50_c).sum::<f64>() / n,
+        mean_sse_50_to_70_c: rows.iter().map(|r| r.summary.sse_50_to_70_c).sum::<f64>() / n,
+        worst_overshoot_c: rows
+            .iter()
+            .map(|r| r.summary.max_overshoot_c)
+            .fold(0.0, f64::max),
+        mean_tracking_mae_c: rows.iter().map(|r| r.tracking_mae_c).sum::<f64>() / n,
+        rows,
+    })
+}
+
+impl RobustnessReport {
+    pub fn to_table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(s, "controller {} on perturbed plants", self.controller);
+        let _ = writeln!(
+            s,
+            "{:<32} {:>10} {:>10} {:>10} {:>10}",
+            "plant", "SSE<50", "SSE50-70", "overshoot", "track MAE"
+        );
+        for r in &self.rows {
+            let _ = writeln!(
+                s,
+                "{:<32} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
+                r.plant,
+                r.summary.sse_below_50_c,
+                r.summary.sse_50_to_70_c,
+                r.summary.max_overshoot_c,
+                r.tracking_mae_c
+            );
+        }
+        let _ = writeln!(
+            s,
+            "{:<32} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
+            "mean (overshoot: worst)",
+            self.mean_sse_below_50_c,
+            self.mean_sse_50_to_70_c,
+            self.worst_overshoot_c,
+            self.mean_tracking_mae_c
+        );
+        s
+    }
+}

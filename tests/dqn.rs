@@ -1,0 +1,144 @@
+//! The DQN end to end through the binary: the shipped model, training
+//! determinism, model errors, and the acceptance figures in the nominal sim.
+
+use smagrip::dqn::card::ModelCard;
+use smagrip::dqn::inference::EMBEDDED_MODEL;
+use smagrip::dqn::onnx::read_metadata;
+use smagrip::dqn::spec::{RewardConfig, StateScaling, definition_fingerprint};
+use std::process::Command;
+
+fn smagrip(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_smagrip"))
+        .args(args)
+        .env("SMAGRIP_LOG", "warn")
+        .output()
+        .expect("run smagrip")
+}
+
+#[test]
+fn shipped_model_card_matches_the_current_definitions() {
+    let file: ModelCard = serde_json::from_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/models/dqn.card.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    let meta = read_metadata(EMBEDDED_MODEL).unwrap();
+    let embedded: ModelCard =
+        serde_json::from_str(&meta.iter().find(|(k, _)| k == "smagrip.card").unwrap().1).unwrap();
+    assert_eq!(
+        file, embedded,
+        "models/dqn.card.json is not the card inside models/dqn.onnx"
+    );
+    let current = definition_fingerprint(&StateScaling::default(), &RewardConfig::default());
+    assert_eq!(
+        embedded.definition, current,
+        "the shipped model was trained for other state/reward/action definitions: retrain it (docs/training.md)"
+    );
+    assert!(embedded.matches_current_definitions());
+    assert_eq!(embedded.actions.len(), 12);
+    for key in [
+        "smagrip.plant",
+        "smagrip.reward",
+        "smagrip.hyperparameters",
+        "smagrip.state_scaling",
+        "smagrip.seed",
+        "smagrip.eval_summary",
+    ] {
+        assert!(meta.iter().any(|(k, _)| k == key), "metadata {key} missing");
+    }
+}
+
+#[test]
+fn same_seed_same_model_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("quick.toml");
+    std::fs::write(
+        &config,
+        "episodes = 4\nwarmup_steps = 200\nbatch_size = 32\neval_every = 2\n",
+    )
+    .unwrap();
+    let train = |seed: &str, out: &str| {
+        let out_dir = dir.path().join(out);
+        let o = smagrip(&[
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--seed",
+            seed,
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for f in [
+            "dqn.onnx",
+            "dqn.card.json",
+            "dqn.training-log.csv",
+            "dqn.learning-curve.svg",
+            "dqn.tracking.svg",
+        ] {
+            assert!(out_dir.join(f).exists(), "{f} not written");
+        }
+        std::fs::read(out_dir.join("dqn.onnx")).unwrap()
+    };
+    let a = train("5", "a");
+    let b = train("5", "b");
+    let c = train("6", "c");
+    assert_eq!(a, b, "same seed must give identical model bytes");
+    assert_ne!(a, c, "another seed must give another model");
+    let log = std::fs::read_to_string(dir.path().join("a/dqn.training-log.csv")).unwrap();
+    assert!(
+        log.starts_with(
+            "episode,setpoint_c,episode_return,length,mean_loss,epsilon,final_error_c,eval_score\n"
+        ),
+        "{log}"
+    );
+    assert_eq!(log.lines().count(), 5);
+}
+
+#[test]
+fn missing_or_malformed_models_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.onnx");
+    let o = smagrip(&[
+        "eval",
+        "--controller",
+        "dqn",
+        "--model",
+        missing.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cannot read model"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    let garbage = dir.path().join("garbage.onnx");
+    std::fs::write(&garbage, b"\x08\x07definitely not onnx").unwrap();
+    let o = smagrip(&[
+        "eval",
+        "--controller",
+        "dqn",
+        "--model",
+        garbage.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("not a valid smagrip DQN"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn shipped_dqn_meets_the_acceptance_in_the_nominal_sim() {
+    let o = smagrip(&["eval", "--controller", "dqn", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["controller"], "dqn");
+    let s = &report["summary"];
+    assert!(s["sse_below_50_c"].as_f64().unwrap() <= 0.2, "{s}");
+    assert!(s["sse_50_to_70_c"].as_f64().unwrap() <= 0.3, "{s}");
+    assert!(s["max_overshoot_c"].as_f64().unwrap() <= 1.0, "{s}");
+    assert!(s["mean_switches_per_min"].is_number());
+}
