@@ -78,7 +78,8 @@ impl PlantArg {
 /// subcommand that controls.
 #[derive(Args, Debug, Clone)]
 pub struct ControllerArg {
-    #[arg(long, value_enum, default_value_t = ControllerKind::Pid)]
+    /// dqn (the shipped model by default), pid or bangbang.
+    #[arg(long, value_enum, default_value_t = ControllerKind::Dqn)]
     pub controller: ControllerKind,
     /// TOML with `[pid]` and `[bangbang]` tables (see docs/controllers.md); default: built-in tuning.
     #[arg(long, value_name = "FILE")]
