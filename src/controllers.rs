@@ -4,6 +4,8 @@
 
 use crate::control::{Controller, ControllerKind, ControllerSettings, build_baseline};
 use crate::dqn::inference::{DqnModel, InferenceBackend, InferenceError, runtime_backend};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// A controller that cannot be built.
 #[derive(Debug, thiserror::Error)]
@@ -14,16 +16,49 @@ pub enum ControllerError {
     Inference(#[from] InferenceError),
 }
 
+/// Called with the duration of every DQN decision (on the loop thread: keep it cheap).
+pub type DecisionObserver = Arc<dyn Fn(Duration) + Send + Sync>;
+
 /// Settings for every kind, plus the DQN model if one is loaded.
-#[derive(Debug, Clone, Default)]
+#[derive(Clone, Default)]
 pub struct ControllerFactory {
     pub settings: ControllerSettings,
     pub dqn: Option<DqnModel>,
+    /// Times DQN decisions (the inference-duration metric).
+    pub dqn_observer: Option<DecisionObserver>,
+}
+
+/// A controller whose decisions are timed.
+struct Timed {
+    inner: Box<dyn Controller>,
+    observer: DecisionObserver,
+}
+
+impl Controller for Timed {
+    fn kind(&self) -> ControllerKind {
+        self.inner.kind()
+    }
+    fn decide(&mut self, obs: &crate::control::Observation) -> crate::actions::Action {
+        let started = Instant::now();
+        let a = self.inner.decide(obs);
+        (self.observer)(started.elapsed());
+        a
+    }
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
+    fn take_over(&mut self, obs: &crate::control::Observation, previous: crate::actions::Action) {
+        self.inner.take_over(obs, previous)
+    }
 }
 
 impl ControllerFactory {
     pub fn new(settings: ControllerSettings, dqn: Option<DqnModel>) -> ControllerFactory {
-        ControllerFactory { settings, dqn }
+        ControllerFactory {
+            settings,
+            dqn,
+            dqn_observer: None,
+        }
     }
 
     pub fn build(&self, kind: ControllerKind) -> Result<Box<dyn Controller>, ControllerError> {
@@ -31,7 +66,14 @@ impl ControllerFactory {
             return Ok(c);
         }
         let model = self.dqn.as_ref().ok_or(ControllerError::NoModel)?;
-        Ok(Box::new(model.controller()?))
+        let dqn: Box<dyn Controller> = Box::new(model.controller()?);
+        Ok(match &self.dqn_observer {
+            Some(observer) => Box::new(Timed {
+                inner: dqn,
+                observer: observer.clone(),
+            }),
+            None => dqn,
+        })
     }
 
     /// The inference backend behind the DQN, if it is available.

@@ -5,6 +5,7 @@ mod calibrate;
 mod eval;
 mod plant;
 mod run;
+mod serve;
 mod train;
 
 use anyhow::Context;
@@ -46,6 +47,10 @@ pub enum LogFormat {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Run the daemon: control loop, REST + WebSocket API, metrics, persistence.
+    Serve(serve::ServeArgs),
+    /// Print the OpenAPI document of the daemon's API.
+    Openapi,
     /// Run the paper's evaluation protocol on the simulator (lockstep, seconds).
     Eval(eval::EvalArgs),
     /// Train the DQN in the simulator and export it as ONNX with its model card.
@@ -164,6 +169,11 @@ pub fn init_logging(args: &LogArgs) {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Serve(a) => serve::run(a),
+        Command::Openapi => {
+            print!("{}", smagrip::server::openapi::openapi_json());
+            Ok(())
+        }
         Command::Eval(a) => eval::run(a),
         Command::Run(a) => run::run(a),
         Command::Train(a) => train::run(a),

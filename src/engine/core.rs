@@ -44,6 +44,9 @@ pub struct SetpointRejected {
 #[derive(Debug, Clone)]
 pub struct Tick {
     pub sample: TelemetrySample,
+    /// The run this tick belongs to: a run is one regulation session, from
+    /// setting a setpoint while idle to returning to idle. `None` while idle.
+    pub run: Option<u64>,
     /// The canonical recording row, while a setpoint is set (a run is in progress).
     pub row: Option<RecordingRow>,
     pub new_faults: Vec<Fault>,
@@ -64,6 +67,8 @@ pub struct ControlCore {
     fresh_start: bool,
     /// A new controller takes over bumplessly on the next tick.
     handover: bool,
+    /// Number of the current (or last) run; increments when regulation starts from idle.
+    run_seq: u64,
 }
 
 impl ControlCore {
@@ -85,6 +90,7 @@ impl ControlCore {
             pending_backend_error: None,
             fresh_start: true,
             handover: false,
+            run_seq: 0,
         }
     }
 
@@ -125,8 +131,9 @@ impl ControlCore {
                 max_c: c.max_temp_c,
             });
         }
-        if self.setpoint_c.is_none() {
+        if self.setpoint_c.is_none() && setpoint_c.is_some() {
             self.fresh_start = true;
+            self.run_seq += 1;
         }
         self.setpoint_c = setpoint_c;
         Ok(())
@@ -220,6 +227,7 @@ impl ControlCore {
             }
         });
         Tick {
+            run: self.setpoint_c.map(|_| self.run_seq),
             sample: TelemetrySample {
                 t_s,
                 setpoint_c: self.setpoint_c,
@@ -230,6 +238,7 @@ impl ControlCore {
                 controller: self.controller.kind(),
                 state,
                 tick_latency_s,
+                faults: self.supervisor.faults().to_vec(),
             },
             row,
             new_faults,

@@ -74,6 +74,22 @@ impl Default for EngineConfig {
     }
 }
 
+/// What the loop tells the recorder: run boundaries and rows.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEvent {
+    /// Regulation started from idle: a new run.
+    Started {
+        run: u64,
+        t_s: f64,
+        setpoint_c: f64,
+        controller: crate::control::ControllerKind,
+    },
+    /// One control period of a run.
+    Row { run: u64, row: RecordingRow },
+    /// The run ended (back to idle, or the loop stopped).
+    Ended { run: u64, t_s: f64 },
+}
+
 /// Requests to the loop; each carries a oneshot for the answer.
 pub enum EngineCommand {
     SetSetpoint {
@@ -129,6 +145,12 @@ impl EngineStats {
         }
         overrun
     }
+}
+
+/// Sees every tick's timing on the loop thread: must be cheap and lock-free
+/// (a Prometheus histogram observation is).
+pub trait TickObserver: Send + Sync {
+    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool);
 }
 
 /// Talk to a running engine.
@@ -190,6 +212,11 @@ impl EngineHandle {
         self.latest.clone()
     }
 
+    /// Whether the loop has stopped (its command queue is closed).
+    pub fn is_stopped(&self) -> bool {
+        self.commands.is_closed()
+    }
+
     pub fn stats(&self) -> &Arc<EngineStats> {
         &self.stats
     }
@@ -216,7 +243,17 @@ impl Engine {
     pub fn spawn(
         core: ControlCore,
         cfg: EngineConfig,
-        rows: Option<mpsc::Sender<RecordingRow>>,
+        rows: Option<mpsc::Sender<RunEvent>>,
+    ) -> std::io::Result<Engine> {
+        Engine::spawn_observed(core, cfg, rows, None)
+    }
+
+    /// [`Engine::spawn`] with a [`TickObserver`] called on every tick.
+    pub fn spawn_observed(
+        core: ControlCore,
+        cfg: EngineConfig,
+        rows: Option<mpsc::Sender<RunEvent>>,
+        observer: Option<Arc<dyn TickObserver>>,
     ) -> std::io::Result<Engine> {
         let (cmd_tx, cmd_rx) = mpsc::channel(cfg.command_capacity.max(1));
         let (events, _) = broadcast::channel(cfg.event_capacity.max(1));
@@ -235,8 +272,9 @@ impl Engine {
         let thread = std::thread::Builder::new()
             .name("smagrip-control".into())
             .spawn(move || {
-                let core =
-                    runtime.block_on(run_loop(core, cfg, cmd_rx, events, latest_tx, rows, stats));
+                let core = runtime.block_on(run_loop(
+                    core, cfg, cmd_rx, events, latest_tx, rows, stats, observer,
+                ));
                 let _ = done_tx.send(core);
             })?;
         Ok(Engine {
@@ -266,8 +304,9 @@ async fn run_loop(
     mut commands: mpsc::Receiver<EngineCommand>,
     events: broadcast::Sender<EngineEvent>,
     latest: watch::Sender<Option<TelemetrySample>>,
-    rows: Option<mpsc::Sender<RecordingRow>>,
+    rows: Option<mpsc::Sender<RunEvent>>,
     stats: Arc<EngineStats>,
+    observer: Option<Arc<dyn TickObserver>>,
 ) -> ControlCore {
     let period_s = core.config().period_s;
     let (wall_period, speed) = match cfg.pacing {
@@ -286,6 +325,8 @@ async fn run_loop(
     };
 
     let mut k: u64 = 0;
+    let mut current_run: Option<u64> = None;
+    let mut last_t_s = 0.0;
     'ticks: loop {
         let (t_s, lateness) = match cfg.pacing {
             Pacing::RealTime { .. } => {
@@ -342,8 +383,13 @@ async fn run_loop(
         }
 
         let tick = core.tick(t_s);
+        last_t_s = t_s;
         let latency = Duration::from_secs_f64(tick.sample.tick_latency_s);
-        if stats.record_tick(latency, lateness, wall_period) {
+        let overrun = stats.record_tick(latency, lateness, wall_period);
+        if let Some(o) = &observer {
+            o.tick(latency, lateness, overrun);
+        }
+        if overrun {
             tracing::warn!(t_s, ?lateness, ?latency, budget = ?wall_period, "control tick overran its period");
         }
         for fault in tick.new_faults {
@@ -351,17 +397,42 @@ async fn run_loop(
             publish(EngineEvent::Fault { fault });
         }
         latest.send_replace(Some(tick.sample.clone()));
+        let (controller, setpoint) = (tick.sample.controller, tick.sample.setpoint_c);
         publish(EngineEvent::Sample(tick.sample));
-        if let (Some(row), Some(tx)) = (tick.row, rows.as_ref()) {
-            let delivered = match cfg.pacing {
-                Pacing::Lockstep => tx.send(row).await.is_ok(),
-                Pacing::RealTime { .. } => tx.try_send(row).is_ok(),
-            };
-            if !delivered {
-                stats.rows_dropped.fetch_add(1, Ordering::Relaxed);
+        if let Some(tx) = rows.as_ref() {
+            let mut messages = Vec::with_capacity(2);
+            if current_run != tick.run {
+                if let Some(run) = current_run {
+                    messages.push(RunEvent::Ended { run, t_s });
+                }
+                if let (Some(run), Some(setpoint_c)) = (tick.run, setpoint) {
+                    messages.push(RunEvent::Started {
+                        run,
+                        t_s,
+                        setpoint_c,
+                        controller,
+                    });
+                }
+                current_run = tick.run;
+            }
+            if let (Some(run), Some(row)) = (tick.run, tick.row) {
+                messages.push(RunEvent::Row { run, row });
+            }
+            for message in messages {
+                let delivered = match cfg.pacing {
+                    Pacing::Lockstep => tx.send(message).await.is_ok(),
+                    Pacing::RealTime { .. } => tx.try_send(message).is_ok(),
+                };
+                if !delivered {
+                    stats.rows_dropped.fetch_add(1, Ordering::Relaxed);
+                }
             }
         }
         k += 1;
+    }
+    if let (Some(run), Some(tx)) = (current_run, rows.as_ref()) {
+        // Blocking is fine here: the loop has stopped.
+        let _ = tx.send(RunEvent::Ended { run, t_s: last_t_s }).await;
     }
     core.enter_safe_state();
     tracing::info!(ticks = k, "control loop stopped; heater off, fan on");

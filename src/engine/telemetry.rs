@@ -6,7 +6,7 @@ use crate::safety::Fault;
 use serde::Serialize;
 
 /// The loop's mode, as the API reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum EngineState {
     /// No setpoint: heater off, fan until cool.
@@ -18,13 +18,15 @@ pub enum EngineState {
 }
 
 /// One control tick, as published on the telemetry channels.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TelemetrySample {
     /// Engine seconds since start (plant time for a simulator).
     pub t_s: f64,
     pub setpoint_c: Option<f64>,
     /// Measured temperature; non-finite on a sensor fault (null in JSON).
     pub temp_c: f64,
+    /// 0–10: PWM 0–100 %, 11: fan on.
+    #[schema(value_type = u8)]
     pub action: Action,
     pub duty_pct: f64,
     pub fan: bool,
@@ -32,6 +34,8 @@ pub struct TelemetrySample {
     pub state: EngineState,
     /// Wall time from the start of the tick until the command was handed to the backend.
     pub tick_latency_s: f64,
+    /// Latched faults (empty unless `state` is `fault`).
+    pub faults: Vec<Fault>,
 }
 
 /// Everything on the broadcast channel.

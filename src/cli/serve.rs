@@ -1,0 +1,127 @@
+//! `smagrip serve`: the daemon.
+
+use super::ModelArg;
+use anyhow::Context;
+use clap::Args;
+use smagrip::control::ControllerKind;
+use smagrip::controllers::ControllerFactory;
+use smagrip::server::{BackendChoice, Daemon, ServeConfig};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct ServeArgs {
+    /// TOML configuration (fields of `ServeConfig`, docs/api.md); flags and SMAGRIP_* override it.
+    #[arg(long, value_name = "FILE", env = "SMAGRIP_CONFIG")]
+    pub config: Option<PathBuf>,
+    #[arg(long, env = "SMAGRIP_LISTEN")]
+    pub listen: Option<SocketAddr>,
+    #[arg(long, env = "SMAGRIP_DATA_DIR")]
+    pub data_dir: Option<PathBuf>,
+    /// API token for mutating endpoints and the WebSocket (required off loopback).
+    #[arg(long, env = "SMAGRIP_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    #[arg(long, value_enum, env = "SMAGRIP_BACKEND")]
+    pub backend: Option<BackendChoice>,
+    /// Accelerate the simulated plant (demos, tests); refused for hardware.
+    #[arg(long, env = "SMAGRIP_SPEED")]
+    pub speed: Option<f64>,
+    #[arg(long, value_enum, env = "SMAGRIP_CONTROLLER")]
+    pub controller: Option<ControllerKind>,
+    /// Plant file for the simulated backend.
+    #[arg(long, env = "SMAGRIP_PLANT")]
+    pub plant: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Allowed CORS origin (repeatable; `*` for any).
+    #[arg(long = "cors-origin")]
+    pub cors_origins: Vec<String>,
+    #[command(flatten)]
+    pub model: ModelArg,
+}
+
+impl ServeArgs {
+    fn config(&self) -> anyhow::Result<ServeConfig> {
+        let mut c: ServeConfig = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+            }
+            None => ServeConfig::default(),
+        };
+        macro_rules! over {
+            ($field:ident) => {
+                if let Some(v) = self.$field.clone() {
+                    c.$field = v;
+                }
+            };
+        }
+        over!(listen);
+        over!(data_dir);
+        over!(backend);
+        over!(speed);
+        over!(controller);
+        over!(seed);
+        if self.token.is_some() {
+            c.token = self.token.clone();
+        }
+        if self.plant.is_some() {
+            c.plant = self.plant.clone();
+        }
+        if self.model.model.is_some() {
+            c.model = self.model.model.clone();
+        }
+        if !self.cors_origins.is_empty() {
+            c.cors_origins = self.cors_origins.clone();
+        }
+        Ok(c)
+    }
+}
+
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let config = args.config()?;
+    config.validate()?;
+    let mut model_arg = args.model.clone();
+    model_arg.model = config.model.clone();
+    let dqn = match model_arg.load() {
+        Ok(m) => Some(m),
+        Err(e) => {
+            tracing::error!("DQN model unavailable: {e:#}");
+            None
+        }
+    };
+    let factory = ControllerFactory::new(config.controllers, dqn);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(async move {
+        let daemon = Daemon::start(config, factory).await?;
+        wait_for_signal().await;
+        tracing::info!("shutting down: heater off, fan on, flushing recordings");
+        daemon.stop().await;
+        Ok(())
+    })
+}
+
+async fn wait_for_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let (Ok(mut term), Ok(mut int)) = (
+            signal(SignalKind::terminate()),
+            signal(SignalKind::interrupt()),
+        ) else {
+            let _ = tokio::signal::ctrl_c().await;
+            return;
+        };
+        tokio::select! {
+            _ = term.recv() => {}
+            _ = int.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

@@ -1,0 +1,362 @@
+//! The REST handlers under `/api/v1`, plus health, readiness and metrics.
+
+use super::AppState;
+use super::error::{ApiError, ApiJson, ErrorBody};
+use super::jobs::{GraspJob, GraspJobSpec, JobError, validate};
+use super::store::{self, RunInfo};
+use super::telemetry::HistoryQuery;
+use crate::control::ControllerKind;
+use crate::engine::{EngineState, TelemetrySample};
+use crate::recording::{ExtraColumns, RecordingWriter};
+use crate::safety::Fault;
+use axum::Json;
+use axum::extract::{Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use utoipa::ToSchema;
+
+type Shared = State<Arc<AppState>>;
+
+/// `GET /api/v1/status`.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Status {
+    /// `idle`, `regulating`, `grasping` or `fault`.
+    pub state: String,
+    pub temp_c: Option<f64>,
+    pub setpoint_c: Option<f64>,
+    /// 0–10: PWM 0–100 %, 11: fan on.
+    pub action: Option<u8>,
+    pub duty_pct: Option<f64>,
+    pub fan: Option<bool>,
+    pub controller: Option<ControllerKind>,
+    /// `onnxruntime` or `tract` while the DQN is loaded.
+    pub inference_backend: Option<String>,
+    /// `sim` or `serial`.
+    pub backend: String,
+    pub plant: String,
+    pub faults: Vec<Fault>,
+    pub uptime_s: f64,
+    /// Engine time of the latest tick (plant time in simulation).
+    pub engine_time_s: Option<f64>,
+    pub speed: f64,
+    /// The grasp job running now, if any.
+    pub grasp_job: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/api/v1/status", tag = "control", responses((status = 200, body = Status)))]
+pub async fn status(State(s): Shared) -> Json<Status> {
+    let latest = s.engine.latest();
+    let job = s.jobs.running();
+    let state = match (&latest, job) {
+        (Some(l), _) if l.state == EngineState::Fault => "fault",
+        (Some(l), Some(_)) if l.state == EngineState::Regulating => "grasping",
+        (Some(l), _) if l.state == EngineState::Regulating => "regulating",
+        _ => "idle",
+    };
+    Json(Status {
+        state: state.into(),
+        temp_c: latest.as_ref().map(|l| l.temp_c).filter(|t| t.is_finite()),
+        setpoint_c: latest.as_ref().and_then(|l| l.setpoint_c),
+        action: latest.as_ref().map(|l| l.action.index() as u8),
+        duty_pct: latest.as_ref().map(|l| l.duty_pct),
+        fan: latest.as_ref().map(|l| l.fan),
+        controller: latest.as_ref().map(|l| l.controller),
+        inference_backend: s.factory.inference_backend().map(|b| b.to_string()),
+        backend: s.backend_kind.to_string(),
+        plant: s.plant_name.clone(),
+        faults: latest
+            .as_ref()
+            .map(|l| l.faults.clone())
+            .unwrap_or_default(),
+        uptime_s: s.started.elapsed().as_secs_f64(),
+        engine_time_s: latest.as_ref().map(|l| l.t_s),
+        speed: s.config.speed,
+        grasp_job: job,
+    })
+}
+
+/// `PUT /api/v1/setpoint`.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SetpointRequest {
+    pub temp_c: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct SetpointResponse {
+    pub setpoint_c: Option<f64>,
+}
+
+#[utoipa::path(put, path = "/api/v1/setpoint", tag = "control", request_body = SetpointRequest,
+    responses((status = 200, body = SetpointResponse), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint"), (status = 422, body = ErrorBody)))]
+pub async fn put_setpoint(
+    State(s): Shared,
+    ApiJson(req): ApiJson<SetpointRequest>,
+) -> Result<Json<SetpointResponse>, ApiError> {
+    let (lo, hi) = (s.config.setpoint_min_c, s.config.setpoint_max_c);
+    if !(req.temp_c.is_finite() && (lo..=hi).contains(&req.temp_c)) {
+        return Err(ApiError::unprocessable(
+            "out_of_range",
+            "temp_c",
+            format!(
+                "temp_c {} °C is outside the allowed {lo}–{hi} °C",
+                req.temp_c
+            ),
+        ));
+    }
+    if let Some(job) = s.jobs.running() {
+        return Err(ApiError::conflict(format!(
+            "grasp job {job} is running and owns the setpoint; cancel it first"
+        )));
+    }
+    s.engine.set_setpoint(Some(req.temp_c)).await?;
+    Ok(Json(SetpointResponse {
+        setpoint_c: Some(req.temp_c),
+    }))
+}
+
+#[utoipa::path(delete, path = "/api/v1/setpoint", tag = "control",
+    responses((status = 200, body = SetpointResponse, description = "idle: heater off, fan until cool"), (status = 409, body = ErrorBody)))]
+pub async fn delete_setpoint(State(s): Shared) -> Result<Json<SetpointResponse>, ApiError> {
+    if let Some(job) = s.jobs.running() {
+        return Err(ApiError::conflict(format!(
+            "grasp job {job} is running and owns the setpoint; cancel it first"
+        )));
+    }
+    s.engine.set_setpoint(None).await?;
+    Ok(Json(SetpointResponse { setpoint_c: None }))
+}
+
+/// `PUT /api/v1/controller`.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerRequest {
+    pub kind: ControllerKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ControllerResponse {
+    pub controller: ControllerKind,
+    pub inference_backend: Option<String>,
+}
+
+#[utoipa::path(put, path = "/api/v1/controller", tag = "control", request_body = ControllerRequest,
+    responses((status = 200, body = ControllerResponse), (status = 409, body = ErrorBody, description = "no DQN model loaded"), (status = 422, body = ErrorBody)))]
+pub async fn put_controller(
+    State(s): Shared,
+    ApiJson(req): ApiJson<ControllerRequest>,
+) -> Result<Json<ControllerResponse>, ApiError> {
+    let factory = s.factory.clone();
+    let kind = req.kind;
+    let controller = tokio::task::spawn_blocking(move || factory.build(kind))
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?
+        .map_err(|e| ApiError::conflict(e.to_string()).field("kind"))?;
+    s.engine.set_controller(controller).await?;
+    let backend = (kind == ControllerKind::Dqn)
+        .then(|| s.factory.inference_backend().map(|b| b.to_string()))
+        .flatten();
+    s.metrics.set_info(
+        kind.as_str(),
+        backend.as_deref().unwrap_or("none"),
+        &s.backend_kind.to_string(),
+    );
+    Ok(Json(ControllerResponse {
+        controller: kind,
+        inference_backend: backend,
+    }))
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ClearedResponse {
+    pub cleared: Vec<Fault>,
+}
+
+#[utoipa::path(post, path = "/api/v1/faults/clear", tag = "control", responses((status = 200, body = ClearedResponse)))]
+pub async fn clear_faults(State(s): Shared) -> Result<Json<ClearedResponse>, ApiError> {
+    Ok(Json(ClearedResponse {
+        cleared: s.engine.clear_faults().await?,
+    }))
+}
+
+#[utoipa::path(post, path = "/api/v1/grasp-jobs", tag = "grasp", request_body = GraspJobSpec,
+    responses((status = 202, body = GraspJob), (status = 422, body = ErrorBody)))]
+pub async fn create_job(
+    State(s): Shared,
+    ApiJson(spec): ApiJson<GraspJobSpec>,
+) -> Result<Response, ApiError> {
+    let object = validate(&spec, s.config.setpoint_min_c, s.config.setpoint_max_c)
+        .map_err(|(field, message)| ApiError::unprocessable("invalid_field", &field, message))?;
+    let job = s.jobs.submit(spec, object).await.map_err(job_error)?;
+    Ok((StatusCode::ACCEPTED, Json(job)).into_response())
+}
+
+#[utoipa::path(get, path = "/api/v1/grasp-jobs", tag = "grasp", responses((status = 200, body = Vec<GraspJob>)))]
+pub async fn list_jobs(State(s): Shared) -> Json<Vec<GraspJob>> {
+    Json(s.jobs.list())
+}
+
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
+    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody)))]
+pub async fn get_job(State(s): Shared, Path(id): Path<i64>) -> Result<Json<GraspJob>, ApiError> {
+    s.jobs
+        .get(id)
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))
+}
+
+#[utoipa::path(delete, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
+    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+pub async fn cancel_job(State(s): Shared, Path(id): Path<i64>) -> Result<Json<GraspJob>, ApiError> {
+    s.jobs.cancel(id).await.map(Json).map_err(job_error)
+}
+
+/// `POST /api/v1/grasp-jobs/{id}/verdict` (hardware: an observer's word).
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct VerdictRequest {
+    pub held: bool,
+}
+
+#[utoipa::path(post, path = "/api/v1/grasp-jobs/{id}/verdict", tag = "grasp", params(("id" = i64, Path)), request_body = VerdictRequest,
+    responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+pub async fn post_verdict(
+    State(s): Shared,
+    Path(id): Path<i64>,
+    ApiJson(req): ApiJson<VerdictRequest>,
+) -> Result<StatusCode, ApiError> {
+    if s.verdicts_simulated {
+        return Err(ApiError::conflict(
+            "the simulated plant decides grasp verdicts itself",
+        ));
+    }
+    s.jobs.verdict(id, req.held).map_err(job_error)?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+fn job_error(e: JobError) -> ApiError {
+    match e {
+        JobError::NotFound(_) => ApiError::not_found(e.to_string()),
+        JobError::Finished(..) | JobError::NoVerdictPending(_) => ApiError::conflict(e.to_string()),
+        JobError::Store(_) => ApiError::internal(e.to_string()),
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", responses((status = 200, body = Vec<RunInfo>)))]
+pub async fn list_runs(State(s): Shared) -> Result<Json<Vec<RunInfo>>, ApiError> {
+    s.store
+        .call(|c| store::list_runs(c, 1000))
+        .await
+        .map(Json)
+        .map_err(|e| ApiError::internal(e.to_string()))
+}
+
+#[utoipa::path(get, path = "/api/v1/runs/{id}/recording.csv", tag = "runs", params(("id" = i64, Path)),
+    responses((status = 200, content_type = "text/csv", body = String, description = "the canonical recording (proto/recording.md)"), (status = 404, body = ErrorBody)))]
+pub async fn run_recording(State(s): Shared, Path(id): Path<i64>) -> Result<Response, ApiError> {
+    let rows = s
+        .store
+        .call(move |c| store::run_rows(c, id))
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?
+        .ok_or_else(|| ApiError::not_found(format!("no run {id}")))?;
+    let extras = ExtraColumns {
+        ambient_c: rows.iter().any(|r| r.ambient_c.is_some()),
+        true_temp_c: rows.iter().any(|r| r.true_temp_c.is_some()),
+    };
+    let mut buf = Vec::new();
+    let mut write = || -> std::io::Result<()> {
+        let mut w = RecordingWriter::new(&mut buf, extras)?;
+        for r in &rows {
+            w.write_row(r)?;
+        }
+        w.finish()
+    };
+    write().map_err(|e| ApiError::internal(e.to_string()))?;
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], buf).into_response())
+}
+
+#[utoipa::path(get, path = "/api/v1/telemetry", tag = "telemetry", params(HistoryQuery),
+    responses((status = 200, body = Vec<TelemetrySample>), (status = 422, body = ErrorBody)))]
+pub async fn telemetry_history(
+    State(s): Shared,
+    Query(q): Query<HistoryQuery>,
+) -> Result<Json<Vec<TelemetrySample>>, ApiError> {
+    let seconds = q.seconds.unwrap_or(300.0);
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        return Err(ApiError::unprocessable(
+            "out_of_range",
+            "seconds",
+            "seconds must be a non-negative number",
+        ));
+    }
+    Ok(Json(
+        s.history.last(seconds.min(s.config.telemetry_history_s)),
+    ))
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Health {
+    pub status: String,
+    /// Why the daemon is not ready (empty when ready).
+    pub reasons: Vec<String>,
+}
+
+#[utoipa::path(get, path = "/healthz", tag = "health", responses((status = 200, body = Health)))]
+pub async fn healthz() -> Json<Health> {
+    Json(Health {
+        status: "ok".into(),
+        reasons: Vec::new(),
+    })
+}
+
+#[utoipa::path(get, path = "/readyz", tag = "health", responses((status = 200, body = Health), (status = 503, body = Health)))]
+pub async fn readyz(State(s): Shared) -> Response {
+    let mut reasons = Vec::new();
+    match s.engine.latest() {
+        None => reasons.push("no control tick yet".to_owned()),
+        Some(l) => {
+            if !l.temp_c.is_finite() {
+                reasons.push("backend delivers no valid temperature".into());
+            }
+            if l.state == EngineState::Fault {
+                reasons.push(format!(
+                    "latched fault: {}",
+                    l.faults
+                        .iter()
+                        .map(|f| f.kind.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+        }
+    }
+    if s.engine.is_stopped() {
+        reasons.push("control loop stopped".into());
+    }
+    let status = if reasons.is_empty() {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    let body = Health {
+        status: if reasons.is_empty() {
+            "ready"
+        } else {
+            "not_ready"
+        }
+        .into(),
+        reasons,
+    };
+    (status, Json(body)).into_response()
+}
+
+pub async fn metrics(State(s): Shared) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        s.metrics.encode(),
+    )
+        .into_response()
+}

@@ -1,0 +1,177 @@
+//! `smagrip serve` configuration: defaults < TOML file (`--config`) <
+//! environment (`SMAGRIP_*`) < flags. The CLI applies the last two.
+
+use crate::control::{ControllerKind, ControllerSettings};
+use crate::safety::SafetyConfig;
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Which plant the daemon drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendChoice {
+    Sim,
+    Serial,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServeConfig {
+    pub listen: SocketAddr,
+    /// SQLite database and anything else the daemon keeps.
+    pub data_dir: PathBuf,
+    /// Bearer token for mutating endpoints and the WebSocket; required off loopback.
+    pub token: Option<String>,
+    /// Allowed CORS origins; empty = no CORS headers, `["*"]` = any origin.
+    pub cors_origins: Vec<String>,
+    pub backend: BackendChoice,
+    /// Simulated plant acceleration (sim only).
+    pub speed: f64,
+    pub period_s: f64,
+    pub seed: u64,
+    pub plant: Option<PathBuf>,
+    pub model: Option<PathBuf>,
+    pub controller: ControllerKind,
+    /// Setpoints the API accepts (inside the safety envelope).
+    pub setpoint_min_c: f64,
+    pub setpoint_max_c: f64,
+    /// Window of the rolling steady-state-error and switching-rate metrics.
+    pub metrics_window_s: f64,
+    /// How much telemetry `GET /api/v1/telemetry` can return.
+    pub telemetry_history_s: f64,
+    pub request_timeout_s: f64,
+    pub body_limit_bytes: usize,
+    /// How long a hardware grasp job waits for an observer's verdict.
+    pub grasp_verdict_timeout_s: f64,
+    /// How long a grasp attempt waits for the spring to reach its temperature.
+    pub grasp_settle_timeout_s: f64,
+    pub safety: SafetyConfig,
+    pub controllers: ControllerSettings,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        ServeConfig {
+            listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            data_dir: PathBuf::from("data"),
+            token: None,
+            cors_origins: Vec::new(),
+            backend: BackendChoice::Sim,
+            speed: 1.0,
+            period_s: 0.5,
+            seed: 1,
+            plant: None,
+            model: None,
+            controller: ControllerKind::Dqn,
+            setpoint_min_c: 30.0,
+            setpoint_max_c: 75.0,
+            metrics_window_s: 60.0,
+            telemetry_history_s: 900.0,
+            request_timeout_s: 10.0,
+            body_limit_bytes: 16 * 1024,
+            grasp_verdict_timeout_s: 120.0,
+            grasp_settle_timeout_s: 180.0,
+            safety: SafetyConfig::default(),
+            controllers: ControllerSettings::default(),
+        }
+    }
+}
+
+/// A configuration the daemon refuses to start with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error(
+        "refusing to listen on {0} without an API token: anyone on that network could heat the spring. Set `token` in the config file, SMAGRIP_TOKEN or --token, or listen on 127.0.0.1"
+    )]
+    NoTokenOffLoopback(SocketAddr),
+    #[error("--speed {0} is only for the simulated plant; real hardware runs in real time")]
+    SpeedOnHardware(f64),
+    #[error("`{field}` is invalid: {reason}")]
+    Invalid { field: &'static str, reason: String },
+}
+
+impl ServeConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !self.listen.ip().is_loopback() && self.token.as_deref().is_none_or(str::is_empty) {
+            return Err(ConfigError::NoTokenOffLoopback(self.listen));
+        }
+        if self.backend == BackendChoice::Serial && self.speed != 1.0 {
+            return Err(ConfigError::SpeedOnHardware(self.speed));
+        }
+        let invalid = |field, reason: String| Err(ConfigError::Invalid { field, reason });
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 1000.0) {
+            return invalid("speed", format!("{} is outside (0, 1000]", self.speed));
+        }
+        if !(0.01..=10.0).contains(&self.period_s) {
+            return invalid(
+                "period_s",
+                format!("{} is outside 0.01–10 s", self.period_s),
+            );
+        }
+        let (lo, hi) = (self.safety.min_temp_c, self.safety.max_temp_c);
+        if !(self.setpoint_min_c < self.setpoint_max_c
+            && self.setpoint_min_c >= lo
+            && self.setpoint_max_c <= hi)
+        {
+            return invalid(
+                "setpoint_min_c/setpoint_max_c",
+                format!(
+                    "{}–{} °C must be a range inside the safety envelope {lo}–{hi} °C",
+                    self.setpoint_min_c, self.setpoint_max_c
+                ),
+            );
+        }
+        if self.body_limit_bytes < 256 {
+            return invalid(
+                "body_limit_bytes",
+                format!("{} is too small", self.body_limit_bytes),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_off_loopback_needs_a_token() {
+        let mut c = ServeConfig::default();
+        c.validate().unwrap();
+        c.listen = "0.0.0.0:8080".parse().unwrap();
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::NoTokenOffLoopback(_))
+        ));
+        c.token = Some("s3cret".into());
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn speed_is_refused_for_hardware_and_ranges_are_checked() {
+        let c = ServeConfig {
+            backend: BackendChoice::Serial,
+            speed: 10.0,
+            ..ServeConfig::default()
+        };
+        assert!(matches!(c.validate(), Err(ConfigError::SpeedOnHardware(_))));
+        let c = ServeConfig {
+            setpoint_max_c: 95.0,
+            ..ServeConfig::default()
+        };
+        assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn parses_from_toml() {
+        let c: ServeConfig = toml::from_str(
+            "listen = \"127.0.0.1:9000\"\nspeed = 5.0\n[safety]\nmax_temp_c = 78.0\n",
+        )
+        .unwrap();
+        assert_eq!(c.listen.port(), 9000);
+        assert_eq!(c.safety.max_temp_c, 78.0);
+        assert!(toml::from_str::<ServeConfig>("lisen = 1").is_err());
+    }
+}

@@ -1,0 +1,301 @@
+//! Prometheus metrics (`GET /metrics`), names per Prometheus conventions with
+//! base units in the name.
+//!
+//! The control loop touches only two of them directly — the tick-duration
+//! histogram and the inference-duration histogram, both lock-free atomic
+//! updates. Everything else is derived by [`MetricsUpdater`] from the
+//! telemetry broadcast on its own task; if it lags, it loses samples (counted
+//! in `smagrip_telemetry_samples_lost_total`) and the loop never waits.
+
+use crate::actions::{ACTION_COUNT, Action};
+use crate::engine::{EngineEvent, EngineState, TelemetrySample};
+use crate::safety::FaultKind;
+use prometheus::{
+    Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
+    Registry, TextEncoder,
+};
+use std::collections::VecDeque;
+
+/// Every metric smagrip exports.
+#[derive(Clone)]
+pub struct Metrics {
+    pub registry: Registry,
+    pub temperature: Gauge,
+    pub setpoint: Gauge,
+    pub duty: Gauge,
+    pub fan: IntGauge,
+    pub actions: IntCounterVec,
+    pub switches: IntCounter,
+    pub switching_rate: Gauge,
+    pub steady_state_error: Gauge,
+    pub overshoot_events: IntCounter,
+    pub tick_duration: Histogram,
+    pub tick_lateness: Histogram,
+    pub tick_overruns: IntCounter,
+    pub inference_duration: Histogram,
+    pub faults: IntCounterVec,
+    pub fault_latched: IntGauge,
+    pub grasp_jobs: IntCounterVec,
+    pub websocket_clients: IntGauge,
+    pub samples_lost: IntCounter,
+    pub info: GaugeVec,
+}
+
+fn reg<T: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: T) -> T {
+    // Names are unique constants; a duplicate is a programming error caught by the unit test.
+    r.register(Box::new(m.clone()))
+        .expect("metric registered once");
+    m
+}
+
+impl Metrics {
+    pub fn new() -> Metrics {
+        let r = Registry::new();
+        let g = |name: &str, help: &str| reg(&r, Gauge::new(name, help).expect("valid metric"));
+        let c =
+            |name: &str, help: &str| reg(&r, IntCounter::new(name, help).expect("valid metric"));
+        let tick_buckets = vec![
+            1e-6, 5e-6, 1e-5, 5e-5, 1e-4, 5e-4, 1e-3, 5e-3, 1e-2, 5e-2, 0.1, 0.25, 0.5,
+        ];
+        Metrics {
+            temperature: g("smagrip_temperature_celsius", "Measured spring temperature."),
+            setpoint: g("smagrip_setpoint_celsius", "Commanded temperature (NaN while idle)."),
+            duty: g("smagrip_heater_duty_ratio", "Heater PWM duty, 0-1."),
+            fan: reg(&r, IntGauge::new("smagrip_fan_on", "1 while the fans run.").expect("valid metric")),
+            actions: reg(
+                &r,
+                IntCounterVec::new(Opts::new("smagrip_actions_total", "Control periods per action (0-10 PWM x10 %, 11 fan)."), &["action"])
+                    .expect("valid metric"),
+            ),
+            switches: c("smagrip_action_switches_total", "Times the action changed between periods."),
+            switching_rate: g("smagrip_action_switching_rate_per_minute", "Action changes per minute over the metrics window."),
+            steady_state_error: g(
+                "smagrip_steady_state_error_celsius",
+                "|mean(T) - setpoint| over the metrics window while the setpoint has been constant (NaN otherwise).",
+            ),
+            overshoot_events: c("smagrip_overshoot_events_total", "Times the temperature rose more than 1 C above the setpoint."),
+            tick_duration: reg(
+                &r,
+                Histogram::with_opts(
+                    HistogramOpts::new("smagrip_control_tick_duration_seconds", "Compute time of one control tick.").buckets(tick_buckets.clone()),
+                )
+                .expect("valid metric"),
+            ),
+            tick_lateness: reg(
+                &r,
+                Histogram::with_opts(
+                    HistogramOpts::new("smagrip_control_tick_lateness_seconds", "How late a tick started against its schedule.").buckets(tick_buckets.clone()),
+                )
+                .expect("valid metric"),
+            ),
+            tick_overruns: c("smagrip_control_tick_overruns_total", "Ticks that started or finished more than one period late."),
+            inference_duration: reg(
+                &r,
+                Histogram::with_opts(
+                    HistogramOpts::new("smagrip_inference_duration_seconds", "Duration of one DQN decision.").buckets(tick_buckets),
+                )
+                .expect("valid metric"),
+            ),
+            faults: reg(
+                &r,
+                IntCounterVec::new(Opts::new("smagrip_faults_total", "Faults latched, by kind."), &["kind"]).expect("valid metric"),
+            ),
+            fault_latched: reg(&r, IntGauge::new("smagrip_fault_latched", "1 while a fault holds the safe state.").expect("valid metric")),
+            grasp_jobs: reg(
+                &r,
+                IntCounterVec::new(Opts::new("smagrip_grasp_jobs_total", "Finished grasp jobs, by outcome."), &["outcome"])
+                    .expect("valid metric"),
+            ),
+            websocket_clients: reg(&r, IntGauge::new("smagrip_websocket_clients", "Connected telemetry WebSocket clients.").expect("valid metric")),
+            samples_lost: c("smagrip_telemetry_samples_lost_total", "Telemetry samples the metrics task missed by lagging."),
+            info: reg(
+                &r,
+                GaugeVec::new(
+                    Opts::new("smagrip_info", "Constant 1, labelled with the controller, inference backend and plant backend in use."),
+                    &["controller", "inference_backend", "backend"],
+                )
+                .expect("valid metric"),
+            ),
+            registry: r,
+        }
+        .with_label_series()
+    }
+
+    /// Pre-create the labelled series so they are exported from the start.
+    fn with_label_series(self) -> Metrics {
+        for a in 0..ACTION_COUNT {
+            self.actions.with_label_values(&[&a.to_string()]);
+        }
+        for k in FaultKind::ALL {
+            self.faults.with_label_values(&[k.as_str()]);
+        }
+        for o in ["succeeded", "failed", "cancelled", "interrupted"] {
+            self.grasp_jobs.with_label_values(&[o]);
+        }
+        self
+    }
+
+    pub fn set_info(&self, controller: &str, inference_backend: &str, backend: &str) {
+        self.info.reset();
+        self.info
+            .with_label_values(&[controller, inference_backend, backend])
+            .set(1.0);
+    }
+
+    /// The text exposition format.
+    pub fn encode(&self) -> String {
+        let mut buf = Vec::new();
+        // Encoding gathered families into a Vec cannot fail.
+        let _ = TextEncoder::new().encode(&self.registry.gather(), &mut buf);
+        String::from_utf8(buf).unwrap_or_default()
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics::new()
+    }
+}
+
+/// Rolling state for the window metrics.
+pub struct MetricsUpdater {
+    metrics: Metrics,
+    window_s: f64,
+    recent: VecDeque<(f64, f64, Action)>,
+    setpoint_since_s: f64,
+    last: Option<TelemetrySample>,
+    above: bool,
+}
+
+impl MetricsUpdater {
+    pub fn new(metrics: Metrics, window_s: f64) -> MetricsUpdater {
+        MetricsUpdater {
+            metrics,
+            window_s,
+            recent: VecDeque::new(),
+            setpoint_since_s: 0.0,
+            last: None,
+            above: false,
+        }
+    }
+
+    pub fn lost(&self, n: u64) {
+        self.metrics.samples_lost.inc_by(n);
+    }
+
+    pub fn on_event(&mut self, event: &EngineEvent) {
+        match event {
+            EngineEvent::Sample(s) => self.on_sample(s),
+            EngineEvent::Fault { fault } => self
+                .metrics
+                .faults
+                .with_label_values(&[fault.kind.as_str()])
+                .inc(),
+            _ => {}
+        }
+    }
+
+    fn on_sample(&mut self, s: &TelemetrySample) {
+        let m = &self.metrics;
+        m.temperature.set(s.temp_c);
+        m.setpoint.set(s.setpoint_c.unwrap_or(f64::NAN));
+        m.duty.set(s.duty_pct / 100.0);
+        m.fan.set(i64::from(s.fan));
+        m.actions
+            .with_label_values(&[&s.action.index().to_string()])
+            .inc();
+        m.fault_latched
+            .set(i64::from(s.state == EngineState::Fault));
+        if let Some(prev) = &self.last {
+            if prev.action != s.action {
+                m.switches.inc();
+            }
+            if prev.setpoint_c != s.setpoint_c {
+                self.setpoint_since_s = s.t_s;
+                self.recent.clear();
+            }
+        }
+        let above = s.setpoint_c.is_some_and(|sp| s.temp_c > sp + 1.0);
+        if above && !self.above {
+            m.overshoot_events.inc();
+        }
+        self.above = above;
+
+        self.recent.push_back((s.t_s, s.temp_c, s.action));
+        while self
+            .recent
+            .front()
+            .is_some_and(|(t, _, _)| *t < s.t_s - self.window_s)
+        {
+            self.recent.pop_front();
+        }
+        let n = self.recent.len();
+        let span_min = (self.window_s / 60.0).max(1e-9);
+        let switches = self
+            .recent
+            .iter()
+            .zip(self.recent.iter().skip(1))
+            .filter(|(a, b)| a.2 != b.2)
+            .count();
+        m.switching_rate.set(switches as f64 / span_min);
+        let settled_window = s.t_s - self.setpoint_since_s >= self.window_s;
+        let sse = match s.setpoint_c {
+            Some(sp) if settled_window && n > 0 => {
+                (self.recent.iter().map(|r| r.1).sum::<f64>() / n as f64 - sp).abs()
+            }
+            _ => f64::NAN,
+        };
+        m.steady_state_error.set(sse);
+        self.last = Some(s.clone());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::ControllerKind;
+
+    fn sample(t_s: f64, temp_c: f64, action: usize) -> TelemetrySample {
+        let a = Action::from_index(action).unwrap();
+        TelemetrySample {
+            t_s,
+            setpoint_c: Some(50.0),
+            temp_c,
+            action: a,
+            duty_pct: a.duty_pct(),
+            fan: a.is_fan(),
+            controller: ControllerKind::Pid,
+            state: EngineState::Regulating,
+            tick_latency_s: 1e-5,
+            faults: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn window_metrics_follow_the_samples() {
+        let m = Metrics::new();
+        let mut u = MetricsUpdater::new(m.clone(), 10.0);
+        for k in 0..60 {
+            let t = k as f64 * 0.5;
+            u.on_event(&EngineEvent::Sample(sample(
+                t,
+                if k % 2 == 0 { 50.2 } else { 50.4 },
+                2 + k % 2,
+            )));
+        }
+        assert!((m.steady_state_error.get() - 0.3).abs() < 1e-9);
+        // 20 samples in the 10 s window, alternating: 20 switches per 10 s = 120/min (window edges aside).
+        assert!(
+            (m.switching_rate.get() - 114.0).abs() < 7.0,
+            "{}",
+            m.switching_rate.get()
+        );
+        assert_eq!(m.switches.get(), 59);
+        u.on_event(&EngineEvent::Sample(sample(30.0, 51.5, 0)));
+        u.on_event(&EngineEvent::Sample(sample(30.5, 51.6, 0)));
+        assert_eq!(m.overshoot_events.get(), 1);
+        let text = m.encode();
+        assert!(text.contains("smagrip_actions_total{action=\"11\"} 0"));
+        assert!(text.contains("smagrip_faults_total{kind=\"heater_runaway\"} 0"));
+    }
+}

@@ -1,0 +1,350 @@
+//! `smagrip serve`: the long-running daemon around the control engine.
+//!
+//! ```text
+//!   HTTP/WS clients ──▶ axum (tower: body limit, timeout, trace, CORS, auth)
+//!                          │ commands (bounded mpsc, try_send)     ▲ latest (watch), events (broadcast)
+//!                          ▼                                       │
+//!                    control engine thread ───────────────────────┘
+//!                          │ RunEvents (bounded mpsc, try_send)
+//!                          ▼
+//!                    recorder task ──▶ SQLite (WAL)  ◀── jobs, events
+//! ```
+//!
+//! Everything slow — the database, sockets, JSON — lives on the main tokio
+//! runtime; the control loop has its own thread and only ever does
+//! non-blocking channel operations (see [`crate::engine`]).
+
+pub mod api;
+pub mod auth;
+pub mod config;
+pub mod error;
+pub mod jobs;
+pub mod metrics;
+pub mod openapi;
+pub mod recorder;
+pub mod store;
+pub mod telemetry;
+
+pub use config::{BackendChoice, ConfigError, ServeConfig};
+
+use crate::controllers::ControllerFactory;
+use crate::engine::{
+    BackendKind, ControlCore, CoreConfig, Engine, EngineConfig, EngineHandle, Pacing, SimBackend,
+    TickObserver,
+};
+use crate::grasp::GraspModel;
+use crate::plant::PlantParams;
+use axum::Router;
+use axum::routing::{get, post, put};
+use jobs::{JobState, Jobs, ServerEvent, VerdictSource};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::net::TcpListener;
+use tokio::sync::broadcast;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+
+/// Shared by every handler.
+pub struct AppState {
+    pub config: ServeConfig,
+    pub engine: EngineHandle,
+    pub factory: ControllerFactory,
+    pub store: store::Store,
+    pub metrics: metrics::Metrics,
+    pub history: telemetry::History,
+    pub jobs: Jobs,
+    pub server_events: broadcast::Sender<ServerEvent>,
+    pub started: Instant,
+    pub backend_kind: BackendKind,
+    pub plant_name: String,
+    pub verdicts_simulated: bool,
+}
+
+/// A daemon that failed to start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Plant(#[from] crate::plant::PlantFileError),
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        addr: String,
+        source: std::io::Error,
+    },
+    #[error("cannot start the control loop: {0}")]
+    Engine(std::io::Error),
+    #[error("cannot build the {kind} controller: {reason}")]
+    Controller { kind: String, reason: String },
+    #[error(
+        "the serial backend is not available in this build yet (it arrives with the MCU link, issue #5)"
+    )]
+    SerialUnavailable,
+    #[error("server: {0}")]
+    Server(std::io::Error),
+}
+
+struct TickMetrics(metrics::Metrics);
+
+impl TickObserver for TickMetrics {
+    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool) {
+        self.0.tick_duration.observe(latency.as_secs_f64());
+        self.0.tick_lateness.observe(lateness.as_secs_f64());
+        if overrun {
+            self.0.tick_overruns.inc();
+        }
+    }
+}
+
+/// A running daemon: its address, state, and how to stop it.
+pub struct Daemon {
+    pub addr: std::net::SocketAddr,
+    pub state: Arc<AppState>,
+    shutdown: tokio::sync::watch::Sender<bool>,
+    server: tokio::task::JoinHandle<Result<(), std::io::Error>>,
+    engine: Engine,
+    recorder: tokio::task::JoinHandle<()>,
+    background: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Daemon {
+    /// Start everything. `factory` carries the controller settings and, if
+    /// loaded, the DQN model; the configured controller falls back to PID when
+    /// it cannot be built (a missing or broken model), with an error logged.
+    pub async fn start(
+        config: ServeConfig,
+        mut factory: ControllerFactory,
+    ) -> Result<Daemon, ServeError> {
+        config.validate()?;
+        if config.backend == BackendChoice::Serial {
+            return Err(ServeError::SerialUnavailable);
+        }
+        let plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
+        let store = store::Store::open(&config.data_dir)?;
+        let (runs, _) = store.call_sync(store::mark_interrupted)?;
+        if runs > 0 {
+            tracing::warn!(
+                runs,
+                "marked runs left active by a previous process as interrupted"
+            );
+        }
+        let metrics = metrics::Metrics::new();
+        let inference = metrics.inference_duration.clone();
+        factory.dqn_observer = Some(Arc::new(move |d: Duration| {
+            inference.observe(d.as_secs_f64())
+        }));
+
+        let (controller, kind) = match factory.build(config.controller) {
+            Ok(c) => (c, config.controller),
+            Err(e) => {
+                tracing::error!(
+                    "cannot start the {} controller ({e}); falling back to PID",
+                    config.controller
+                );
+                let kind = crate::control::ControllerKind::Pid;
+                let c = factory.build(kind).map_err(|e| ServeError::Controller {
+                    kind: kind.to_string(),
+                    reason: e.to_string(),
+                })?;
+                (c, kind)
+            }
+        };
+        let inference_backend = (kind == crate::control::ControllerKind::Dqn)
+            .then(|| factory.inference_backend())
+            .flatten()
+            .map_or("none".to_owned(), |b| b.to_string());
+        metrics.set_info(kind.as_str(), &inference_backend, "sim");
+
+        let core = ControlCore::new(
+            CoreConfig {
+                period_s: config.period_s,
+                ..CoreConfig::default()
+            },
+            Box::new(SimBackend::new(plant.clone(), config.seed)),
+            controller,
+            config.safety,
+        );
+        let (rows_tx, rows_rx) =
+            tokio::sync::mpsc::channel(crate::engine::recorder::RECORDER_QUEUE_ROWS);
+        let engine = Engine::spawn_observed(
+            core,
+            EngineConfig {
+                pacing: Pacing::RealTime {
+                    speed: config.speed,
+                },
+                ..EngineConfig::default()
+            },
+            Some(rows_tx),
+            Some(Arc::new(TickMetrics(metrics.clone()))),
+        )
+        .map_err(ServeError::Engine)?;
+        let recorder = tokio::spawn(recorder::record_runs(
+            rows_rx,
+            store.clone(),
+            recorder::RunLabels {
+                backend: "sim".into(),
+                plant: plant.name.clone(),
+            },
+        ));
+
+        let (server_events, _) = broadcast::channel(256);
+        let grasp_metrics = metrics.grasp_jobs.clone();
+        let jobs = Jobs::load(
+            store.clone(),
+            server_events.clone(),
+            Arc::new(move |s: JobState| grasp_metrics.with_label_values(&[s.as_str()]).inc()),
+        )?;
+        let state = Arc::new(AppState {
+            history: telemetry::History::new(config.telemetry_history_s),
+            engine: engine.handle.clone(),
+            factory,
+            store,
+            metrics,
+            jobs: jobs.clone(),
+            server_events,
+            started: Instant::now(),
+            backend_kind: BackendKind::Sim,
+            plant_name: plant.name.clone(),
+            verdicts_simulated: true,
+            config: config.clone(),
+        });
+        let background = vec![
+            tokio::spawn(telemetry::follow_engine(state.clone())),
+            tokio::spawn(jobs.run(
+                engine.handle.clone(),
+                VerdictSource::Simulated(GraspModel::default()),
+                config.grasp_settle_timeout_s,
+            )),
+        ];
+
+        let listener =
+            TcpListener::bind(config.listen)
+                .await
+                .map_err(|source| ServeError::Bind {
+                    addr: config.listen.to_string(),
+                    source,
+                })?;
+        let addr = listener.local_addr().map_err(ServeError::Server)?;
+        let app = router(state.clone());
+        let (shutdown, mut shutdown_rx) = tokio::sync::watch::channel(false);
+        let server = tokio::spawn(async move {
+            axum::serve(listener, app)
+                .with_graceful_shutdown(async move {
+                    let _ = shutdown_rx.wait_for(|stop| *stop).await;
+                })
+                .await
+        });
+        tracing::info!(%addr, controller = %kind, inference_backend, plant = %plant.name, speed = config.speed, "smagrip serving");
+        Ok(Daemon {
+            addr,
+            state,
+            shutdown,
+            server,
+            engine,
+            recorder,
+            background,
+        })
+    }
+
+    /// Stop: no new requests, the loop leaves the plant safe (heater off, fan
+    /// on), running jobs end as interrupted, recorded rows are flushed.
+    pub async fn stop(self) {
+        let _ = self.shutdown.send(true);
+        for task in &self.background {
+            task.abort();
+        }
+        if let Some(id) = self.state.jobs.running() {
+            tracing::warn!(id, "grasp job interrupted by shutdown");
+        }
+        self.state.engine.shutdown();
+        match self.engine.join().await {
+            Ok(_) => {}
+            Err(e) => tracing::error!("{e}"),
+        }
+        let _ = self.recorder.await;
+        // Jobs still queued or running are marked interrupted at the next start;
+        // do it now so the record is right even if nothing restarts.
+        let store = self.state.store.clone();
+        let _ = store.call_sync(|c| {
+            c.execute(
+                "UPDATE jobs SET state = 'interrupted' WHERE state IN ('queued', 'running')",
+                [],
+            )
+        });
+        let _ = tokio::time::timeout(Duration::from_secs(5), self.server).await;
+        tracing::info!("smagrip stopped");
+    }
+}
+
+/// The HTTP surface.
+pub fn router(state: Arc<AppState>) -> Router {
+    let token: Option<Arc<str>> = state
+        .config
+        .token
+        .as_deref()
+        .filter(|t| !t.is_empty())
+        .map(Arc::from);
+    let api = Router::new()
+        .route("/status", get(api::status))
+        .route(
+            "/setpoint",
+            put(api::put_setpoint).delete(api::delete_setpoint),
+        )
+        .route("/controller", put(api::put_controller))
+        .route("/faults/clear", post(api::clear_faults))
+        .route("/grasp-jobs", post(api::create_job).get(api::list_jobs))
+        .route(
+            "/grasp-jobs/{id}",
+            get(api::get_job).delete(api::cancel_job),
+        )
+        .route("/grasp-jobs/{id}/verdict", post(api::post_verdict))
+        .route("/runs", get(api::list_runs))
+        .route("/runs/{id}/recording.csv", get(api::run_recording))
+        .route("/telemetry", get(api::telemetry_history))
+        .route(
+            "/openapi.json",
+            get(|| async {
+                (
+                    [(axum::http::header::CONTENT_TYPE, "application/json")],
+                    openapi::openapi_json(),
+                )
+            }),
+        )
+        .layer(TimeoutLayer::with_status_code(
+            axum::http::StatusCode::REQUEST_TIMEOUT,
+            Duration::from_secs_f64(state.config.request_timeout_s),
+        ))
+        .route("/telemetry/ws", get(telemetry::ws_upgrade));
+    let mut app = Router::new()
+        .nest("/api/v1", api)
+        .route("/healthz", get(api::healthz))
+        .route("/readyz", get(api::readyz))
+        .route("/metrics", get(api::metrics))
+        .fallback(|| async { error::ApiError::not_found("no such endpoint") })
+        .layer(axum::middleware::from_fn_with_state(
+            token,
+            auth::require_token,
+        ))
+        .layer(axum::extract::DefaultBodyLimit::max(
+            state.config.body_limit_bytes,
+        ))
+        .layer(TraceLayer::new_for_http());
+    if !state.config.cors_origins.is_empty() {
+        let origins = &state.config.cors_origins;
+        let allow = if origins.iter().any(|o| o == "*") {
+            AllowOrigin::any()
+        } else {
+            AllowOrigin::list(origins.iter().filter_map(|o| o.parse().ok()))
+        };
+        app = app.layer(
+            CorsLayer::new()
+                .allow_origin(allow)
+                .allow_methods(tower_http::cors::Any)
+                .allow_headers(tower_http::cors::Any),
+        );
+    }
+    app.with_state(state)
+}

@@ -1,0 +1,145 @@
+//! Live telemetry: the recent-history buffer and the WebSocket stream.
+//!
+//! Each WebSocket client gets its own broadcast receiver — a bounded buffer
+//! of `event_capacity` messages. A client that falls behind skips the samples
+//! it missed (it is told how many) and a client whose socket does not accept
+//! a message within two seconds is dropped. Neither ever reaches the control
+//! loop, which only ever does a non-blocking `broadcast::send`.
+
+use super::AppState;
+use super::jobs::ServerEvent;
+use crate::engine::{EngineEvent, TelemetrySample};
+use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::response::Response;
+use futures_util::SinkExt;
+use serde::Deserialize;
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast::error::RecvError;
+use utoipa::IntoParams;
+
+/// The last `capacity_s` seconds of samples.
+#[derive(Clone)]
+pub struct History {
+    samples: Arc<Mutex<VecDeque<TelemetrySample>>>,
+    capacity_s: f64,
+}
+
+impl History {
+    pub fn new(capacity_s: f64) -> History {
+        History {
+            samples: Arc::new(Mutex::new(VecDeque::new())),
+            capacity_s,
+        }
+    }
+
+    pub fn push(&self, s: TelemetrySample) {
+        let mut q = self.samples.lock().unwrap_or_else(|p| p.into_inner());
+        let cutoff = s.t_s - self.capacity_s;
+        q.push_back(s);
+        while q.front().is_some_and(|f| f.t_s < cutoff) {
+            q.pop_front();
+        }
+    }
+
+    /// Samples of the last `seconds` (engine time).
+    pub fn last(&self, seconds: f64) -> Vec<TelemetrySample> {
+        let q = self.samples.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(newest) = q.back().map(|s| s.t_s) else {
+            return Vec::new();
+        };
+        q.iter()
+            .filter(|s| s.t_s >= newest - seconds)
+            .cloned()
+            .collect()
+    }
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+pub struct HistoryQuery {
+    /// How many seconds back (engine time); default 300, at most the configured history.
+    pub seconds: Option<f64>,
+}
+
+/// Per-client send timeout: a socket that stalls this long is dropped.
+const SEND_TIMEOUT: Duration = Duration::from_secs(2);
+
+pub async fn ws_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
+    ws.on_upgrade(move |socket| client(socket, state))
+}
+
+async fn client(mut socket: WebSocket, state: Arc<AppState>) {
+    let mut engine_events = state.engine.subscribe();
+    let mut server_events = state.server_events.subscribe();
+    state.metrics.websocket_clients.inc();
+    loop {
+        let text = tokio::select! {
+            e = engine_events.recv() => match e {
+                Ok(event) => serde_json::to_string(&event).ok(),
+                Err(RecvError::Lagged(n)) => Some(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
+                Err(RecvError::Closed) => break,
+            },
+            e = server_events.recv() => match e {
+                Ok(ServerEvent::Job { job }) => serde_json::to_string(&ServerEvent::Job { job }).ok(),
+                Err(RecvError::Lagged(_)) => None,
+                Err(RecvError::Closed) => break,
+            },
+            incoming = socket.recv() => match incoming {
+                // Clients only listen; anything but a close is ignored.
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => None,
+            },
+        };
+        let Some(text) = text else { continue };
+        match tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Text(text.into()))).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => break,
+            Err(_) => {
+                tracing::info!("dropping a telemetry client that stopped reading");
+                break;
+            }
+        }
+    }
+    state.metrics.websocket_clients.dec();
+    let _ = socket.close().await;
+}
+
+/// Feeds the history and the metrics from the engine's broadcast.
+pub async fn follow_engine(state: Arc<AppState>) {
+    let mut events = state.engine.subscribe();
+    let mut updater =
+        super::metrics::MetricsUpdater::new(state.metrics.clone(), state.config.metrics_window_s);
+    loop {
+        match events.recv().await {
+            Ok(event) => {
+                updater.on_event(&event);
+                match &event {
+                    EngineEvent::Sample(s) => state.history.push(s.clone()),
+                    other => {
+                        let json = serde_json::to_string(other).unwrap_or_default();
+                        let kind = match other {
+                            EngineEvent::SetpointChanged { .. } => "setpoint_changed",
+                            EngineEvent::ControllerChanged { .. } => "controller_changed",
+                            EngineEvent::Fault { .. } => "fault",
+                            EngineEvent::FaultsCleared { .. } => "faults_cleared",
+                            EngineEvent::Sample(_) => "sample",
+                        };
+                        let store = state.store.clone();
+                        tokio::spawn(async move {
+                            if let Err(e) = store
+                                .call(move |c| super::store::insert_event(c, kind, &json))
+                                .await
+                            {
+                                tracing::error!("cannot store event: {e}");
+                            }
+                        });
+                    }
+                }
+            }
+            Err(RecvError::Lagged(n)) => updater.lost(n),
+            Err(RecvError::Closed) => break,
+        }
+    }
+}
