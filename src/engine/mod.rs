@@ -272,9 +272,15 @@ impl Engine {
         let thread = std::thread::Builder::new()
             .name("smagrip-control".into())
             .spawn(move || {
-                let core = runtime.block_on(run_loop(
-                    core, cfg, cmd_rx, events, latest_tx, rows, stats, observer,
-                ));
+                let io = LoopIo {
+                    commands: cmd_rx,
+                    events,
+                    latest: latest_tx,
+                    rows,
+                    stats,
+                    observer,
+                };
+                let core = runtime.block_on(run_loop(core, cfg, io));
                 let _ = done_tx.send(core);
             })?;
         Ok(Engine {
@@ -298,16 +304,25 @@ impl Engine {
     }
 }
 
-async fn run_loop(
-    mut core: ControlCore,
-    cfg: EngineConfig,
-    mut commands: mpsc::Receiver<EngineCommand>,
+/// The loop's channel ends and counters.
+struct LoopIo {
+    commands: mpsc::Receiver<EngineCommand>,
     events: broadcast::Sender<EngineEvent>,
     latest: watch::Sender<Option<TelemetrySample>>,
     rows: Option<mpsc::Sender<RunEvent>>,
     stats: Arc<EngineStats>,
     observer: Option<Arc<dyn TickObserver>>,
-) -> ControlCore {
+}
+
+async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> ControlCore {
+    let LoopIo {
+        mut commands,
+        events,
+        latest,
+        rows,
+        stats,
+        observer,
+    } = io;
     let period_s = core.config().period_s;
     let (wall_period, speed) = match cfg.pacing {
         Pacing::RealTime { speed } => (Duration::from_secs_f64(period_s / speed), speed),

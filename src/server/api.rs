@@ -51,7 +51,7 @@ pub async fn status(State(s): Shared) -> Json<Status> {
     let job = s.jobs.running();
     let state = match (&latest, job) {
         (Some(l), _) if l.state == EngineState::Fault => "fault",
-        (Some(l), Some(_)) if l.state == EngineState::Regulating => "grasping",
+        (_, Some(_)) => "grasping",
         (Some(l), _) if l.state == EngineState::Regulating => "regulating",
         _ => "idle",
     };

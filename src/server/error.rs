@@ -162,14 +162,12 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
                 )),
                 Category::Data => {
                     let message = inner.to_string();
-                    // Unknown fields are reported against their parent; name the field itself.
-                    let field = unknown_field(&message).map_or(path.clone(), |f| {
-                        if path == "." {
-                            f
-                        } else {
-                            format!("{path}.{f}")
-                        }
-                    });
+                    // serde_path_to_error reports an unknown field at its own path
+                    // (`fan`); only at the top level is the path empty (`.`).
+                    let field = match unknown_field(&message) {
+                        Some(f) if path == "." => f,
+                        _ => path.clone(),
+                    };
                     let field = if field == "." { String::new() } else { field };
                     let mut e =
                         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_field", message);

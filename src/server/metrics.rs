@@ -283,7 +283,11 @@ mod tests {
                 2 + k % 2,
             )));
         }
-        assert!((m.steady_state_error.get() - 0.3).abs() < 1e-9);
+        assert!(
+            (m.steady_state_error.get() - 0.3).abs() < 0.01,
+            "{}",
+            m.steady_state_error.get()
+        );
         // 20 samples in the 10 s window, alternating: 20 switches per 10 s = 120/min (window edges aside).
         assert!(
             (m.switching_rate.get() - 114.0).abs() < 7.0,

@@ -1,0 +1,511 @@
+//! The daemon's HTTP and WebSocket API against the real server on a loopback port.
+
+mod common_server;
+
+use common_server::{config, start};
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+
+async fn put(s: &common_server::TestServer, path: &str, body: &str) -> (u16, Value) {
+    let r = s
+        .http
+        .put(s.url(path))
+        .header("content-type", "application/json")
+        .body(body.to_owned())
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn setpoint_moves_the_spring_and_every_read_endpoint_answers() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 50.0)).await;
+
+    let status = s
+        .wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    assert_eq!(status["state"], "idle");
+    assert_eq!(status["controller"], "dqn");
+    assert_eq!(status["inference_backend"], "tract");
+    assert_eq!(status["backend"], "sim");
+
+    let (code, body) = put(&s, "/api/v1/setpoint", r#"{"temp_c": 50}"#).await;
+    assert_eq!((code, body["setpoint_c"].as_f64()), (200, Some(50.0)));
+    let status = s
+        .wait_status("the spring at 50 °C", |v| {
+            v["temp_c"].as_f64().is_some_and(|t| (t - 50.0).abs() < 0.5)
+        })
+        .await;
+    assert_eq!(status["state"], "regulating");
+
+    // Live controller switch, each kind.
+    for kind in ["pid", "bangbang", "dqn"] {
+        let (code, body) = put(&s, "/api/v1/controller", &format!(r#"{{"kind":"{kind}"}}"#)).await;
+        assert_eq!(
+            (code, body["controller"].as_str()),
+            (200, Some(kind)),
+            "{body}"
+        );
+        s.wait_status("controller switched", |v| v["controller"] == kind)
+            .await;
+    }
+
+    let history = s.get_json("/api/v1/telemetry?seconds=5").await;
+    let samples = history.as_array().unwrap();
+    assert!(samples.len() >= 5, "{} samples", samples.len());
+    assert!(
+        samples
+            .iter()
+            .all(|x| x["t_s"].is_number() && x["action"].is_number())
+    );
+
+    let cleared = s
+        .http
+        .post(s.url("/api/v1/faults/clear"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(cleared.status(), 200);
+    assert_eq!(cleared.json::<Value>().await.unwrap()["cleared"], json!([]));
+
+    assert_eq!(s.get_json("/healthz").await["status"], "ok");
+    assert_eq!(s.get_json("/readyz").await["status"], "ready");
+
+    // Back to idle: heater off, fan until cool; the run ends and its recording is canonical.
+    let r = s
+        .http
+        .delete(s.url("/api/v1/setpoint"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("idle", |v| v["state"] == "idle").await;
+    let mut runs = Value::Null;
+    for _ in 0..100 {
+        runs = s.get_json("/api/v1/runs").await;
+        if runs[0]["status"] == "ended" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(runs[0]["status"], "ended", "{runs}");
+    let id = runs[0]["id"].as_i64().unwrap();
+    let csv = s
+        .http
+        .get(s.url(&format!("/api/v1/runs/{id}/recording.csv")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(csv.headers()["content-type"], "text/csv; charset=utf-8");
+    let text = csv.text().await.unwrap();
+    assert!(text.starts_with("t_s,setpoint_c,action,duty_pct,fan,temp_c"));
+    let rec = smagrip::recording::Recording::read(text.as_bytes()).unwrap();
+    assert_eq!(
+        rec.rows[0].t_s, 0.0,
+        "recordings count from the run's start"
+    );
+    assert!(rec.rows.len() as i64 == runs[0]["samples"].as_i64().unwrap());
+    let missing = s
+        .http
+        .get(s.url("/api/v1/runs/9999/recording.csv"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(missing.status(), 404);
+    assert_eq!(
+        missing.json::<Value>().await.unwrap()["error"]["code"],
+        "not_found"
+    );
+
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_a_json_4xx_naming_the_field_and_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 20.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    assert_eq!(
+        put(&s, "/api/v1/setpoint", r#"{"temp_c": 45}"#).await.0,
+        200
+    );
+
+    let cases: &[(&str, &str, u16, Option<&str>)] = &[
+        (
+            "/api/v1/setpoint",
+            r#"{"temp_c": "hot"}"#,
+            422,
+            Some("temp_c"),
+        ),
+        ("/api/v1/setpoint", r#"{"temp_c": 95}"#, 422, Some("temp_c")),
+        ("/api/v1/setpoint", r#"{"temp_c": 10}"#, 422, Some("temp_c")),
+        (
+            "/api/v1/setpoint",
+            r#"{"temp_c": 45, "fan": true}"#,
+            422,
+            Some("fan"),
+        ),
+        ("/api/v1/setpoint", r#"{}"#, 422, Some("temp_c")),
+        ("/api/v1/setpoint", r#"{"temp_c": 4"#, 400, None),
+        ("/api/v1/setpoint", "not json", 400, None),
+        (
+            "/api/v1/controller",
+            r#"{"kind": "fuzzy"}"#,
+            422,
+            Some("kind"),
+        ),
+    ];
+    for (path, body, code, field) in cases {
+        let (got, err) = put(&s, path, body).await;
+        assert_eq!(got, *code, "{path} {body}: {err}");
+        assert!(err["error"]["message"].is_string(), "{err}");
+        assert_eq!(
+            err["error"]["field"].as_str(),
+            *field,
+            "{path} {body}: {err}"
+        );
+    }
+    // Oversized body.
+    let big = format!(r#"{{"temp_c": 45, "pad": "{}"}}"#, "x".repeat(64 * 1024));
+    let (got, err) = put(&s, "/api/v1/setpoint", &big).await;
+    assert_eq!(got, 413, "{err}");
+    assert_eq!(err["error"]["code"], "payload_too_large");
+    // Wrong content type.
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .body(r#"{"temp_c": 40}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 415);
+    // Unknown endpoint.
+    let r = s.http.get(s.url("/api/v1/nope")).send().await.unwrap();
+    assert_eq!(r.status(), 404);
+    assert_eq!(
+        r.json::<Value>().await.unwrap()["error"]["code"],
+        "not_found"
+    );
+    // Bad job specs.
+    for (body, field) in [
+        (r#"{"object": {"name": "anvil"}}"#, "object"),
+        (r#"{"object": {"name": "grape"}, "start_c": 20}"#, "start_c"),
+        (r#"{"object": {"name": "grape"}, "hold_s": -1}"#, "hold_s"),
+        (r#"{"object": {"name": "grape"}, "step_c": 0}"#, "step_c"),
+    ] {
+        let r = s
+            .http
+            .post(s.url("/api/v1/grasp-jobs"))
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 422, "{body}");
+        assert_eq!(
+            r.json::<Value>().await.unwrap()["error"]["field"],
+            field,
+            "{body}"
+        );
+    }
+    // Nothing changed.
+    let status = s.get_json("/api/v1/status").await;
+    assert_eq!(status["setpoint_c"], 45.0);
+    assert_eq!(s.get_json("/api/v1/grasp-jobs").await, json!([]));
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_token_guards_mutations_and_the_websocket() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), 20.0);
+    cfg.token = Some("s3cret".into());
+    let s = start(cfg).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+
+    let (code, err) = put(&s, "/api/v1/setpoint", r#"{"temp_c": 40}"#).await;
+    assert_eq!(
+        (code, err["error"]["code"].as_str()),
+        (401, Some("unauthorized"))
+    );
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .bearer_auth("wrong")
+        .header("content-type", "application/json")
+        .body(r#"{"temp_c": 40}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401);
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .bearer_auth("s3cret")
+        .header("content-type", "application/json")
+        .body(r#"{"temp_c": 40}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    // Reads stay open.
+    assert_eq!(s.get_json("/api/v1/status").await["setpoint_c"], 40.0);
+
+    let ws = s.base.replace("http://", "ws://") + "/api/v1/telemetry/ws";
+    assert!(
+        tokio_tungstenite::connect_async(&ws).await.is_err(),
+        "no token: refused"
+    );
+    let (mut stream, _) = tokio_tungstenite::connect_async(format!("{ws}?token=s3cret"))
+        .await
+        .unwrap();
+    let first = stream.next().await.unwrap().unwrap();
+    assert!(first.into_text().unwrap().contains("\"type\""));
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_streams_samples_and_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 20.0)).await;
+    let ws = s.base.replace("http://", "ws://") + "/api/v1/telemetry/ws";
+    let (mut stream, _) = tokio_tungstenite::connect_async(&ws).await.unwrap();
+    let mut samples = 0;
+    let mut saw_setpoint_event = false;
+    let mut last_t = -1.0;
+    assert_eq!(
+        put(&s, "/api/v1/setpoint", r#"{"temp_c": 42}"#).await.0,
+        200
+    );
+    while samples < 30 || !saw_setpoint_event {
+        let msg = tokio::time::timeout(std::time::Duration::from_secs(10), stream.next())
+            .await
+            .expect("a message within 10 s")
+            .unwrap()
+            .unwrap();
+        let v: Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
+        match v["type"].as_str() {
+            Some("sample") => {
+                let t = v["t_s"].as_f64().unwrap();
+                assert!(t > last_t, "samples arrive in order");
+                last_t = t;
+                samples += 1;
+                assert!(
+                    v["temp_c"].is_number()
+                        && v["action"].is_number()
+                        && v["controller"].is_string()
+                );
+            }
+            Some("setpoint_changed") => {
+                assert_eq!(v["setpoint_c"], 42.0);
+                saw_setpoint_event = true;
+            }
+            _ => {}
+        }
+    }
+    let metrics = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.contains("smagrip_websocket_clients 1"), "{metrics}");
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 100.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let post = |body: Value| {
+        let req = s.http.post(s.url("/api/v1/grasp-jobs")).json(&body);
+        async move { req.send().await.unwrap() }
+    };
+    let r = post(json!({"object": {"name": "plug_socket"}, "start_c": 40, "step_c": 1, "hold_s": 20, "max_c": 60})).await;
+    assert_eq!(r.status(), 202);
+    let job: Value = r.json().await.unwrap();
+    let id = job["id"].as_i64().unwrap();
+    assert_eq!(job["state"], "queued");
+    // A second job queues behind it (FIFO), and is cancelled before it starts.
+    let second: Value = post(json!({"object": {"name": "grape"}}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let cancelled: Value = s
+        .http
+        .delete(s.url(&format!("/api/v1/grasp-jobs/{}", second["id"])))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(cancelled["state"], "cancelled");
+
+    let mut job = Value::Null;
+    for _ in 0..600 {
+        job = s.get_json(&format!("/api/v1/grasp-jobs/{id}")).await;
+        if job["state"] == "running" {
+            assert_eq!(s.get_json("/api/v1/status").await["state"], "grasping");
+        }
+        if job["state"] != "queued" && job["state"] != "running" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+    }
+    assert_eq!(job["state"], "succeeded", "{job}");
+    let attempts = job["attempts"].as_array().unwrap();
+    assert!(attempts.len() >= 2, "the plug socket slips at 40 °C: {job}");
+    assert_eq!(attempts.last().unwrap()["verdict"], "held");
+    assert!(
+        attempts[..attempts.len() - 1]
+            .iter()
+            .all(|a| a["verdict"] == "slipped")
+    );
+    let final_c = job["final_temp_c"].as_f64().unwrap();
+    assert!((42.0..=44.0).contains(&final_c), "{final_c}");
+    // Holding the object: the setpoint stays at the grasp temperature.
+    assert_eq!(s.get_json("/api/v1/status").await["setpoint_c"], final_c);
+    let metrics = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.contains("smagrip_grasp_jobs_total{outcome=\"succeeded\"} 1"));
+    assert!(metrics.contains("smagrip_grasp_jobs_total{outcome=\"cancelled\"} 1"));
+    // Verdicts are the simulator's business here.
+    let r = s
+        .http
+        .post(s.url(&format!("/api/v1/grasp-jobs/{id}/verdict")))
+        .json(&json!({"held": true}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 409);
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_keeps_runs_and_jobs_and_marks_the_unfinished_interrupted() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 20.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let job: Value = s
+        .http
+        .post(s.url("/api/v1/grasp-jobs"))
+        .json(&json!({"object": {"name": "acetone_bottle"}, "hold_s": 600}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    s.wait_status("grasping", |v| v["state"] == "grasping")
+        .await;
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    s.daemon.stop().await;
+
+    let s = start(config(dir.path(), 20.0)).await;
+    let jobs = s.get_json("/api/v1/grasp-jobs").await;
+    assert_eq!(jobs[0]["id"], job["id"]);
+    assert_eq!(jobs[0]["state"], "interrupted", "{jobs}");
+    let runs = s.get_json("/api/v1/runs").await;
+    assert_eq!(runs.as_array().unwrap().len(), 1);
+    assert!(runs[0]["samples"].as_i64().unwrap() > 0);
+    let status = s.get_json("/api/v1/status").await;
+    assert_eq!(
+        status["setpoint_c"],
+        Value::Null,
+        "a restart never resumes heating by itself"
+    );
+    s.daemon.stop().await;
+}
+
+#[test]
+fn committed_openapi_matches_the_code() {
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/proto/openapi.json"))
+            .unwrap();
+    assert!(
+        committed == smagrip::server::openapi::openapi_json(),
+        "proto/openapi.json is stale: run `cargo run -- openapi > proto/openapi.json`"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_pass_promtool() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 20.0)).await;
+    assert_eq!(
+        put(&s, "/api/v1/setpoint", r#"{"temp_c": 40}"#).await.0,
+        200
+    );
+    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    let text = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for name in [
+        "smagrip_temperature_celsius",
+        "smagrip_setpoint_celsius",
+        "smagrip_heater_duty_ratio",
+        "smagrip_fan_on",
+        "smagrip_actions_total",
+        "smagrip_action_switches_total",
+        "smagrip_action_switching_rate_per_minute",
+        "smagrip_steady_state_error_celsius",
+        "smagrip_overshoot_events_total",
+        "smagrip_control_tick_duration_seconds_bucket",
+        "smagrip_control_tick_overruns_total",
+        "smagrip_inference_duration_seconds_bucket",
+        "smagrip_faults_total",
+        "smagrip_grasp_jobs_total",
+        "smagrip_websocket_clients",
+        "smagrip_info",
+    ] {
+        assert!(text.contains(name), "{name} missing");
+    }
+    let mut child = std::process::Command::new("promtool")
+        .args(["check", "metrics"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("promtool (Debian package `prometheus`; .ci/run installs it)");
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(text.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "promtool: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s.daemon.stop().await;
+}

@@ -1,0 +1,65 @@
+//! Starts the real daemon in-process on an ephemeral loopback port.
+
+use smagrip::controllers::ControllerFactory;
+use smagrip::dqn::inference::{BackendRequest, DqnModel, init_runtime};
+use smagrip::server::{Daemon, ServeConfig};
+use std::path::Path;
+
+pub struct TestServer {
+    pub daemon: Daemon,
+    pub base: String,
+    pub http: reqwest::Client,
+}
+
+pub fn config(data_dir: &Path, speed: f64) -> ServeConfig {
+    ServeConfig {
+        listen: "127.0.0.1:0".parse().unwrap(),
+        data_dir: data_dir.to_path_buf(),
+        speed,
+        ..ServeConfig::default()
+    }
+}
+
+pub async fn start(config: ServeConfig) -> TestServer {
+    init_runtime(&BackendRequest::Tract).expect("tract backend");
+    let model = DqnModel::embedded().expect("embedded model");
+    let factory = ControllerFactory::new(config.controllers, Some(model));
+    let daemon = Daemon::start(config, factory).await.expect("daemon starts");
+    let base = format!("http://{}", daemon.addr);
+    TestServer {
+        daemon,
+        base,
+        http: reqwest::Client::new(),
+    }
+}
+
+impl TestServer {
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base, path)
+    }
+
+    pub async fn get_json(&self, path: &str) -> serde_json::Value {
+        let r = self.http.get(self.url(path)).send().await.unwrap();
+        assert!(r.status().is_success(), "GET {path}: {}", r.status());
+        r.json().await.unwrap()
+    }
+
+    /// Wait (bounded) until the status satisfies `pred`; returns the last status.
+    pub async fn wait_status(
+        &self,
+        what: &str,
+        pred: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        for _ in 0..400 {
+            let s = self.get_json("/api/v1/status").await;
+            if pred(&s) {
+                return s;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+        }
+        panic!(
+            "timed out waiting for {what}: {}",
+            self.get_json("/api/v1/status").await
+        );
+    }
+}
