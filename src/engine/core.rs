@@ -238,6 +238,7 @@ impl ControlCore {
                 controller: self.controller.kind(),
                 state,
                 tick_latency_s,
+                tick_lateness_s: 0.0,
                 faults: self.supervisor.faults().to_vec(),
             },
             row,

@@ -10,7 +10,9 @@
 //! ```
 //!
 //! The loop runs on a dedicated OS thread with its own single-threaded
-//! runtime ([`Engine::spawn`]). Its only await is its pacer. Commands are drained with `try_recv`,
+//! runtime ([`Engine::spawn`]). It awaits only its pacer and, between ticks,
+//! the command queue (a command is answered at once and takes effect at the
+//! next tick); during a tick, commands are drained with `try_recv`,
 //! telemetry goes out with `watch::send_replace` and `broadcast::send` (a
 //! lagging subscriber loses samples, the loop never waits for it), recording
 //! rows with `try_send` (a full queue drops the row and counts it). Only in
@@ -61,6 +63,10 @@ pub struct EngineConfig {
     pub event_capacity: usize,
     /// Command queue depth.
     pub command_capacity: usize,
+    /// SCHED_FIFO priority for the control thread (Linux, needs CAP_SYS_NICE;
+    /// 0 = leave the default scheduler). Falls back to the normal scheduler
+    /// with a warning when the system refuses.
+    pub realtime_priority: i32,
 }
 
 impl Default for EngineConfig {
@@ -70,6 +76,7 @@ impl Default for EngineConfig {
             stop_after_s: None,
             event_capacity: 1024,
             command_capacity: 64,
+            realtime_priority: 0,
         }
     }
 }
@@ -272,6 +279,9 @@ impl Engine {
         let thread = std::thread::Builder::new()
             .name("smagrip-control".into())
             .spawn(move || {
+                if cfg.realtime_priority > 0 && matches!(cfg.pacing, Pacing::RealTime { .. }) {
+                    raise_priority(cfg.realtime_priority);
+                }
                 let io = LoopIo {
                     commands: cmd_rx,
                     events,
@@ -302,6 +312,68 @@ impl Engine {
         let _ = self.thread.join();
         Ok(core)
     }
+}
+
+/// Put the calling thread under SCHED_FIFO at `priority`, so API, database and
+/// WebSocket threads cannot delay a tick by competing for the CPU.
+#[cfg(target_os = "linux")]
+fn raise_priority(priority: i32) {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: plain syscall on the calling thread (pid 0) with a valid parameter struct.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!(priority, "control thread runs under SCHED_FIFO");
+    } else {
+        tracing::warn!(
+            priority,
+            "could not give the control thread real-time priority ({}); running under the normal scheduler",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn raise_priority(priority: i32) {
+    tracing::warn!(priority, "real-time priority is only implemented on Linux");
+}
+
+/// Carry out one command; `Break` means stop the loop.
+fn apply(
+    core: &mut ControlCore,
+    command: EngineCommand,
+    t_s: f64,
+    publish: &mut impl FnMut(EngineEvent),
+) -> std::ops::ControlFlow<()> {
+    match command {
+        EngineCommand::SetSetpoint { setpoint_c, reply } => {
+            let result = core.set_setpoint(setpoint_c);
+            if result.is_ok() {
+                publish(EngineEvent::SetpointChanged { t_s, setpoint_c });
+            }
+            let _ = reply.send(result);
+        }
+        EngineCommand::SetController { controller, reply } => {
+            let kind = controller.kind();
+            core.set_controller(controller);
+            publish(EngineEvent::ControllerChanged {
+                t_s,
+                controller: kind,
+            });
+            let _ = reply.send(());
+        }
+        EngineCommand::ClearFaults { reply } => {
+            let cleared = core.clear_faults();
+            publish(EngineEvent::FaultsCleared {
+                t_s,
+                cleared: cleared.len(),
+            });
+            let _ = reply.send(cleared);
+        }
+        EngineCommand::Shutdown => return std::ops::ControlFlow::Break(()),
+    }
+    std::ops::ControlFlow::Continue(())
 }
 
 /// The loop's channel ends and counters.
@@ -342,10 +414,28 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
     let mut k: u64 = 0;
     let mut current_run: Option<u64> = None;
     let mut last_t_s = 0.0;
+    let mut deferred: Vec<EngineEvent> = Vec::with_capacity(8);
     'ticks: loop {
         let (t_s, lateness) = match cfg.pacing {
             Pacing::RealTime { .. } => {
-                let scheduled = interval.tick().await;
+                // Between ticks, answer commands as they arrive (they take effect
+                // at the next tick); the only other thing awaited is the pacer.
+                let scheduled = loop {
+                    tokio::select! {
+                        biased;
+                        scheduled = interval.tick() => break scheduled,
+                        command = commands.recv() => match command {
+                            // Announced at the next tick: between ticks the loop
+                            // touches no lock another thread may hold.
+                            Some(c) => {
+                                if apply(&mut core, c, last_t_s, &mut |e| deferred.push(e)).is_break() {
+                                    break 'ticks;
+                                }
+                            }
+                            None => break 'ticks,
+                        },
+                    }
+                };
                 let engine_t = (scheduled - start).as_secs_f64() * speed;
                 // Quantise onto the period grid so the simulated plant stays deterministic.
                 (
@@ -366,38 +456,22 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
 
         loop {
             match commands.try_recv() {
-                Ok(EngineCommand::SetSetpoint { setpoint_c, reply }) => {
-                    let result = core.set_setpoint(setpoint_c);
-                    if result.is_ok() {
-                        publish(EngineEvent::SetpointChanged { t_s, setpoint_c });
+                Ok(c) => {
+                    if apply(&mut core, c, t_s, &mut |e| deferred.push(e)).is_break() {
+                        break 'ticks;
                     }
-                    let _ = reply.send(result);
                 }
-                Ok(EngineCommand::SetController { controller, reply }) => {
-                    let kind = controller.kind();
-                    core.set_controller(controller);
-                    publish(EngineEvent::ControllerChanged {
-                        t_s,
-                        controller: kind,
-                    });
-                    let _ = reply.send(());
-                }
-                Ok(EngineCommand::ClearFaults { reply }) => {
-                    let cleared = core.clear_faults();
-                    publish(EngineEvent::FaultsCleared {
-                        t_s,
-                        cleared: cleared.len(),
-                    });
-                    let _ = reply.send(cleared);
-                }
-                Ok(EngineCommand::Shutdown) => break 'ticks,
                 Err(mpsc::error::TryRecvError::Empty) => break,
                 // Every handle is gone: nobody can ever stop us, so stop now.
                 Err(mpsc::error::TryRecvError::Disconnected) => break 'ticks,
             }
         }
 
-        let tick = core.tick(t_s);
+        for event in deferred.drain(..) {
+            publish(event);
+        }
+        let mut tick = core.tick(t_s);
+        tick.sample.tick_lateness_s = lateness.as_secs_f64();
         last_t_s = t_s;
         let latency = Duration::from_secs_f64(tick.sample.tick_latency_s);
         let overrun = stats.record_tick(latency, lateness, wall_period);

@@ -34,6 +34,8 @@ pub struct TelemetrySample {
     pub state: EngineState,
     /// Wall time from the start of the tick until the command was handed to the backend.
     pub tick_latency_s: f64,
+    /// How late the tick started against its schedule (jitter); 0 in lockstep.
+    pub tick_lateness_s: f64,
     /// Latched faults (empty unless `state` is `fault`).
     pub faults: Vec<Fault>,
 }

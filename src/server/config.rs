@@ -46,6 +46,8 @@ pub struct ServeConfig {
     pub grasp_verdict_timeout_s: f64,
     /// How long a grasp attempt waits for the spring to reach its temperature.
     pub grasp_settle_timeout_s: f64,
+    /// SCHED_FIFO priority of the control thread (0: normal scheduler).
+    pub realtime_priority: i32,
     pub safety: SafetyConfig,
     pub controllers: ControllerSettings,
 }
@@ -72,6 +74,7 @@ impl Default for ServeConfig {
             body_limit_bytes: 16 * 1024,
             grasp_verdict_timeout_s: 120.0,
             grasp_settle_timeout_s: 180.0,
+            realtime_priority: 10,
             safety: SafetyConfig::default(),
             controllers: ControllerSettings::default(),
         }

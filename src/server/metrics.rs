@@ -267,6 +267,7 @@ mod tests {
             controller: ControllerKind::Pid,
             state: EngineState::Regulating,
             tick_latency_s: 1e-5,
+            tick_lateness_s: 0.0,
             faults: Vec::new(),
         }
     }

@@ -55,6 +55,8 @@ pub struct AppState {
     pub history: telemetry::History,
     pub jobs: Jobs,
     pub server_events: broadcast::Sender<ServerEvent>,
+    /// Serialised events for WebSocket clients.
+    pub ws_feed: broadcast::Sender<Arc<str>>,
     pub started: Instant,
     pub backend_kind: BackendKind,
     pub plant_name: String,
@@ -175,6 +177,7 @@ impl Daemon {
                 pacing: Pacing::RealTime {
                     speed: config.speed,
                 },
+                realtime_priority: config.realtime_priority,
                 ..EngineConfig::default()
             },
             Some(rows_tx),
@@ -205,6 +208,7 @@ impl Daemon {
             metrics,
             jobs: jobs.clone(),
             server_events,
+            ws_feed: broadcast::channel(1024).0,
             started: Instant::now(),
             backend_kind: BackendKind::Sim,
             plant_name: plant.name.clone(),
@@ -213,6 +217,7 @@ impl Daemon {
         });
         let background = vec![
             tokio::spawn(telemetry::follow_engine(state.clone())),
+            tokio::spawn(telemetry::feed_websockets(state.clone())),
             tokio::spawn(jobs.run(
                 engine.handle.clone(),
                 VerdictSource::Simulated(GraspModel::default()),

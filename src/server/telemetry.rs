@@ -1,13 +1,13 @@
 //! Live telemetry: the recent-history buffer and the WebSocket stream.
 //!
-//! Each WebSocket client gets its own broadcast receiver — a bounded buffer
-//! of `event_capacity` messages. A client that falls behind skips the samples
+//! Every event is serialised once ([`feed_websockets`]) and each WebSocket
+//! client gets its own receiver on that feed — a bounded buffer of 1024
+//! messages. A client that falls behind skips the samples
 //! it missed (it is told how many) and a client whose socket does not accept
 //! a message within two seconds is dropped. Neither ever reaches the control
 //! loop, which only ever does a non-blocking `broadcast::send`.
 
 use super::AppState;
-use super::jobs::ServerEvent;
 use crate::engine::{EngineEvent, TelemetrySample};
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -71,29 +71,27 @@ pub async fn ws_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade
 }
 
 async fn client(mut socket: WebSocket, state: Arc<AppState>) {
-    let mut engine_events = state.engine.subscribe();
-    let mut server_events = state.server_events.subscribe();
+    let mut feed = state.ws_feed.subscribe();
     state.metrics.websocket_clients.inc();
     loop {
-        let text = tokio::select! {
-            e = engine_events.recv() => match e {
-                Ok(event) => serde_json::to_string(&event).ok(),
-                Err(RecvError::Lagged(n)) => Some(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
-                Err(RecvError::Closed) => break,
-            },
-            e = server_events.recv() => match e {
-                Ok(ServerEvent::Job { job }) => serde_json::to_string(&ServerEvent::Job { job }).ok(),
-                Err(RecvError::Lagged(_)) => None,
+        let text: Arc<str> = tokio::select! {
+            e = feed.recv() => match e {
+                Ok(text) => text,
+                Err(RecvError::Lagged(n)) => Arc::from(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
                 Err(RecvError::Closed) => break,
             },
             incoming = socket.recv() => match incoming {
                 // Clients only listen; anything but a close is ignored.
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
-                Some(Ok(_)) => None,
+                Some(Ok(_)) => continue,
             },
         };
-        let Some(text) = text else { continue };
-        match tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Text(text.into()))).await {
+        match tokio::time::timeout(
+            SEND_TIMEOUT,
+            socket.send(Message::Text(text.as_ref().into())),
+        )
+        .await
+        {
             Ok(Ok(())) => {}
             Ok(Err(_)) => break,
             Err(_) => {
@@ -104,6 +102,31 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     }
     state.metrics.websocket_clients.dec();
     let _ = socket.close().await;
+}
+
+/// Serialises every engine and job event once and fans the text out to the
+/// WebSocket clients (each holds a bounded receiver on `ws_feed`).
+pub async fn feed_websockets(state: Arc<AppState>) {
+    let mut engine_events = state.engine.subscribe();
+    let mut server_events = state.server_events.subscribe();
+    loop {
+        let json = tokio::select! {
+            e = engine_events.recv() => match e {
+                Ok(event) => serde_json::to_string(&event).ok(),
+                Err(RecvError::Lagged(n)) => Some(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
+                Err(RecvError::Closed) => break,
+            },
+            e = server_events.recv() => match e {
+                Ok(event) => serde_json::to_string(&event).ok(),
+                Err(RecvError::Lagged(_)) => None,
+                Err(RecvError::Closed) => break,
+            },
+        };
+        if let Some(json) = json {
+            // No receivers is fine: nobody is watching.
+            let _ = state.ws_feed.send(Arc::from(json));
+        }
+    }
 }
 
 /// Feeds the history and the metrics from the engine's broadcast.
