@@ -110,7 +110,7 @@ async fn run(clients: usize, seconds: f64, speed: f64) {
             let mut k = 0u64;
             while Instant::now() < deadline {
                 let t = Instant::now();
-                let is_write = k % 10 == 0;
+                let is_write = k.is_multiple_of(10);
                 let ok = match k % 10 {
                     0 => http
                         .put(format!("{base}/api/v1/setpoint"))
