@@ -167,6 +167,8 @@ pub struct EngineHandle {
     events: broadcast::Sender<EngineEvent>,
     latest: watch::Receiver<Option<TelemetrySample>>,
     stats: Arc<EngineStats>,
+    /// The setpoint most recently accepted (f64 bits; NaN = idle), shared by all handles.
+    commanded: Arc<AtomicU64>,
 }
 
 impl EngineHandle {
@@ -186,7 +188,16 @@ impl EngineHandle {
     pub async fn set_setpoint(&self, setpoint_c: Option<f64>) -> Result<(), EngineError> {
         self.request(|reply| EngineCommand::SetSetpoint { setpoint_c, reply })
             .await??;
+        self.commanded
+            .store(setpoint_c.unwrap_or(f64::NAN).to_bits(), Ordering::Relaxed);
         Ok(())
+    }
+
+    /// The setpoint last accepted through any handle (`None`: idle). It takes
+    /// effect at the next tick, so it can run one period ahead of [`Self::latest`].
+    pub fn commanded_setpoint(&self) -> Option<f64> {
+        let v = f64::from_bits(self.commanded.load(Ordering::Relaxed));
+        (!v.is_nan()).then_some(v)
     }
 
     /// Switch controllers live (bumpless).
@@ -271,6 +282,9 @@ impl Engine {
             events: events.clone(),
             latest: latest_rx,
             stats: stats.clone(),
+            commanded: Arc::new(AtomicU64::new(
+                core.setpoint_c().unwrap_or(f64::NAN).to_bits(),
+            )),
         };
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()

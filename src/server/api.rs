@@ -25,6 +25,7 @@ pub struct Status {
     /// `idle`, `regulating`, `grasping` or `fault`.
     pub state: String,
     pub temp_c: Option<f64>,
+    /// The accepted setpoint (it reaches the loop at the next tick).
     pub setpoint_c: Option<f64>,
     /// 0–10: PWM 0–100 %, 11: fan on.
     pub action: Option<u8>,
@@ -58,7 +59,7 @@ pub async fn status(State(s): Shared) -> Json<Status> {
     Json(Status {
         state: state.into(),
         temp_c: latest.as_ref().map(|l| l.temp_c).filter(|t| t.is_finite()),
-        setpoint_c: latest.as_ref().and_then(|l| l.setpoint_c),
+        setpoint_c: s.engine.commanded_setpoint(),
         action: latest.as_ref().map(|l| l.action.index() as u8),
         duty_pct: latest.as_ref().map(|l| l.duty_pct),
         fan: latest.as_ref().map(|l| l.fan),
