@@ -509,3 +509,124 @@ async fn metrics_pass_promtool() {
     );
     s.daemon.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_observer_decides_each_attempt_when_configured() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), 100.0);
+    cfg.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
+    let s = start(cfg).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let job: Value = s
+        .http
+        .post(s.url("/api/v1/grasp-jobs"))
+        .json(&json!({"object": {"name": "thread_spool"}, "start_c": 35, "hold_s": 5}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let id = job["id"].as_i64().unwrap();
+    let verdict_url = s.url(&format!("/api/v1/grasp-jobs/{id}/verdict"));
+    // Not waiting yet: refused.
+    let early = s
+        .http
+        .post(&verdict_url)
+        .json(&json!({"held": true}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(early.status(), 409);
+    for (held, attempts_before) in [(false, 1), (true, 2)] {
+        let mut job = Value::Null;
+        for _ in 0..600 {
+            job = s.get_json(&format!("/api/v1/grasp-jobs/{id}")).await;
+            if job["awaiting_verdict"] == true
+                && job["attempts"].as_array().unwrap().len() == attempts_before
+            {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        assert_eq!(job["awaiting_verdict"], true, "{job}");
+        let r = s
+            .http
+            .post(&verdict_url)
+            .json(&json!({"held": held}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 204);
+    }
+    let mut job = Value::Null;
+    for _ in 0..200 {
+        job = s.get_json(&format!("/api/v1/grasp-jobs/{id}")).await;
+        if job["state"] == "succeeded" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert_eq!(job["state"], "succeeded", "{job}");
+    assert_eq!(
+        job["final_temp_c"], 36.0,
+        "slipped at 35 °C by the observer's word, held at 36 °C"
+    );
+    assert_eq!(job["attempts"][0]["verdict"], "slipped");
+    assert_eq!(job["attempts"][1]["verdict"], "held");
+    // The served document is the committed one.
+    let served = s
+        .http
+        .get(s.url("/api/v1/openapi.json"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(served, smagrip::server::openapi::openapi_json());
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_a_usable_model_the_daemon_falls_back_to_pid() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(dir.path(), 20.0);
+    assert_eq!(cfg.controller, smagrip::control::ControllerKind::Dqn);
+    // As `smagrip serve` does when the model file is missing or malformed: no DQN in the factory.
+    let factory = smagrip::controllers::ControllerFactory::new(cfg.controllers, None);
+    let daemon = smagrip::server::Daemon::start(cfg, factory)
+        .await
+        .expect("starts anyway");
+    let http = reqwest::Client::new();
+    let base = format!("http://{}", daemon.addr);
+    let mut status = Value::Null;
+    for _ in 0..200 {
+        status = http
+            .get(format!("{base}/api/v1/status"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if status["controller"].is_string() {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert_eq!(status["controller"], "pid", "{status}");
+    assert_eq!(status["inference_backend"], Value::Null);
+    // Asking for the DQN is a clear 409, not a crash.
+    let r = http
+        .put(format!("{base}/api/v1/controller"))
+        .json(&json!({"kind": "dqn"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 409);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["field"], "kind");
+    daemon.stop().await;
+}

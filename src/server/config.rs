@@ -15,6 +15,14 @@ pub enum BackendChoice {
     Serial,
 }
 
+/// Source of grasp verdicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VerdictChoice {
+    Model,
+    Observer,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServeConfig {
@@ -42,7 +50,11 @@ pub struct ServeConfig {
     pub telemetry_history_s: f64,
     pub request_timeout_s: f64,
     pub body_limit_bytes: usize,
-    /// How long a hardware grasp job waits for an observer's verdict.
+    /// Where grasp verdicts come from: `model` (the simulated grasp model;
+    /// sim only) or `observer` (`POST …/verdict` from a person, camera or scale
+    /// script — the only choice on hardware).
+    pub grasp_verdicts: VerdictChoice,
+    /// How long a grasp job waits for an observer's verdict.
     pub grasp_verdict_timeout_s: f64,
     /// How long a grasp attempt waits for the spring to reach its temperature.
     pub grasp_settle_timeout_s: f64,
@@ -72,6 +84,7 @@ impl Default for ServeConfig {
             telemetry_history_s: 900.0,
             request_timeout_s: 10.0,
             body_limit_bytes: 16 * 1024,
+            grasp_verdicts: VerdictChoice::Model,
             grasp_verdict_timeout_s: 120.0,
             grasp_settle_timeout_s: 180.0,
             realtime_priority: 10,
@@ -123,6 +136,12 @@ impl ServeConfig {
                     "{}–{} °C must be a range inside the safety envelope {lo}–{hi} °C",
                     self.setpoint_min_c, self.setpoint_max_c
                 ),
+            );
+        }
+        if self.backend == BackendChoice::Serial && self.grasp_verdicts == VerdictChoice::Model {
+            return invalid(
+                "grasp_verdicts",
+                "the grasp model only knows the simulated plant; on hardware set grasp_verdicts = \"observer\"".into(),
             );
         }
         if self.body_limit_bytes < 256 {

@@ -98,6 +98,9 @@ pub struct GraspJob {
     pub attempts: Vec<Attempt>,
     /// The temperature at which the object was held.
     pub final_temp_c: Option<f64>,
+    /// True while the running attempt waits for `POST …/verdict`.
+    #[serde(default)]
+    pub awaiting_verdict: bool,
     pub error: Option<String>,
     pub created_at: String,
     pub finished_at: Option<String>,
@@ -267,6 +270,7 @@ impl Jobs {
             object,
             attempts: Vec::new(),
             final_temp_c: None,
+            awaiting_verdict: false,
             error: None,
             created_at: store::now_rfc3339(),
             finished_at: None,
@@ -415,20 +419,10 @@ impl Jobs {
             let mut start_t = None;
             let mut inside = 0;
             loop {
-                let sample = tokio::select! {
-                    _ = cancel.changed() => return Outcome::Cancelled,
-                    e = events.recv() => e,
+                let s = match next_sample(&mut events, &mut cancel).await {
+                    Ok(s) => s,
+                    Err(outcome) => return outcome,
                 };
-                let s = match sample {
-                    Ok(EngineEvent::Sample(s)) => s,
-                    Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => continue,
-                    Err(broadcast::error::RecvError::Closed) => {
-                        return Outcome::Failed("control engine stopped".into());
-                    }
-                };
-                if s.state == EngineState::Fault {
-                    return Outcome::Failed(format!("fault: {}", describe_faults(&s.faults)));
-                }
                 let t0 = *start_t.get_or_insert(s.t_s);
                 inside = if (s.temp_c - temp).abs() <= 0.5 {
                     inside + 1
@@ -450,20 +444,10 @@ impl Jobs {
             let (mut sum, mut n) = (0.0, 0usize);
             let mut verdict = None;
             loop {
-                let sample = tokio::select! {
-                    _ = cancel.changed() => return Outcome::Cancelled,
-                    e = events.recv() => e,
+                let s = match next_sample(&mut events, &mut cancel).await {
+                    Ok(s) => s,
+                    Err(outcome) => return outcome,
                 };
-                let s = match sample {
-                    Ok(EngineEvent::Sample(s)) => s,
-                    Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => continue,
-                    Err(broadcast::error::RecvError::Closed) => {
-                        return Outcome::Failed("control engine stopped".into());
-                    }
-                };
-                if s.state == EngineState::Fault {
-                    return Outcome::Failed(format!("fault: {}", describe_faults(&s.faults)));
-                }
                 let t0 = *hold_start.get_or_insert(s.t_s);
                 sum += s.temp_c;
                 n += 1;
@@ -486,14 +470,19 @@ impl Jobs {
                 (None, VerdictSource::Observer { timeout_s }) => {
                     let (tx, rx) = oneshot::channel();
                     lock(&self.inner).verdicts.insert(job.id, tx);
-                    tokio::select! {
+                    if let Some(j) = self.update(job.id, |j| j.awaiting_verdict = true) {
+                        let _ = self.persist(&j).await;
+                    }
+                    let verdict = tokio::select! {
                         _ = cancel.changed() => return Outcome::Cancelled,
                         r = tokio::time::timeout(std::time::Duration::from_secs_f64(timeout_s), rx) => match r {
                             Ok(Ok(true)) => Some(Verdict::Held),
                             Ok(Ok(false)) => Some(Verdict::Slipped),
                             _ => None,
                         },
-                    }
+                    };
+                    self.update(job.id, |j| j.awaiting_verdict = false);
+                    verdict
                 }
             };
             let mean = (n > 0).then(|| sum / n as f64);
@@ -522,6 +511,32 @@ impl Jobs {
             }
         }
         Outcome::Failed(format!("not held up to max_c {} °C", spec.max_c))
+    }
+}
+
+/// The next telemetry sample of a healthy loop, or why the job must end.
+async fn next_sample(
+    events: &mut broadcast::Receiver<EngineEvent>,
+    cancel: &mut watch::Receiver<bool>,
+) -> Result<crate::engine::TelemetrySample, Outcome> {
+    loop {
+        let event = tokio::select! {
+            _ = cancel.changed() => return Err(Outcome::Cancelled),
+            e = events.recv() => e,
+        };
+        match event {
+            Ok(EngineEvent::Sample(s)) if s.state == EngineState::Fault => {
+                return Err(Outcome::Failed(format!(
+                    "fault: {}",
+                    describe_faults(&s.faults)
+                )));
+            }
+            Ok(EngineEvent::Sample(s)) => return Ok(s),
+            Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => continue,
+            Err(broadcast::error::RecvError::Closed) => {
+                return Err(Outcome::Failed("control engine stopped".into()));
+            }
+        }
     }
 }
 

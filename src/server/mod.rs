@@ -25,7 +25,7 @@ pub mod recorder;
 pub mod store;
 pub mod telemetry;
 
-pub use config::{BackendChoice, ConfigError, ServeConfig};
+pub use config::{BackendChoice, ConfigError, ServeConfig, VerdictChoice};
 
 use crate::controllers::ControllerFactory;
 use crate::engine::{
@@ -212,7 +212,7 @@ impl Daemon {
             started: Instant::now(),
             backend_kind: BackendKind::Sim,
             plant_name: plant.name.clone(),
-            verdicts_simulated: true,
+            verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
             config: config.clone(),
         });
         let background = vec![
@@ -220,7 +220,12 @@ impl Daemon {
             tokio::spawn(telemetry::feed_websockets(state.clone())),
             tokio::spawn(jobs.run(
                 engine.handle.clone(),
-                VerdictSource::Simulated(GraspModel::default()),
+                match config.grasp_verdicts {
+                    VerdictChoice::Model => VerdictSource::Simulated(GraspModel::default()),
+                    VerdictChoice::Observer => VerdictSource::Observer {
+                        timeout_s: config.grasp_verdict_timeout_s,
+                    },
+                },
                 config.grasp_settle_timeout_s,
             )),
         ];
