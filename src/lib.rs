@@ -29,6 +29,7 @@ pub mod dqn;
 pub mod engine;
 pub mod eval;
 pub mod grasp;
+pub mod mcu;
 pub mod plant;
 pub mod plot;
 pub mod recording;
