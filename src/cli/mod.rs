@@ -3,6 +3,7 @@
 mod bench;
 mod calibrate;
 mod eval;
+mod mcu_emulator;
 mod plant;
 mod run;
 mod serve;
@@ -49,6 +50,8 @@ pub enum LogFormat {
 pub enum Command {
     /// Run the daemon: control loop, REST + WebSocket API, metrics, persistence.
     Serve(serve::ServeArgs),
+    /// Emulate the gripper's MCU (proto/README.md) on a pseudo-terminal, on the shared plant model.
+    McuEmulator(mcu_emulator::McuEmulatorArgs),
     /// Print the OpenAPI document of the daemon's API.
     Openapi,
     /// Run the paper's evaluation protocol on the simulator (lockstep, seconds).
@@ -170,6 +173,7 @@ pub fn init_logging(args: &LogArgs) {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Serve(a) => serve::run(a),
+        Command::McuEmulator(a) => mcu_emulator::run(a),
         Command::Openapi => {
             print!("{}", smagrip::server::openapi::openapi_json());
             Ok(())

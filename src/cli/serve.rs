@@ -23,6 +23,9 @@ pub struct ServeArgs {
     pub token: Option<String>,
     #[arg(long, value_enum, env = "SMAGRIP_BACKEND")]
     pub backend: Option<BackendChoice>,
+    /// The MCU's serial device (serial backend), e.g. /dev/ttyACM0.
+    #[arg(long, env = "SMAGRIP_SERIAL_PORT")]
+    pub serial_port: Option<PathBuf>,
     /// Accelerate the simulated plant (demos, tests); refused for hardware.
     #[arg(long, env = "SMAGRIP_SPEED")]
     pub speed: Option<f64>,
@@ -65,6 +68,16 @@ impl ServeArgs {
         over!(seed);
         if self.token.is_some() {
             c.token = self.token.clone();
+        }
+        if self.serial_port.is_some() {
+            c.serial_port = self.serial_port.clone();
+            if self.backend.is_none() {
+                c.backend = BackendChoice::Serial;
+            }
+        }
+        if c.backend == BackendChoice::Serial && self.config.is_none() {
+            // On hardware only an observer can judge a grasp.
+            c.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
         }
         if self.plant.is_some() {
             c.plant = self.plant.clone();

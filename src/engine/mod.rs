@@ -26,6 +26,7 @@
 pub mod backend;
 pub mod core;
 pub mod recorder;
+pub mod serial_backend;
 pub mod sim_backend;
 pub mod telemetry;
 

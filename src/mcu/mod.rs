@@ -8,7 +8,10 @@
 //! - [`frame`]: COBS + CRC-16 framing with resynchronisation on the next delimiter;
 //! - [`pb`]: the protobuf messages generated from `proto/mcu.proto` (prost, via protox).
 
+pub mod emulator;
 pub mod frame;
+pub mod link;
+pub mod pty;
 
 /// Messages generated from `proto/mcu.proto`.
 #[allow(clippy::all, missing_docs)]

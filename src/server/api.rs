@@ -355,6 +355,9 @@ pub async fn readyz(State(s): Shared) -> Response {
 }
 
 pub async fn metrics(State(s): Shared) -> Response {
+    if let Some(link) = &s.serial {
+        s.metrics.sync_serial(link);
+    }
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         s.metrics.encode(),

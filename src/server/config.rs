@@ -34,6 +34,9 @@ pub struct ServeConfig {
     /// Allowed CORS origins; empty = no CORS headers, `["*"]` = any origin.
     pub cors_origins: Vec<String>,
     pub backend: BackendChoice,
+    /// Serial device of the MCU (serial backend), e.g. /dev/ttyACM0.
+    pub serial_port: Option<PathBuf>,
+    pub serial_baud: u32,
     /// Simulated plant acceleration (sim only).
     pub speed: f64,
     pub period_s: f64,
@@ -72,6 +75,8 @@ impl Default for ServeConfig {
             token: None,
             cors_origins: Vec::new(),
             backend: BackendChoice::Sim,
+            serial_port: None,
+            serial_baud: 115_200,
             speed: 1.0,
             period_s: 0.5,
             seed: 1,
@@ -136,6 +141,12 @@ impl ServeConfig {
                     "{}–{} °C must be a range inside the safety envelope {lo}–{hi} °C",
                     self.setpoint_min_c, self.setpoint_max_c
                 ),
+            );
+        }
+        if self.backend == BackendChoice::Serial && self.serial_port.is_none() {
+            return invalid(
+                "serial_port",
+                "the serial backend needs serial_port (--serial-port PATH)".into(),
             );
         }
         if self.backend == BackendChoice::Serial && self.grasp_verdicts == VerdictChoice::Model {

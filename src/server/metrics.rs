@@ -16,6 +16,8 @@ use prometheus::{
 };
 use std::collections::VecDeque;
 
+const SERIAL_RESULTS: [&str; 5] = ["ok", "crc_error", "cobs_error", "oversized", "decode_error"];
+
 /// Every metric smagrip exports.
 #[derive(Clone)]
 pub struct Metrics {
@@ -39,6 +41,12 @@ pub struct Metrics {
     pub websocket_clients: IntGauge,
     pub samples_lost: IntCounter,
     pub info: GaugeVec,
+    pub serial_frames: IntCounterVec,
+    pub serial_timeouts: IntCounter,
+    pub serial_reconnects: IntCounter,
+    pub serial_connected: IntGauge,
+    /// Counter values already exported, to add only the difference at each scrape.
+    serial_seen: std::sync::Arc<std::sync::Mutex<[u64; 7]>>,
 }
 
 fn reg<T: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: T) -> T {
@@ -116,6 +124,18 @@ impl Metrics {
                 )
                 .expect("valid metric"),
             ),
+            serial_frames: reg(
+                &r,
+                IntCounterVec::new(
+                    Opts::new("smagrip_serial_frames_total", "Frames received from the MCU, by result."),
+                    &["result"],
+                )
+                .expect("valid metric"),
+            ),
+            serial_timeouts: c("smagrip_serial_timeouts_total", "MCU handshakes or sample streams that timed out."),
+            serial_reconnects: c("smagrip_serial_reconnects_total", "Times the serial link was reopened."),
+            serial_connected: reg(&r, IntGauge::new("smagrip_serial_connected", "1 while the MCU link is up (serial backend).").expect("valid metric")),
+            serial_seen: Default::default(),
             registry: r,
         }
         .with_label_series()
@@ -132,7 +152,36 @@ impl Metrics {
         for o in ["succeeded", "failed", "cancelled", "interrupted"] {
             self.grasp_jobs.with_label_values(&[o]);
         }
+        for r in SERIAL_RESULTS {
+            self.serial_frames.with_label_values(&[r]);
+        }
         self
+    }
+
+    /// Bring the serial counters up to date (called at each scrape).
+    pub fn sync_serial(&self, link: &crate::engine::serial_backend::LinkShared) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let c = &link.counters;
+        let now = [
+            c.frames_ok.load(Relaxed),
+            c.crc_errors.load(Relaxed),
+            c.cobs_errors.load(Relaxed),
+            c.oversized.load(Relaxed),
+            c.decode_errors.load(Relaxed),
+            c.timeouts.load(Relaxed),
+            c.reconnects.load(Relaxed),
+        ];
+        let mut seen = self.serial_seen.lock().unwrap_or_else(|p| p.into_inner());
+        for (i, r) in SERIAL_RESULTS.iter().enumerate() {
+            self.serial_frames
+                .with_label_values(&[r])
+                .inc_by(now[i].saturating_sub(seen[i]));
+        }
+        self.serial_timeouts.inc_by(now[5].saturating_sub(seen[5]));
+        self.serial_reconnects
+            .inc_by(now[6].saturating_sub(seen[6]));
+        *seen = now;
+        self.serial_connected.set(i64::from(link.connected()));
     }
 
     pub fn set_info(&self, controller: &str, inference_backend: &str, backend: &str) {

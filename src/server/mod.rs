@@ -59,6 +59,8 @@ pub struct AppState {
     pub ws_feed: broadcast::Sender<Arc<str>>,
     pub started: Instant,
     pub backend_kind: BackendKind,
+    /// The MCU link's state and counters (serial backend only).
+    pub serial: Option<Arc<crate::engine::serial_backend::LinkShared>>,
     pub plant_name: String,
     pub verdicts_simulated: bool,
 }
@@ -81,10 +83,8 @@ pub enum ServeError {
     Engine(std::io::Error),
     #[error("cannot build the {kind} controller: {reason}")]
     Controller { kind: String, reason: String },
-    #[error(
-        "the serial backend is not available in this build yet (it arrives with the MCU link, issue #5)"
-    )]
-    SerialUnavailable,
+    #[error(transparent)]
+    Mcu(#[from] crate::engine::serial_backend::LinkError),
     #[error("server: {0}")]
     Server(std::io::Error),
 }
@@ -121,9 +121,6 @@ impl Daemon {
         mut factory: ControllerFactory,
     ) -> Result<Daemon, ServeError> {
         config.validate()?;
-        if config.backend == BackendChoice::Serial {
-            return Err(ServeError::SerialUnavailable);
-        }
         let plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
         let store = store::Store::open(&config.data_dir)?;
         let (runs, _) = store.call_sync(store::mark_interrupted)?;
@@ -158,14 +155,50 @@ impl Daemon {
             .then(|| factory.inference_backend())
             .flatten()
             .map_or("none".to_owned(), |b| b.to_string());
-        metrics.set_info(kind.as_str(), &inference_backend, "sim");
 
+        let (backend, backend_kind, serial): (Box<dyn crate::engine::Backend>, BackendKind, _) =
+            match config.backend {
+                BackendChoice::Sim => (
+                    Box::new(SimBackend::new(plant.clone(), config.seed)),
+                    BackendKind::Sim,
+                    None,
+                ),
+                BackendChoice::Serial => {
+                    let path = config.serial_port.clone().unwrap_or_default();
+                    let mut cfg = crate::engine::serial_backend::SerialConfig::new(path.clone());
+                    cfg.baud = config.serial_baud;
+                    let serial = crate::engine::serial_backend::SerialBackend::start(
+                        cfg,
+                        &tokio::runtime::Handle::current(),
+                    );
+                    match serial
+                        .wait_for_hello(&path.display().to_string(), Duration::from_secs(3))
+                        .await
+                    {
+                        Ok(info) => {
+                            tracing::info!(
+                                firmware = info.firmware_version,
+                                "MCU handshake complete"
+                            );
+                            serial.wait_for_sample(Duration::from_secs(1)).await;
+                        }
+                        Err(
+                            e @ crate::engine::serial_backend::LinkError::VersionMismatch { .. },
+                        ) => return Err(e.into()),
+                        // Absent device: keep retrying; the supervisor holds the safe state meanwhile.
+                        Err(e) => tracing::error!("{e}; starting in fault, reconnecting"),
+                    }
+                    let shared = serial.shared();
+                    (Box::new(serial), BackendKind::Serial, Some(shared))
+                }
+            };
+        metrics.set_info(kind.as_str(), &inference_backend, &backend_kind.to_string());
         let core = ControlCore::new(
             CoreConfig {
                 period_s: config.period_s,
                 ..CoreConfig::default()
             },
-            Box::new(SimBackend::new(plant.clone(), config.seed)),
+            backend,
             controller,
             config.safety,
         );
@@ -188,7 +221,7 @@ impl Daemon {
             rows_rx,
             store.clone(),
             recorder::RunLabels {
-                backend: "sim".into(),
+                backend: backend_kind.to_string(),
                 plant: plant.name.clone(),
             },
         ));
@@ -210,7 +243,8 @@ impl Daemon {
             server_events,
             ws_feed: broadcast::channel(1024).0,
             started: Instant::now(),
-            backend_kind: BackendKind::Sim,
+            backend_kind,
+            serial,
             plant_name: plant.name.clone(),
             verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
             config: config.clone(),

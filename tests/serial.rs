@@ -1,0 +1,282 @@
+//! The hardware path without hardware: `smagrip serve --backend serial` against
+//! `smagrip mcu-emulator` on a real pseudo-terminal.
+
+mod common_server;
+
+use prost::Message;
+use smagrip::mcu::frame::{Decoder, encode_message};
+use smagrip::mcu::{fault_flags, link, pb};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+struct Emulator {
+    child: Child,
+    link: PathBuf,
+    control: PathBuf,
+}
+
+impl Emulator {
+    fn start(dir: &Path, extra: &[&str]) -> Emulator {
+        let link = dir.join("ttyMCU");
+        let control = dir.join("mcu.ctl");
+        let _ = std::fs::remove_file(&link);
+        let child = Command::new(env!("CARGO_BIN_EXE_smagrip"))
+            .args([
+                "mcu-emulator",
+                "--link",
+                link.to_str().unwrap(),
+                "--control",
+                control.to_str().unwrap(),
+            ])
+            .args(extra)
+            .env("SMAGRIP_LOG", "warn")
+            .spawn()
+            .expect("start the emulator");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !(link.exists() && control.exists()) {
+            assert!(Instant::now() < deadline, "emulator did not create its pty");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Emulator {
+            child,
+            link,
+            control,
+        }
+    }
+
+    fn control(&self, line: &str) {
+        use std::io::Write;
+        let mut s = std::os::unix::net::UnixStream::connect(&self.control).unwrap();
+        writeln!(s, "{line}").unwrap();
+    }
+
+    fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
+    let mut c = common_server::config(&dir.join("data"), 1.0);
+    c.backend = smagrip::server::BackendChoice::Serial;
+    c.serial_port = Some(port.to_path_buf());
+    c.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
+    c
+}
+
+async fn metric(s: &common_server::TestServer, name: &str) -> f64 {
+    let text = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    text.lines()
+        .find(|l| l.starts_with(name))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regulates_over_the_pty_and_resynchronises_after_corruption() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(st["backend"], "serial");
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 35}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("35 °C over the serial link", |v| {
+        v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 35.0).abs() < 0.7)
+    })
+    .await;
+
+    let ok_before = metric(&s, "smagrip_serial_frames_total{result=\"ok\"}").await;
+    emu.control("corrupt 0.004");
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    emu.control("corrupt 0");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let crc = metric(&s, "smagrip_serial_frames_total{result=\"crc_error\"}").await;
+    let cobs = metric(&s, "smagrip_serial_frames_total{result=\"cobs_error\"}").await;
+    let ok_after = metric(&s, "smagrip_serial_frames_total{result=\"ok\"}").await;
+    assert!(
+        crc + cobs > 0.0,
+        "corruption was counted (crc {crc}, cobs {cobs})"
+    );
+    assert!(
+        ok_after > ok_before + 20.0,
+        "good frames kept flowing ({ok_before} → {ok_after})"
+    );
+    assert_eq!(metric(&s, "smagrip_serial_connected").await, 1.0);
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(
+        st["state"], "regulating",
+        "lost frames cost samples, not the link: {st}"
+    );
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reconnects_after_the_mcu_vanishes_holding_the_safe_state_meanwhile() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 40}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("regulating", |v| v["state"] == "regulating")
+        .await;
+
+    emu.kill(); // the USB cable is pulled
+    let st = s
+        .wait_status("a fault while the MCU is gone", |v| v["state"] == "fault")
+        .await;
+    assert_eq!(st["action"], 11, "safe state: heater off, fan on: {st}");
+    let kinds: Vec<&str> = st["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f["kind"].as_str())
+        .collect();
+    assert!(
+        kinds.contains(&"backend") || kinds.contains(&"stale_sample"),
+        "{st}"
+    );
+
+    let _emu = Emulator::start(dir.path(), &[]); // plugged back in
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while metric(&s, "smagrip_serial_connected").await != 1.0 {
+        assert!(Instant::now() < deadline, "the daemon did not reconnect");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(metric(&s, "smagrip_serial_reconnects_total").await >= 1.0);
+    let r = s
+        .http
+        .post(s.url("/api/v1/faults/clear"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("regulating again", |v| v["state"] == "regulating")
+        .await;
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_open_thermistor_faults_and_the_heater_goes_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 45}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("heating", |v| {
+        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
+    })
+    .await;
+    emu.control("sensor open");
+    let st = s
+        .wait_status("sensor fault", |v| v["state"] == "fault")
+        .await;
+    let kinds: Vec<&str> = st["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f["kind"].as_str())
+        .collect();
+    assert!(kinds.contains(&"sensor_invalid"), "{st}");
+    assert_eq!(st["duty_pct"], 0.0);
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_protocol_version_mismatch_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &["--protocol-version", "2"]);
+    smagrip::dqn::inference::init_runtime(&smagrip::dqn::inference::BackendRequest::Tract).unwrap();
+    let cfg = serial_config(dir.path(), &emu.link);
+    let factory = smagrip::controllers::ControllerFactory::new(cfg.controllers, None);
+    let err = match smagrip::server::Daemon::start(cfg, factory).await {
+        Ok(_) => panic!("a version mismatch must refuse to start"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        err.contains("protocol version 2") && err.contains("speaks 1"),
+        "{err}"
+    );
+}
+
+#[tokio::test]
+async fn the_dead_man_turns_the_heater_off_when_the_host_goes_quiet() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let mut port =
+        tokio_serial::SerialStream::open(&tokio_serial::new(emu.link.to_str().unwrap(), 115_200))
+            .unwrap();
+    port.write_all(&encode_message(&link::hello(1)))
+        .await
+        .unwrap();
+    let heat = smagrip::actions::Action::FULL_HEAT.actuation();
+    port.write_all(&encode_message(&link::command(1, heat, 300)))
+        .await
+        .unwrap();
+    let sent = Instant::now();
+    let mut decoder = Decoder::new();
+    let mut buf = [0u8; 512];
+    let (mut heated, mut tripped_after) = (false, None);
+    while tripped_after.is_none() && sent.elapsed() < Duration::from_secs(5) {
+        let n = tokio::time::timeout(Duration::from_secs(2), port.read(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        let mut frames = Vec::new();
+        decoder.feed(&buf[..n], |r| frames.push(r));
+        for f in frames.into_iter().flatten() {
+            if let Some(pb::mcu_frame::Body::Sample(s)) =
+                pb::McuFrame::decode(f.as_slice()).unwrap().body
+            {
+                if s.duty_permille == 1000 && s.command_seq == 1 {
+                    heated = true;
+                }
+                if heated && s.fault_flags & fault_flags::DEADMAN != 0 {
+                    assert_eq!((s.duty_permille, s.fan), (0, true), "dead-man safe state");
+                    tripped_after = Some(sent.elapsed());
+                }
+            }
+        }
+    }
+    assert!(heated, "the command was applied");
+    let after = tripped_after.expect("the dead-man tripped");
+    assert!(
+        after >= Duration::from_millis(300),
+        "not before its timeout ({after:?})"
+    );
+}
