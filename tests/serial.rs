@@ -280,3 +280,25 @@ async fn the_dead_man_turns_the_heater_off_when_the_host_goes_quiet() {
         "not before its timeout ({after:?})"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_papers_minimal_text_protocol_still_regulates() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &["--minimal"]);
+    let mut cfg = serial_config(dir.path(), &emu.link);
+    cfg.serial_protocol = smagrip::engine::serial_backend::SerialProtocol::Minimal;
+    let s = common_server::start(cfg).await;
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 35}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("35 °C over the minimal protocol", |v| {
+        v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 35.0).abs() < 0.7)
+    })
+    .await;
+    s.daemon.stop().await;
+}

@@ -26,6 +26,9 @@ pub struct McuEmulatorArgs {
     /// Start the spring at this temperature instead of ambient.
     #[arg(long)]
     pub start_c: Option<f64>,
+    /// Speak the paper's minimal text protocol (action index in, temperature out).
+    #[arg(long)]
+    pub minimal: bool,
 }
 
 pub fn run(args: McuEmulatorArgs) -> anyhow::Result<()> {
@@ -35,6 +38,7 @@ pub fn run(args: McuEmulatorArgs) -> anyhow::Result<()> {
     cfg.protocol_version = args.protocol_version;
     cfg.cutoff_c = args.cutoff_c;
     cfg.start_c = args.start_c;
+    cfg.minimal = args.minimal;
     run_emulator(cfg)?;
     Ok(())
 }

@@ -26,6 +26,9 @@ pub struct ServeArgs {
     /// The MCU's serial device (serial backend), e.g. /dev/ttyACM0.
     #[arg(long, env = "SMAGRIP_SERIAL_PORT")]
     pub serial_port: Option<PathBuf>,
+    /// `framed` (proto/mcu.proto, default) or `minimal` (the paper's text lines).
+    #[arg(long, value_enum)]
+    pub serial_protocol: Option<smagrip::engine::serial_backend::SerialProtocol>,
     /// Accelerate the simulated plant (demos, tests); refused for hardware.
     #[arg(long, env = "SMAGRIP_SPEED")]
     pub speed: Option<f64>,
@@ -66,6 +69,7 @@ impl ServeArgs {
         over!(speed);
         over!(controller);
         over!(seed);
+        over!(serial_protocol);
         if self.token.is_some() {
             c.token = self.token.clone();
         }

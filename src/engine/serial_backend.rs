@@ -22,10 +22,25 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::watch;
 
+/// Which wire protocol the MCU speaks.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum SerialProtocol {
+    /// proto/mcu.proto over COBS + CRC-16 frames (default).
+    Framed,
+    /// The paper's text lines: the host sends the action index, the MCU answers
+    /// with the temperature. No CRC, dead-man or faults: the host's supervisor
+    /// is the only safety layer.
+    Minimal,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SerialConfig {
     pub path: PathBuf,
     pub baud: u32,
+    pub protocol: SerialProtocol,
     /// Dead-man timeout the MCU is asked to enforce.
     pub deadman_ms: u32,
     /// Longest interval between commands.
@@ -39,6 +54,7 @@ impl SerialConfig {
         SerialConfig {
             path,
             baud: 115_200,
+            protocol: SerialProtocol::Framed,
             deadman_ms: 1000,
             keepalive: Duration::from_millis(250),
             sample_timeout: Duration::from_secs(1),
@@ -238,7 +254,10 @@ async fn io_task(
             shared.counters.reconnects.fetch_add(1, Ordering::Relaxed);
         }
         first = false;
-        let reason = run_link(&cfg, &shared, &mut port, &mut desired, &path).await;
+        let reason = match cfg.protocol {
+            SerialProtocol::Framed => run_link(&cfg, &shared, &mut port, &mut desired, &path).await,
+            SerialProtocol::Minimal => run_minimal(&cfg, &shared, &mut port, &mut desired).await,
+        };
         shared.connected.store(false, Ordering::Relaxed);
         *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = None;
         tracing::warn!(path, "MCU link down: {reason}");
@@ -358,6 +377,83 @@ async fn run_link(
             }
         }
     }
+}
+
+/// The paper's line protocol: one action index per line out, one temperature per line back.
+async fn run_minimal(
+    cfg: &SerialConfig,
+    shared: &LinkShared,
+    port: &mut tokio_serial::SerialStream,
+    desired: &mut watch::Receiver<Actuation>,
+) -> String {
+    *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
+        protocol_version: 0,
+        firmware_version: "minimal text protocol".into(),
+    }));
+    shared.connected.store(true, Ordering::Relaxed);
+    shared.set_status("connected (minimal protocol)".into());
+    let mut keepalive = tokio::time::interval(cfg.keepalive);
+    let mut last_sample = Instant::now();
+    let mut line = Vec::new();
+    let mut buf = [0u8; 256];
+    loop {
+        tokio::select! {
+            changed = desired.changed() => {
+                if changed.is_err() {
+                    return "backend dropped".into();
+                }
+                let a = *desired.borrow_and_update();
+                if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
+                    return "write failed".into();
+                }
+            }
+            _ = keepalive.tick() => {
+                if last_sample.elapsed() > cfg.sample_timeout {
+                    shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
+                    return format!("no temperature line for {:.1} s", last_sample.elapsed().as_secs_f64());
+                }
+                let a = *desired.borrow();
+                if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
+                    return "write failed".into();
+                }
+            }
+            read = port.read(&mut buf) => {
+                let n = match read {
+                    Ok(0) => return "device closed".into(),
+                    Ok(n) => n,
+                    Err(e) => return format!("read failed: {e}"),
+                };
+                for &b in &buf[..n] {
+                    if b != b'\n' {
+                        if line.len() < 64 {
+                            line.push(b);
+                        }
+                        continue;
+                    }
+                    let text = String::from_utf8_lossy(&line).trim().to_owned();
+                    line.clear();
+                    match text.parse::<f64>() {
+                        Ok(temp_c) => {
+                            shared.counters.frames_ok.fetch_add(1, Ordering::Relaxed);
+                            last_sample = Instant::now();
+                            *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(Reading { temp_c, adc: 0, at: last_sample });
+                        }
+                        Err(_) => {
+                            shared.counters.decode_errors.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The action line for an actuation; actuations outside the 12 actions are
+/// sent as the nearest heating action (the minimal protocol has no duty + fan).
+fn minimal_line(a: Actuation) -> String {
+    let action = crate::actions::Action::from_actuation(a)
+        .unwrap_or_else(|| crate::actions::Action::heat_nearest(a.duty_pct));
+    format!("{}\n", action.index())
 }
 
 fn decode(shared: &LinkShared, frame: Result<Vec<u8>, FrameError>) -> Option<pb::McuFrame> {

@@ -37,6 +37,8 @@ pub struct EmulatorConfig {
     pub speed: f64,
     /// Initial spring temperature (default: ambient).
     pub start_c: Option<f64>,
+    /// Speak the paper's minimal text protocol instead of framed protobuf.
+    pub minimal: bool,
 }
 
 impl EmulatorConfig {
@@ -52,6 +54,7 @@ impl EmulatorConfig {
             cutoff_c: 85.0,
             speed: 1.0,
             start_c: None,
+            minimal: false,
         }
     }
 }
@@ -126,7 +129,10 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
     let mut last = Instant::now();
     let mut next_sample = Instant::now();
     let mut buf = [0u8; 512];
-    send(&mut out, &mcu_hello(&cfg));
+    let mut line = Vec::new();
+    if !cfg.minimal {
+        send(&mut out, &mcu_hello(&cfg));
+    }
     loop {
         // Control commands.
         if let Some(l) = &control
@@ -156,6 +162,27 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
 
         // Incoming bytes.
         match pty.master.read(&mut buf) {
+            Ok(n) if n > 0 && cfg.minimal => {
+                // The paper's firmware: an action index per line, answered with the temperature.
+                for &b in &buf[..n] {
+                    if b != b'\n' {
+                        line.push(b);
+                        continue;
+                    }
+                    let text = String::from_utf8_lossy(&line).trim().to_owned();
+                    line.clear();
+                    if let Some(a) = text
+                        .parse::<usize>()
+                        .ok()
+                        .and_then(|i| crate::actions::Action::from_index(i).ok())
+                    {
+                        fw.applied = a.actuation();
+                    }
+                    let t = crate::plant::Thermistor::new(&cfg.plant.sensor)
+                        .temperature_c(fw.plant.measure().adc_counts);
+                    out.extend(format!("{t:.2}\n").into_bytes());
+                }
+            }
             Ok(n) if n > 0 => {
                 let mut frames = Vec::new();
                 decoder.feed(&buf[..n], |r| frames.push(r));
@@ -221,7 +248,7 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                 &fault(fw.flags, "firmware over-temperature cutoff"),
             );
         }
-        if now >= next_sample {
+        if now >= next_sample && !cfg.minimal {
             next_sample = now + Duration::from_millis(u64::from(cfg.sample_period_ms));
             let temp_centi_c = if temp_c.is_finite() {
                 (temp_c * 100.0)

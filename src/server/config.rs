@@ -37,6 +37,8 @@ pub struct ServeConfig {
     /// Serial device of the MCU (serial backend), e.g. /dev/ttyACM0.
     pub serial_port: Option<PathBuf>,
     pub serial_baud: u32,
+    /// `framed` (proto/mcu.proto) or `minimal` (the paper's text lines).
+    pub serial_protocol: crate::engine::serial_backend::SerialProtocol,
     /// Simulated plant acceleration (sim only).
     pub speed: f64,
     pub period_s: f64,
@@ -77,6 +79,7 @@ impl Default for ServeConfig {
             backend: BackendChoice::Sim,
             serial_port: None,
             serial_baud: 115_200,
+            serial_protocol: crate::engine::serial_backend::SerialProtocol::Framed,
             speed: 1.0,
             period_s: 0.5,
             seed: 1,

@@ -167,6 +167,7 @@ impl Daemon {
                     let path = config.serial_port.clone().unwrap_or_default();
                     let mut cfg = crate::engine::serial_backend::SerialConfig::new(path.clone());
                     cfg.baud = config.serial_baud;
+                    cfg.protocol = config.serial_protocol;
                     let serial = crate::engine::serial_backend::SerialBackend::start(
                         cfg,
                         &tokio::runtime::Handle::current(),
