@@ -111,8 +111,10 @@ async fn regulates_over_the_pty_and_resynchronises_after_corruption() {
 
     let ok_before = metric(&s, "smagrip_serial_frames_total{result=\"ok\"}").await;
     emu.control("corrupt 0.004");
+    emu.control("drop 0.004");
     tokio::time::sleep(Duration::from_secs(3)).await;
     emu.control("corrupt 0");
+    emu.control("drop 0");
     tokio::time::sleep(Duration::from_millis(500)).await;
     let crc = metric(&s, "smagrip_serial_frames_total{result=\"crc_error\"}").await;
     let cobs = metric(&s, "smagrip_serial_frames_total{result=\"cobs_error\"}").await;
@@ -187,6 +189,38 @@ async fn reconnects_after_the_mcu_vanishes_holding_the_safe_state_meanwhile() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_open_thermistor_faults_and_the_heater_goes_off() {
+    sensor_fault_turns_the_heater_off("open").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_shorted_thermistor_faults_and_the_heater_goes_off() {
+    sensor_fault_turns_the_heater_off("short").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_mcu_that_stops_answering_is_a_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 40}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.wait_status("regulating", |v| v["state"] == "regulating")
+        .await;
+    emu.control("mute on");
+    let st = s
+        .wait_status("a fault once samples stop", |v| v["state"] == "fault")
+        .await;
+    assert_eq!(st["action"], 11, "{st}");
+    s.daemon.stop().await;
+}
+
+async fn sensor_fault_turns_the_heater_off(kind: &str) {
     let dir = tempfile::tempdir().unwrap();
     let emu = Emulator::start(dir.path(), &[]);
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
@@ -202,7 +236,7 @@ async fn an_open_thermistor_faults_and_the_heater_goes_off() {
         v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
     })
     .await;
-    emu.control("sensor open");
+    emu.control(&format!("sensor {kind}"));
     let st = s
         .wait_status("sensor fault", |v| v["state"] == "fault")
         .await;
