@@ -11,17 +11,11 @@
 use futures_util::StreamExt;
 use smagrip::controllers::ControllerFactory;
 use smagrip::dqn::inference::{BackendRequest, DqnModel, init_runtime};
+use smagrip::eval::metrics::percentile;
 use smagrip::server::{Daemon, ServeConfig};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((p / 100.0) * (sorted.len() - 1) as f64).round() as usize]
-}
 
 fn main() {
     let all: Vec<String> = std::env::args().skip(1).collect();

@@ -9,17 +9,11 @@
 use prost::Message;
 use smagrip::control::{Controller, ObservationBuilder};
 use smagrip::dqn::inference::{BackendRequest, DqnModel, init_runtime};
+use smagrip::eval::metrics::percentile;
 use smagrip::mcu::frame::{Decoder, encode_message};
 use smagrip::mcu::{link, pb};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((p / 100.0) * (sorted.len() - 1) as f64).round() as usize]
-}
 
 fn main() {
     let all: Vec<String> = std::env::args().skip(1).collect();

@@ -129,10 +129,7 @@ async fn bad_input_is_a_json_4xx_naming_the_field_and_changes_nothing() {
     let s = start(config(dir.path(), 20.0)).await;
     s.wait_status("first tick", |v| v["engine_time_s"].is_number())
         .await;
-    assert_eq!(
-        put(&s, "/api/v1/setpoint", r#"{"temp_c": 45}"#).await.0,
-        200
-    );
+    s.set_setpoint(45.0).await;
 
     let cases: &[(&str, &str, u16, Option<&str>)] = &[
         (
@@ -278,10 +275,7 @@ async fn websocket_streams_samples_and_events() {
     let mut samples = 0;
     let mut saw_setpoint_event = false;
     let mut last_t = -1.0;
-    assert_eq!(
-        put(&s, "/api/v1/setpoint", r#"{"temp_c": 42}"#).await.0,
-        200
-    );
+    s.set_setpoint(42.0).await;
     while samples < 30 || !saw_setpoint_event {
         let msg = tokio::time::timeout(std::time::Duration::from_secs(10), stream.next())
             .await
@@ -452,10 +446,7 @@ fn committed_openapi_matches_the_code() {
 async fn metrics_pass_promtool() {
     let dir = tempfile::tempdir().unwrap();
     let s = start(config(dir.path(), 20.0)).await;
-    assert_eq!(
-        put(&s, "/api/v1/setpoint", r#"{"temp_c": 40}"#).await.0,
-        200
-    );
+    s.set_setpoint(40.0).await;
     tokio::time::sleep(std::time::Duration::from_millis(500)).await;
     let text = s
         .http

@@ -96,14 +96,7 @@ async fn regulates_over_the_pty_and_resynchronises_after_corruption() {
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
     let st = s.get_json("/api/v1/status").await;
     assert_eq!(st["backend"], "serial");
-    let r = s
-        .http
-        .put(s.url("/api/v1/setpoint"))
-        .json(&serde_json::json!({"temp_c": 35}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    s.set_setpoint(35.0).await;
     s.wait_status("35 °C over the serial link", |v| {
         v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 35.0).abs() < 0.7)
     })
@@ -141,14 +134,7 @@ async fn reconnects_after_the_mcu_vanishes_holding_the_safe_state_meanwhile() {
     let dir = tempfile::tempdir().unwrap();
     let mut emu = Emulator::start(dir.path(), &[]);
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    let r = s
-        .http
-        .put(s.url("/api/v1/setpoint"))
-        .json(&serde_json::json!({"temp_c": 40}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    s.set_setpoint(40.0).await;
     s.wait_status("regulating", |v| v["state"] == "regulating")
         .await;
 
@@ -202,14 +188,7 @@ async fn an_mcu_that_stops_answering_is_a_fault() {
     let dir = tempfile::tempdir().unwrap();
     let emu = Emulator::start(dir.path(), &[]);
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    let r = s
-        .http
-        .put(s.url("/api/v1/setpoint"))
-        .json(&serde_json::json!({"temp_c": 40}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    s.set_setpoint(40.0).await;
     s.wait_status("regulating", |v| v["state"] == "regulating")
         .await;
     emu.control("mute on");
@@ -224,14 +203,7 @@ async fn sensor_fault_turns_the_heater_off(kind: &str) {
     let dir = tempfile::tempdir().unwrap();
     let emu = Emulator::start(dir.path(), &[]);
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    let r = s
-        .http
-        .put(s.url("/api/v1/setpoint"))
-        .json(&serde_json::json!({"temp_c": 45}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    s.set_setpoint(45.0).await;
     s.wait_status("heating", |v| {
         v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
     })
@@ -322,14 +294,7 @@ async fn the_papers_minimal_text_protocol_still_regulates() {
     let mut cfg = serial_config(dir.path(), &emu.link);
     cfg.serial_protocol = smagrip::engine::serial_backend::SerialProtocol::Minimal;
     let s = common_server::start(cfg).await;
-    let r = s
-        .http
-        .put(s.url("/api/v1/setpoint"))
-        .json(&serde_json::json!({"temp_c": 35}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    s.set_setpoint(35.0).await;
     s.wait_status("35 °C over the minimal protocol", |v| {
         v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 35.0).abs() < 0.7)
     })

@@ -5,6 +5,7 @@ use super::ModelArg;
 use clap::{Args, Subcommand};
 use rand::{Rng, SeedableRng};
 use smagrip::control::{Controller, ObservationBuilder};
+use smagrip::eval::metrics::percentile;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
@@ -22,15 +23,6 @@ pub enum BenchKind {
         #[arg(long, default_value_t = 20_000)]
         iterations: usize,
     },
-}
-
-/// p-th percentile of sorted values.
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = (p / 100.0 * (sorted.len() - 1) as f64).round() as usize;
-    sorted[rank.min(sorted.len() - 1)]
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {

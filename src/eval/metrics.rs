@@ -82,6 +82,15 @@ fn period(rows: &[&RecordingRow]) -> f64 {
     }
 }
 
+/// The `p`-th percentile (nearest rank) of ascending `sorted` values; NaN when empty.
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (p / 100.0 * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
 /// Number of times the action differs from the previous row's.
 pub fn action_switches(rows: &[&RecordingRow]) -> usize {
     rows.windows(2)

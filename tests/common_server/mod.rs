@@ -44,6 +44,18 @@ impl TestServer {
         r.json().await.unwrap()
     }
 
+    /// `PUT /api/v1/setpoint`, asserting success.
+    pub async fn set_setpoint(&self, temp_c: f64) {
+        let r = self
+            .http
+            .put(self.url("/api/v1/setpoint"))
+            .json(&serde_json::json!({ "temp_c": temp_c }))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "setpoint {temp_c}");
+    }
+
     /// Wait (bounded) until the status satisfies `pred`; returns the last status.
     pub async fn wait_status(
         &self,
