@@ -621,3 +621,22 @@ async fn without_a_usable_model_the_daemon_falls_back_to_pid() {
     assert_eq!(body["error"]["field"], "kind");
     daemon.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn samples_reach_the_database_within_seconds_of_being_taken() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 1.0)).await;
+    s.set_setpoint(40.0).await;
+    // At 2 samples/s a 64-row batch would take 32 s; the 1 s flush cadence must beat it.
+    let mut stored = 0;
+    for _ in 0..100 {
+        let runs = s.get_json("/api/v1/runs").await;
+        stored = runs[0]["samples"].as_i64().unwrap_or(0);
+        if stored >= 3 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert!(stored >= 3, "only {stored} samples stored after 5 s");
+    s.daemon.stop().await;
+}

@@ -1,6 +1,6 @@
 //! Persists the engine's runs: consumes [`RunEvent`]s off the control loop
-//! and writes them to SQLite in batches (one transaction per second of
-//! rows at most), so a slow disk delays this task, never a tick.
+//! and writes them to SQLite in batches — every second, or every 64 rows,
+//! whichever comes first — so a slow disk delays this task, never a tick.
 
 use super::store::{self, Store};
 use crate::engine::RunEvent;
@@ -19,10 +19,13 @@ pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels:
     // Engine run number → (database id, engine time of the run's start).
     let mut ids: HashMap<u64, (i64, f64)> = HashMap::new();
     let mut pending: Vec<(i64, RecordingRow)> = Vec::new();
+    // A fixed one-second cadence, however steadily rows arrive: a crash loses at most ~1 s.
+    let mut flush_every = tokio::time::interval(std::time::Duration::from_secs(1));
+    flush_every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         let event = tokio::select! {
             e = rx.recv() => e,
-            _ = tokio::time::sleep(std::time::Duration::from_secs(1)), if !pending.is_empty() => {
+            _ = flush_every.tick() => {
                 flush(&store, &mut pending).await;
                 continue;
             }
