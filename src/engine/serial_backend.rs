@@ -331,27 +331,21 @@ async fn run_link(
     let mut keepalive = tokio::time::interval(cfg.keepalive);
     let mut last_sample = Instant::now();
     loop {
+        let mut send = false;
         tokio::select! {
+            // A new actuation, or the keepalive that re-arms the MCU's dead-man.
             changed = desired.changed() => {
                 if changed.is_err() {
                     return "backend dropped".into();
                 }
-                seq = seq.wrapping_add(1);
-                let a = *desired.borrow_and_update();
-                if port.write_all(&encode_message(&link::command(seq, a, cfg.deadman_ms))).await.is_err() {
-                    return "write failed".into();
-                }
+                send = true;
             }
             _ = keepalive.tick() => {
                 if last_sample.elapsed() > cfg.sample_timeout {
                     shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
                     return format!("no sample for {:.1} s", last_sample.elapsed().as_secs_f64());
                 }
-                seq = seq.wrapping_add(1);
-                let a = *desired.borrow();
-                if port.write_all(&encode_message(&link::command(seq, a, cfg.deadman_ms))).await.is_err() {
-                    return "write failed".into();
-                }
+                send = true;
             }
             read = port.read(&mut buf) => {
                 let n = match read {
@@ -376,6 +370,17 @@ async fn run_link(
                 }
             }
         }
+        if send {
+            seq = seq.wrapping_add(1);
+            let a = *desired.borrow_and_update();
+            if port
+                .write_all(&encode_message(&link::command(seq, a, cfg.deadman_ms)))
+                .await
+                .is_err()
+            {
+                return "write failed".into();
+            }
+        }
     }
 }
 
@@ -397,25 +402,20 @@ async fn run_minimal(
     let mut line = Vec::new();
     let mut buf = [0u8; 256];
     loop {
+        let mut send = false;
         tokio::select! {
             changed = desired.changed() => {
                 if changed.is_err() {
                     return "backend dropped".into();
                 }
-                let a = *desired.borrow_and_update();
-                if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
-                    return "write failed".into();
-                }
+                send = true;
             }
             _ = keepalive.tick() => {
                 if last_sample.elapsed() > cfg.sample_timeout {
                     shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
                     return format!("no temperature line for {:.1} s", last_sample.elapsed().as_secs_f64());
                 }
-                let a = *desired.borrow();
-                if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
-                    return "write failed".into();
-                }
+                send = true;
             }
             read = port.read(&mut buf) => {
                 let n = match read {
@@ -443,6 +443,12 @@ async fn run_minimal(
                         }
                     }
                 }
+            }
+        }
+        if send {
+            let a = *desired.borrow_and_update();
+            if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
+                return "write failed".into();
             }
         }
     }
