@@ -53,9 +53,25 @@ async fn setpoint_moves_the_spring_and_every_read_endpoint_answers() {
             .await;
     }
 
-    let history = s.get_json("/api/v1/telemetry?seconds=5").await;
+    // The history since the setpoint was set (the spring has been heating for tens of
+    // engine seconds by now), newest last; a short window keeps only recent samples.
+    let history = s.get_json("/api/v1/telemetry?seconds=600").await;
     let samples = history.as_array().unwrap();
-    assert!(samples.len() >= 5, "{} samples", samples.len());
+    assert!(samples.len() >= 20, "{} samples", samples.len());
+    assert!(
+        samples
+            .windows(2)
+            .all(|w| w[0]["t_s"].as_f64() < w[1]["t_s"].as_f64())
+    );
+    let newest = samples.last().unwrap()["t_s"].as_f64().unwrap();
+    let recent = s.get_json("/api/v1/telemetry?seconds=2").await;
+    assert!(
+        recent
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|x| x["t_s"].as_f64().unwrap() >= newest - 2.0 - 10.0)
+    );
     assert!(
         samples
             .iter()
@@ -166,8 +182,9 @@ async fn bad_input_is_a_json_4xx_naming_the_field_and_changes_nothing() {
             "{path} {body}: {err}"
         );
     }
-    // Oversized body.
-    let big = format!(r#"{{"temp_c": 45, "pad": "{}"}}"#, "x".repeat(64 * 1024));
+    // Oversized body (above the 16 KiB limit, small enough to sit in the socket buffer
+    // whole, so the early 413 cannot race the upload into a broken pipe).
+    let big = format!(r#"{{"temp_c": 45, "pad": "{}"}}"#, "x".repeat(20 * 1024));
     let (got, err) = put(&s, "/api/v1/setpoint", &big).await;
     assert_eq!(got, 413, "{err}");
     assert_eq!(err["error"]["code"], "payload_too_large");
