@@ -52,8 +52,12 @@ impl Emulator {
         writeln!(s, "{line}").unwrap();
     }
 
+    /// Unplug: the process dies and, as udev removes /dev/ttyACM0, its device
+    /// link goes too (otherwise the freed /dev/pts number could be handed to
+    /// another test's emulator and the host would reconnect to the wrong MCU).
     fn kill(&mut self) {
         let _ = self.child.kill();
+        let _ = std::fs::remove_file(&self.link);
         let _ = self.child.wait();
     }
 }
