@@ -145,8 +145,13 @@ fn load_onnxruntime(path: &Path) -> Result<(), InferenceError> {
     Ok(())
 }
 
-/// Choose and initialise the inference backend (once per process).
+/// Serialises first-time initialisation: ort allows one environment per process.
+static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Choose and initialise the inference backend (once per process; safe to call
+/// from several threads at once).
 pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, InferenceError> {
+    let _guard = INIT.lock().unwrap_or_else(|p| p.into_inner());
     if let Some(r) = RUNTIME.get() {
         let wanted = match request {
             BackendRequest::Tract => Some(InferenceBackend::Tract),
