@@ -1,14 +1,8 @@
 //! The binary's subcommands, run as a user runs them.
 
-use std::process::Command;
+mod common_cli;
 
-fn smagrip(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_smagrip"))
-        .args(args)
-        .env("SMAGRIP_LOG", "warn")
-        .output()
-        .expect("run smagrip")
-}
+use common_cli::smagrip;
 
 #[test]
 fn eval_json_meets_the_pid_acceptance_on_every_setpoint() {

@@ -5,15 +5,9 @@ use smagrip::dqn::card::ModelCard;
 use smagrip::dqn::inference::EMBEDDED_MODEL;
 use smagrip::dqn::onnx::read_metadata;
 use smagrip::dqn::spec::{RewardConfig, StateScaling, definition_fingerprint};
-use std::process::Command;
+mod common_cli;
 
-fn smagrip(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_smagrip"))
-        .args(args)
-        .env("SMAGRIP_LOG", "warn")
-        .output()
-        .expect("run smagrip")
-}
+use common_cli::smagrip;
 
 #[test]
 fn shipped_model_card_matches_the_current_definitions() {

@@ -315,11 +315,6 @@ impl Engine {
         })
     }
 
-    /// Whether the loop has stopped.
-    pub fn is_finished(&self) -> bool {
-        self.thread.is_finished()
-    }
-
     /// Wait for the loop to stop; returns the core (backend, controller, supervisor).
     pub async fn join(self) -> Result<ControlCore, EngineCrashed> {
         let core = self.done.await.map_err(|_| EngineCrashed)?;
