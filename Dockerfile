@@ -1,0 +1,98 @@
+# smagrip: the daemon in a container (docs/deploy.md).
+#
+#   deploy/seed-base-images.sh            # once: the two local base images (no registry here)
+#   podman build --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 -t smagrip .
+#   podman run --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 \
+#     -p 127.0.0.1:8080:8080 -e SMAGRIP_TOKEN="$(openssl rand -hex 16)" -v smagrip-data:/var/lib/smagrip smagrip
+#
+# Sim mode by default (the calibrated plant in real time, the shipped DQN on ONNX Runtime).
+# With a registry, use upstream bases instead of the seeded ones:
+#   --build-arg BASE=debian:bookworm-slim --build-arg BUILD_BASE=rust:1-bookworm
+# (BUILD_BASE needs cargo/rustc >= 1.91, a C compiler and python3 with pip.)
+
+ARG BASE=localhost/smagrip-base:bookworm
+ARG BUILD_BASE=localhost/smagrip-build-base:bookworm
+
+# --- ONNX Runtime's shared library, from PyPI's wheel (deploy/fetch-onnxruntime.sh) ----------
+FROM ${BUILD_BASE} AS onnxruntime
+ARG ONNXRUNTIME_VERSION=1.24.4
+COPY deploy/fetch-onnxruntime.sh /usr/local/bin/fetch-onnxruntime
+RUN ONNXRUNTIME_VERSION="${ONNXRUNTIME_VERSION}" fetch-onnxruntime /opt/onnxruntime/lib
+
+# --- the release binary ----------------------------------------------------------------------
+FROM ${BUILD_BASE} AS build
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+ENV CARGO_HOME=/usr/local/cargo \
+    CARGO_TERM_COLOR=never \
+    CARGO_INCREMENTAL=0 \
+    CARGO_PROFILE_RELEASE_DEBUG=false
+WORKDIR /src
+# Dependencies first, against stub sources: this layer is rebuilt only when Cargo.toml,
+# Cargo.lock, build.rs or the .proto change, not on every source edit. The stubs are the
+# targets the manifest names (lib, bin, the [[bench]]es).
+COPY Cargo.toml Cargo.lock build.rs ./
+COPY proto/ proto/
+RUN --mount=type=cache,target=/usr/local/cargo/registry \
+    mkdir -p src benches \
+    && echo 'fn main() {}' > src/main.rs \
+    && touch src/lib.rs \
+    && for b in plant eval load serial; do echo 'fn main() {}' > "benches/$b.rs"; done \
+    && cargo build --release --locked --bin smagrip \
+    && rm -rf src benches target/release/smagrip* target/release/deps/smagrip-* target/release/deps/libsmagrip-*
+COPY src/ src/
+COPY benches/ benches/
+COPY models/ models/
+COPY web/ web/
+# COPY keeps the context's mtimes, older than the stub build: touch so cargo rebuilds the crate.
+RUN --mount=type=cache,target=/usr/local/cargo/registry \
+    touch src/main.rs src/lib.rs \
+    && cargo build --release --locked --bin smagrip \
+    && install -D -m 0755 target/release/smagrip /out/usr/local/bin/smagrip \
+    && /out/usr/local/bin/smagrip --version
+
+# --- runtime ---------------------------------------------------------------------------------
+FROM ${BASE} AS runtime
+ARG ONNXRUNTIME_VERSION=1.24.4
+ARG VERSION=0.1.0
+ARG REVISION=unknown
+ARG CREATED=unknown
+LABEL org.opencontainers.image.title="smagrip" \
+      org.opencontainers.image.description="Temperature control daemon for a two-way SMA-spring tendon-driven gripper (DQN, PID, bang-bang); simulated plant by default" \
+      org.opencontainers.image.version="${VERSION}" \
+      org.opencontainers.image.revision="${REVISION}" \
+      org.opencontainers.image.created="${CREATED}" \
+      org.opencontainers.image.licenses="MIT OR Apache-2.0" \
+      org.opencontainers.image.documentation="docs/deploy.md" \
+      org.smagrip.onnxruntime="${ONNXRUNTIME_VERSION}"
+
+# A fixed non-root uid/gid (Kubernetes runAsNonRoot needs a numeric USER), in dialout for the
+# serial device; its home is the data volume.
+RUN groupadd --system --gid 10001 smagrip \
+    && useradd --system --uid 10001 --gid smagrip --groups dialout \
+       --home-dir /var/lib/smagrip --no-create-home --shell /usr/sbin/nologin smagrip \
+    && install -d -o smagrip -g smagrip -m 0750 /var/lib/smagrip
+
+COPY --from=onnxruntime /opt/onnxruntime/ /opt/onnxruntime/
+COPY --from=build /out/ /
+COPY models/*.onnx models/*.card.json models/plant-nominal.toml /usr/share/smagrip/models/
+COPY deploy/container/entrypoint.sh /usr/local/bin/smagrip-entrypoint
+COPY deploy/container/healthcheck.sh /usr/local/bin/smagrip-healthcheck
+
+# Sim mode on every interface: the daemon then requires a token (SMAGRIP_TOKEN, or the secret
+# file SMAGRIP_TOKEN_FILE that the entrypoint reads) and refuses to start without one.
+# DL3064 flags SMAGRIP_TOKEN_FILE for its name: it is the path of the secret, not the secret.
+# hadolint ignore=DL3064
+ENV SMAGRIP_LISTEN=0.0.0.0:8080 \
+    SMAGRIP_DATA_DIR=/var/lib/smagrip \
+    SMAGRIP_TOKEN_FILE=/run/secrets/smagrip_token \
+    SMAGRIP_ONNXRUNTIME_LIB=/opt/onnxruntime/lib/libonnxruntime.so.${ONNXRUNTIME_VERSION}
+
+VOLUME ["/var/lib/smagrip"]
+WORKDIR /var/lib/smagrip
+# The REST/WebSocket API, the dashboard and GET /metrics (Prometheus) share this port.
+EXPOSE 8080/tcp
+USER 10001:10001
+STOPSIGNAL SIGTERM
+HEALTHCHECK --interval=15s --timeout=5s --start-period=20s --retries=3 CMD ["/usr/local/bin/smagrip-healthcheck"]
+ENTRYPOINT ["/usr/local/bin/smagrip-entrypoint"]
+CMD ["serve"]
