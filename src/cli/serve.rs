@@ -42,6 +42,9 @@ pub struct ServeArgs {
     /// Allowed CORS origin (repeatable; `*` for any).
     #[arg(long = "cors-origin")]
     pub cors_origins: Vec<String>,
+    /// Serve the dashboard from DIR (e.g. web/dist) instead of the embedded copy (docs/dashboard.md).
+    #[arg(long, value_name = "DIR", env = "SMAGRIP_WEB_DIR")]
+    pub web_dir: Option<PathBuf>,
     #[command(flatten)]
     pub model: ModelArg,
 }
@@ -88,6 +91,9 @@ impl ServeArgs {
         }
         if self.model.model.is_some() {
             c.model = self.model.model.clone();
+        }
+        if self.web_dir.is_some() {
+            c.web_dir = self.web_dir.clone();
         }
         if !self.cors_origins.is_empty() {
             c.cors_origins = self.cors_origins.clone();

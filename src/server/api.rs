@@ -194,6 +194,13 @@ pub async fn create_job(
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }
 
+/// The object catalog a job can name (`{"object": {"name": …}}`), so clients
+/// such as the dashboard need not hard-code it.
+#[utoipa::path(get, path = "/api/v1/grasp-objects", tag = "grasp", responses((status = 200, body = Vec<crate::grasp::GraspObject>)))]
+pub async fn grasp_objects() -> Json<Vec<crate::grasp::GraspObject>> {
+    Json(crate::grasp::catalog())
+}
+
 #[utoipa::path(get, path = "/api/v1/grasp-jobs", tag = "grasp", responses((status = 200, body = Vec<GraspJob>)))]
 pub async fn list_jobs(State(s): Shared) -> Json<Vec<GraspJob>> {
     Json(s.jobs.list())

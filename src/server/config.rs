@@ -65,6 +65,9 @@ pub struct ServeConfig {
     pub grasp_settle_timeout_s: f64,
     /// SCHED_FIFO priority of the control thread (0: normal scheduler).
     pub realtime_priority: i32,
+    /// Serve the dashboard from this directory (e.g. web/dist) instead of the
+    /// copy embedded in the binary: for developing the page (docs/dashboard.md).
+    pub web_dir: Option<PathBuf>,
     pub safety: SafetyConfig,
     pub controllers: ControllerSettings,
 }
@@ -96,6 +99,7 @@ impl Default for ServeConfig {
             grasp_verdict_timeout_s: 120.0,
             grasp_settle_timeout_s: 180.0,
             realtime_priority: 10,
+            web_dir: None,
             safety: SafetyConfig::default(),
             controllers: ControllerSettings::default(),
         }
@@ -157,6 +161,9 @@ impl ServeConfig {
                 "grasp_verdicts",
                 "the grasp model only knows the simulated plant; on hardware set grasp_verdicts = \"observer\"".into(),
             );
+        }
+        if let Some(dir) = self.web_dir.as_deref().filter(|d| !d.is_dir()) {
+            return invalid("web_dir", format!("{} is not a directory", dir.display()));
         }
         if self.body_limit_bytes < 256 {
             return invalid(

@@ -24,6 +24,7 @@ pub mod openapi;
 pub mod recorder;
 pub mod store;
 pub mod telemetry;
+pub mod web;
 
 pub use config::{BackendChoice, ConfigError, ServeConfig, VerdictChoice};
 
@@ -346,6 +347,7 @@ pub fn router(state: Arc<AppState>) -> Router {
             get(api::get_job).delete(api::cancel_job),
         )
         .route("/grasp-jobs/{id}/verdict", post(api::post_verdict))
+        .route("/grasp-objects", get(api::grasp_objects))
         .route("/runs", get(api::list_runs))
         .route("/runs/{id}/recording.csv", get(api::run_recording))
         .route("/telemetry", get(api::telemetry_history))
@@ -368,6 +370,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/healthz", get(api::healthz))
         .route("/readyz", get(api::readyz))
         .route("/metrics", get(api::metrics))
+        .merge(web::routes(&state.config))
         .fallback(|| async { error::ApiError::not_found("no such endpoint") })
         .layer(axum::middleware::from_fn_with_state(
             token,

@@ -22,6 +22,7 @@ use utoipa::OpenApi;
         api::get_job,
         api::cancel_job,
         api::post_verdict,
+        api::grasp_objects,
         api::list_runs,
         api::run_recording,
         api::telemetry_history,

@@ -1,0 +1,193 @@
+// The live chart: temperature and setpoint (°C, left axis), heater duty
+// (%, right axis), fan-on periods shaded behind the traces. uPlot draws from
+// column arrays; samples are appended as they arrive and the chart is redrawn
+// at most once per animation frame, however fast the (accelerated) daemon
+// sends them.
+
+import uPlot from 'uplot';
+import type { Sample } from './api';
+
+/** Points kept: the longest window (900 s) at the default 0.5 s period, with room. */
+const MAX_POINTS = 4000;
+
+const COLORS = {
+  temp: '#d1495b',
+  setpoint: '#2e4057',
+  duty: '#edae49',
+  fan: 'rgba(0, 121, 191, 0.14)',
+};
+
+function mmss(t: number): string {
+  const s = Math.max(0, Math.round(t));
+  const m = Math.floor(s / 60);
+  return `${m}:${String(s % 60).padStart(2, '0')}`;
+}
+
+export class Chart {
+  private t: number[] = [];
+  private temp: (number | null)[] = [];
+  private setpoint: (number | null)[] = [];
+  private duty: number[] = [];
+  private fan: number[] = [];
+  private plot: uPlot;
+  private pending = false;
+  windowS = 300;
+
+  constructor(private readonly el: HTMLElement) {
+    const fan = this.fan;
+    const t = this.t;
+    const shadeFan = (u: uPlot) => {
+      const { left, top, width, height } = u.bbox;
+      const ctx = u.ctx;
+      ctx.save();
+      ctx.fillStyle = COLORS.fan;
+      ctx.beginPath();
+      ctx.rect(left, top, width, height);
+      ctx.clip();
+      // Sample i's action holds from t[i] until t[i + 1].
+      let start = -1;
+      for (let i = 0; i <= t.length; i++) {
+        const on = i < t.length && fan[i] === 1;
+        if (on && start < 0) start = i;
+        if (!on && start >= 0) {
+          const end = Math.min(i, t.length - 1);
+          const x0 = u.valToPos(t[start], 'x', true);
+          const x1 = u.valToPos(t[end], 'x', true);
+          ctx.fillRect(x0, top, Math.max(1, x1 - x0), height);
+          start = -1;
+        }
+      }
+      ctx.restore();
+    };
+    const stepped = uPlot.paths.stepped?.({ align: 1 });
+    const opts: uPlot.Options = {
+      width: this.size().width,
+      height: this.size().height,
+      cursor: { drag: { x: false, y: false } },
+      scales: {
+        x: {
+          time: false,
+          range: (_u, min, max) => [Math.max(min, max - this.windowS), Math.max(max, min + 1)],
+        },
+        C: {
+          range: (_u, min, max) => {
+            const lo = Math.floor((Math.min(min, 25) - 2) / 5) * 5;
+            const hi = Math.ceil((Math.max(max, lo + 10) + 2) / 5) * 5;
+            return [lo, hi];
+          },
+        },
+        pct: { range: [0, 100] },
+        fan: { range: [0, 1] },
+      },
+      axes: [
+        { values: (_u, ticks) => ticks.map(mmss), label: 'engine time (m:ss)', labelSize: 20 },
+        { scale: 'C', label: '°C', labelSize: 20, values: (_u, ticks) => ticks.map((v) => v.toFixed(0)) },
+        { scale: 'pct', side: 1, label: 'duty %', labelSize: 20, grid: { show: false } },
+      ],
+      series: [
+        { label: 't', value: (_u, v) => (v == null ? '–' : `${v.toFixed(1)} s`) },
+        {
+          label: 'temperature',
+          scale: 'C',
+          stroke: COLORS.temp,
+          width: 2,
+          value: (_u, v) => (v == null ? '–' : `${v.toFixed(2)} °C`),
+        },
+        {
+          label: 'setpoint',
+          scale: 'C',
+          stroke: COLORS.setpoint,
+          width: 1.5,
+          dash: [6, 4],
+          paths: stepped,
+          value: (_u, v) => (v == null ? 'idle' : `${v.toFixed(1)} °C`),
+        },
+        {
+          label: 'duty',
+          scale: 'pct',
+          stroke: COLORS.duty,
+          width: 1,
+          paths: stepped,
+          value: (_u, v) => (v == null ? '–' : `${v.toFixed(0)} %`),
+        },
+        {
+          label: 'fan',
+          scale: 'fan',
+          stroke: 'rgba(0, 121, 191, 0.5)',
+          fill: COLORS.fan,
+          paths: () => null,
+          points: { show: false },
+          value: (_u, v) => (v == null ? '–' : v ? 'on' : 'off'),
+        },
+      ],
+      hooks: { drawClear: [shadeFan] },
+    };
+    this.plot = new uPlot(opts, this.data(), el);
+    new ResizeObserver(() => this.plot.setSize(this.size())).observe(el);
+  }
+
+  private size(): { width: number; height: number } {
+    return { width: Math.max(300, this.el.clientWidth), height: 320 };
+  }
+
+  private data(): uPlot.AlignedData {
+    return [this.t, this.temp, this.setpoint, this.duty, this.fan];
+  }
+
+  /** Number of points held. */
+  get length(): number {
+    return this.t.length;
+  }
+
+  /** Engine time of the newest point, or -Infinity. */
+  get lastT(): number {
+    return this.t.length ? this.t[this.t.length - 1] : -Infinity;
+  }
+
+  /** The chart's columns, for the browser test. */
+  columns(): { t: number[]; temp: (number | null)[]; setpoint: (number | null)[]; duty: number[]; fan: number[] } {
+    return { t: [...this.t], temp: [...this.temp], setpoint: [...this.setpoint], duty: [...this.duty], fan: [...this.fan] };
+  }
+
+  /** Replace everything (history on load, or a restarted daemon). */
+  replace(samples: Sample[]): void {
+    for (const col of [this.t, this.temp, this.setpoint, this.duty, this.fan]) col.length = 0;
+    for (const s of samples) this.append(s);
+    this.redraw();
+  }
+
+  push(s: Sample): void {
+    this.append(s);
+    this.redraw();
+  }
+
+  private append(s: Sample): void {
+    if (s.t_s <= this.lastT) return;
+    this.t.push(s.t_s);
+    this.temp.push(typeof s.temp_c === 'number' && Number.isFinite(s.temp_c) ? s.temp_c : null);
+    this.setpoint.push(s.setpoint_c ?? null);
+    this.duty.push(s.duty_pct);
+    this.fan.push(s.fan ? 1 : 0);
+    const excess = this.t.length - MAX_POINTS;
+    if (excess > 0) {
+      for (const col of [this.t, this.temp, this.setpoint, this.duty, this.fan]) col.splice(0, excess);
+    }
+  }
+
+  setWindow(seconds: number): void {
+    this.windowS = seconds;
+    this.redraw();
+  }
+
+  private redraw(): void {
+    if (this.pending) return;
+    this.pending = true;
+    requestAnimationFrame(() => {
+      this.pending = false;
+      this.plot.setData(this.data());
+      // Without a cursor on the chart, the legend shows the newest values.
+      const left = this.plot.cursor.left;
+      if ((left == null || left < 0) && this.t.length) this.plot.setLegend({ idx: this.t.length - 1 });
+    });
+  }
+}

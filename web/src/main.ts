@@ -1,0 +1,431 @@
+// The smagrip dashboard (docs/dashboard.md): wires the chart, the live feed
+// and the REST calls to the page. Everything shown comes from the daemon:
+// the live feed for samples and events, REST for the rest, refreshed on
+// (re)connect and on the events that change it. Values from the API reach the
+// DOM as text only, never as markup.
+
+import './app.css';
+import {
+  api,
+  ApiError,
+  type ControllerKind,
+  type Fault,
+  getToken,
+  type GraspJob,
+  type GraspObject,
+  type GraspJobSpec,
+  type LiveEvent,
+  loadToken,
+  type RunInfo,
+  type Sample,
+  setToken,
+  type Status,
+} from './api';
+import { Chart } from './chart';
+import { type ConnState, Live } from './live';
+
+const PRESETS = [35, 40, 45, 50, 55, 60, 65, 70];
+const RECENT_RUNS = 10;
+const RECENT_JOBS = 15;
+
+function $<T extends HTMLElement = HTMLElement>(id: string): T {
+  const el = document.getElementById(id);
+  if (!el) throw new Error(`#${id} missing from index.html`);
+  return el as T;
+}
+
+/** A DOM element with text children (strings are always text, never HTML). */
+function h(tag: string, attrs: Record<string, string> = {}, ...children: (Node | string)[]): HTMLElement {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+  for (const c of children) el.append(c);
+  return el;
+}
+
+const fmt = (v: number | null | undefined, digits: number, unit: string) =>
+  typeof v === 'number' && Number.isFinite(v) ? `${v.toFixed(digits)} ${unit}` : '–';
+
+/** What the page knows, exposed as `window.__smagrip` for the browser test. */
+interface DebugView {
+  conn: string;
+  /** Live samples received over the WebSocket since the page loaded. */
+  samples: number;
+  /** Samples loaded from GET /api/v1/telemetry at the last (re)connect. */
+  historyLoaded: number;
+  connects: number;
+  lagged: number;
+  chartPoints: number;
+  lastSample: Sample | null;
+  jobs: GraspJob[];
+  columns: () => ReturnType<Chart['columns']>;
+}
+
+declare global {
+  interface Window {
+    __smagrip: DebugView;
+  }
+}
+
+class Dashboard {
+  private chart = new Chart($('chart'));
+  private live: Live;
+  private jobs = new Map<number, GraspJob>();
+  private status: Status | null = null;
+  private last: Sample | null = null;
+  /** Live samples that arrived while the history was loading. */
+  private buffered: Sample[] | null = null;
+  private debug: DebugView;
+  private runsTimer: number | undefined;
+  private countdown: number | undefined;
+
+  constructor() {
+    this.debug = {
+      conn: 'connecting',
+      samples: 0,
+      historyLoaded: 0,
+      connects: 0,
+      lagged: 0,
+      chartPoints: 0,
+      lastSample: null,
+      jobs: [],
+      columns: () => this.chart.columns(),
+    };
+    window.__smagrip = this.debug;
+    this.live = new Live(
+      (e) => this.onEvent(e),
+      () => void this.resync(),
+      (s) => this.showConn(s),
+    );
+    this.wireControls();
+    $<HTMLInputElement>('token').value = loadToken();
+    this.live.restart();
+    void this.loadObjects();
+    window.setInterval(() => void this.refreshStatus(), 2000);
+  }
+
+  // ---- live feed ----
+
+  /** On every (re)connect: history, status, jobs and runs afresh (the daemon may have restarted). */
+  private async resync(): Promise<void> {
+    this.debug.connects = this.live.connects;
+    this.buffered = [];
+    try {
+      const history = await api<Sample[]>('GET', '/api/v1/telemetry?seconds=900');
+      this.chart.replace(history);
+      this.debug.historyLoaded = history.length;
+      for (const s of this.buffered ?? []) this.chart.push(s);
+    } catch (e) {
+      this.notify(e);
+    } finally {
+      this.buffered = null;
+    }
+    this.debug.chartPoints = this.chart.length;
+    await Promise.all([this.refreshStatus(), this.refreshJobs(), this.refreshRuns()]);
+  }
+
+  private onEvent(e: LiveEvent): void {
+    switch (e.type) {
+      case 'sample':
+        this.onSample(e);
+        break;
+      case 'setpoint_changed':
+        this.scheduleRuns();
+        break;
+      case 'controller_changed':
+        this.showController(e.controller);
+        break;
+      case 'fault':
+      case 'faults_cleared':
+        void this.refreshStatus();
+        break;
+      case 'job':
+        this.jobs.set(e.job.id, e.job);
+        this.renderJobs();
+        this.scheduleRuns();
+        void this.refreshStatus();
+        break;
+      case 'lagged':
+        this.debug.lagged += e.skipped;
+        break;
+    }
+  }
+
+  private onSample(s: Sample): void {
+    this.debug.samples += 1;
+    this.debug.lastSample = s;
+    // Engine time going backwards: a new daemon behind the same socket path.
+    if (s.t_s < this.chart.lastT - 1) this.chart.replace([]);
+    if (this.buffered) this.buffered.push(s);
+    else this.chart.push(s);
+    this.debug.chartPoints = this.chart.length;
+    const faultChanged = (this.last?.faults.length ?? 0) !== s.faults.length;
+    this.last = s;
+    this.renderLive(s);
+    if (faultChanged) this.renderFaults(s.faults);
+  }
+
+  private showConn(s: ConnState): void {
+    const el = $('conn');
+    const text = $('conn-text');
+    window.clearInterval(this.countdown);
+    el.dataset.state = s.kind;
+    this.debug.conn = s.kind;
+    if (s.kind === 'connecting') text.textContent = 'connecting…';
+    else if (s.kind === 'live') text.textContent = 'live';
+    else {
+      const due = performance.now() + s.retryInMs;
+      const label = s.kind === 'unauthorized' ? 'token needed' : s.reason;
+      const tick = () => {
+        const secs = Math.max(0, Math.ceil((due - performance.now()) / 1000));
+        text.textContent = `${label} — retrying in ${secs} s`;
+      };
+      tick();
+      this.countdown = window.setInterval(tick, 500);
+      if (s.kind === 'unauthorized') this.notify('The daemon needs an API token for live data and controls: enter it above.');
+    }
+  }
+
+  // ---- state ----
+
+  private async refreshStatus(): Promise<void> {
+    try {
+      this.status = await api<Status>('GET', '/api/v1/status');
+    } catch {
+      return; // the connection indicator tells
+    }
+    const st = this.status;
+    $('st-state').textContent = st.state;
+    $('st-state').dataset.state = st.state;
+    $('st-plant').textContent = `${st.backend} · ${st.plant}${st.backend === 'sim' && st.speed !== 1 ? ` · ${st.speed}×` : ''}`;
+    this.showController(st.controller);
+    this.renderFaults(st.faults);
+    if (!this.last) {
+      $('st-temp').textContent = fmt(st.temp_c, 2, '°C');
+      $('st-setpoint').textContent = st.setpoint_c == null ? 'idle' : fmt(st.setpoint_c, 1, '°C');
+    }
+  }
+
+  private renderLive(s: Sample): void {
+    $('st-temp').textContent = fmt(s.temp_c, 2, '°C');
+    $('st-setpoint').textContent = s.setpoint_c == null ? 'idle' : fmt(s.setpoint_c, 1, '°C');
+    $('st-actuation').textContent = `${s.duty_pct.toFixed(0)} % · fan ${s.fan ? 'on' : 'off'}`;
+    $('st-time').textContent = fmt(s.t_s, 1, 's');
+    const state = this.status?.state === 'grasping' && s.state === 'regulating' ? 'grasping' : s.state;
+    $('st-state').textContent = state;
+    $('st-state').dataset.state = state;
+  }
+
+  private showController(kind: ControllerKind | null): void {
+    const backend = kind === 'dqn' && this.status?.inference_backend ? ` (${this.status.inference_backend})` : '';
+    $('st-controller').textContent = kind ? `${kind}${backend}` : '–';
+    for (const b of $('controllers').querySelectorAll<HTMLButtonElement>('button')) {
+      b.classList.toggle('active', b.dataset.kind === kind);
+      b.setAttribute('aria-pressed', String(b.dataset.kind === kind));
+    }
+  }
+
+  private renderFaults(faults: Fault[]): void {
+    const list = $('faults');
+    list.replaceChildren(
+      ...(faults.length
+        ? faults.map((f) => h('li', {}, h('b', {}, f.kind), ` at ${f.t_s.toFixed(1)} s: ${f.detail}`))
+        : [h('li', { class: 'none' }, 'none')]),
+    );
+    $<HTMLButtonElement>('clear-faults').disabled = faults.length === 0;
+  }
+
+  // ---- grasp jobs ----
+
+  private async loadObjects(): Promise<void> {
+    let objects: GraspObject[];
+    try {
+      objects = await api<GraspObject[]>('GET', '/api/v1/grasp-objects');
+    } catch (e) {
+      this.notify(e);
+      window.setTimeout(() => void this.loadObjects(), 3000);
+      return;
+    }
+    const select = $<HTMLSelectElement>('job-object');
+    select.replaceChildren(
+      ...objects.map((o) => {
+        const crush = o.crush_force_n == null ? '' : `, crushes at ${o.crush_force_n} N`;
+        return h('option', { value: o.name }, `${o.name.replaceAll('_', ' ')} (${o.mass_g} g, μ ${o.friction}${crush})`);
+      }),
+    );
+  }
+
+  private async refreshJobs(): Promise<void> {
+    try {
+      const jobs = await api<GraspJob[]>('GET', '/api/v1/grasp-jobs');
+      this.jobs = new Map(jobs.map((j) => [j.id, j]));
+      this.renderJobs();
+    } catch (e) {
+      this.notify(e);
+    }
+  }
+
+  private renderJobs(): void {
+    const jobs = [...this.jobs.values()].sort((a, b) => b.id - a.id).slice(0, RECENT_JOBS);
+    this.debug.jobs = jobs;
+    const rows = jobs.map((j) => {
+      const attempts = j.attempts.map((a) => `${a.temp_c.toFixed(1)}: ${a.verdict ?? '…'}`).join(', ');
+      const actions = h('td', { class: 'actions' });
+      if (j.state === 'queued' || j.state === 'running') {
+        actions.append(this.button('Cancel', () => this.call('DELETE', `/api/v1/grasp-jobs/${j.id}`)));
+      }
+      if (j.awaiting_verdict) {
+        actions.append(
+          this.button('Held', () => this.call('POST', `/api/v1/grasp-jobs/${j.id}/verdict`, { held: true })),
+          this.button('Not held', () => this.call('POST', `/api/v1/grasp-jobs/${j.id}/verdict`, { held: false })),
+        );
+      }
+      return h(
+        'tr',
+        { 'data-job': String(j.id), 'data-state': j.state },
+        h('td', {}, String(j.id)),
+        h('td', {}, j.object.name.replaceAll('_', ' ')),
+        h('td', {}, h('span', { class: 'badge', 'data-state': j.state, title: j.error ?? '' }, j.state)),
+        h('td', { class: 'attempts' }, attempts || '–'),
+        h('td', {}, fmt(j.final_temp_c, 1, '°C')),
+        actions,
+      );
+    });
+    $('jobs').replaceChildren(...(rows.length ? rows : [h('tr', {}, h('td', { colspan: '6', class: 'none' }, 'no jobs yet'))]));
+  }
+
+  // ---- runs ----
+
+  private scheduleRuns(): void {
+    window.clearTimeout(this.runsTimer);
+    this.runsTimer = window.setTimeout(() => void this.refreshRuns(), 1000);
+  }
+
+  private async refreshRuns(): Promise<void> {
+    window.clearTimeout(this.runsTimer);
+    let runs: RunInfo[];
+    try {
+      runs = await api<RunInfo[]>('GET', '/api/v1/runs');
+    } catch {
+      return;
+    } finally {
+      // Sample counts grow while a run is active.
+      this.runsTimer = window.setTimeout(() => void this.refreshRuns(), 15_000);
+    }
+    const rows = runs.slice(0, RECENT_RUNS).map((r) =>
+      h(
+        'tr',
+        { 'data-run': String(r.id) },
+        h('td', {}, String(r.id)),
+        h('td', {}, new Date(r.started_at).toLocaleString()),
+        h('td', {}, h('span', { class: 'badge', 'data-state': r.status }, r.status)),
+        h('td', {}, r.controller),
+        h('td', {}, fmt(r.first_setpoint_c, 1, '°C')),
+        h('td', {}, String(r.samples)),
+        h('td', {}, h('a', { href: `/api/v1/runs/${r.id}/recording.csv`, download: `smagrip-run-${r.id}.csv` }, 'CSV')),
+      ),
+    );
+    $('runs').replaceChildren(...(rows.length ? rows : [h('tr', {}, h('td', { colspan: '7', class: 'none' }, 'no runs yet'))]));
+  }
+
+  // ---- controls ----
+
+  private button(label: string, onClick: () => Promise<unknown>): HTMLButtonElement {
+    const b = h('button', { type: 'button' }, label) as HTMLButtonElement;
+    b.addEventListener('click', () => void onClick());
+    return b;
+  }
+
+  /** A mutation; errors go to the notice bar. Returns whether it succeeded. */
+  private async call(method: string, path: string, body?: unknown): Promise<boolean> {
+    try {
+      await api(method, path, body);
+      this.notify(null);
+      void this.refreshStatus();
+      return true;
+    } catch (e) {
+      this.notify(e);
+      return false;
+    }
+  }
+
+  private setpoint(temp_c: number): Promise<boolean> {
+    return this.call('PUT', '/api/v1/setpoint', { temp_c });
+  }
+
+  private wireControls(): void {
+    $('presets').replaceChildren(
+      ...PRESETS.map((c) => {
+        const b = this.button(`${c} °C`, () => this.setpoint(c));
+        b.dataset.preset = String(c);
+        return b;
+      }),
+    );
+    $('setpoint-form').addEventListener('submit', (ev) => {
+      ev.preventDefault();
+      const v = $<HTMLInputElement>('setpoint').valueAsNumber;
+      if (Number.isFinite(v)) void this.setpoint(v);
+      else this.notify('Enter a setpoint in °C.');
+    });
+    $('stop').addEventListener('click', () => void this.call('DELETE', '/api/v1/setpoint'));
+    for (const b of $('controllers').querySelectorAll<HTMLButtonElement>('button')) {
+      b.addEventListener('click', () => void this.call('PUT', '/api/v1/controller', { kind: b.dataset.kind }));
+    }
+    $('clear-faults').addEventListener('click', () => void this.call('POST', '/api/v1/faults/clear'));
+    $('job-form').addEventListener('submit', (ev) => {
+      ev.preventDefault();
+      const num = (id: string) => $<HTMLInputElement>(id).valueAsNumber;
+      const spec: GraspJobSpec = {
+        object: { name: $<HTMLSelectElement>('job-object').value },
+        start_c: num('job-start'),
+        step_c: num('job-step'),
+        hold_s: num('job-hold'),
+        max_c: num('job-max'),
+      };
+      if (!spec.object.name || [spec.start_c, spec.step_c, spec.hold_s, spec.max_c].some((v) => !Number.isFinite(v))) {
+        this.notify('Fill in every field of the grasp job.');
+        return;
+      }
+      void (async () => {
+        try {
+          const job = await api<GraspJob>('POST', '/api/v1/grasp-jobs', spec);
+          this.notify(null);
+          this.jobs.set(job.id, job);
+          this.renderJobs();
+        } catch (e) {
+          this.notify(e);
+        }
+      })();
+    });
+    $('window').addEventListener('change', () => this.chart.setWindow(Number($<HTMLSelectElement>('window').value)));
+    $('token-form').addEventListener('submit', (ev) => {
+      ev.preventDefault();
+      setToken($<HTMLInputElement>('token').value);
+      this.notify(getToken() ? 'Token saved in this browser.' : 'Token cleared.');
+      this.live.restart();
+    });
+  }
+
+  /** Show an error or a message in the notice bar; `null` hides it. */
+  private notify(e: unknown): void {
+    const el = $('notice');
+    if (e === null) {
+      el.hidden = true;
+      return;
+    }
+    let text: string;
+    if (e instanceof ApiError) {
+      text = e.status === 401 ? `${e.message} — enter the API token above.` : e.message;
+      el.dataset.kind = 'error';
+    } else if (e instanceof Error) {
+      text = e.message;
+      el.dataset.kind = 'error';
+    } else {
+      text = String(e);
+      el.dataset.kind = 'info';
+    }
+    el.textContent = text;
+    el.hidden = false;
+  }
+}
+
+new Dashboard();

@@ -1,0 +1,191 @@
+// The dashboard in a real headless browser: Debian's /usr/bin/chromium driven
+// by playwright-core (which never downloads a browser of its own).
+//
+//   node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone]
+//
+// Normally run by tests/dashboard.rs, the referee: each step prints one JSON
+// line on stdout ({"step": …}) and, where the referee must check the daemon
+// through its API or restart it, waits for a line "ok" on stdin (anything
+// else fails the step). --standalone (or a terminal on stdin) runs the page
+// checks alone against any daemon with a sim plant, without the restart.
+// Diagnostics go to stderr. Exit code 0 = every step passed.
+
+import { chromium } from 'playwright-core';
+import { mkdtemp, mkdir, rm } from 'node:fs/promises';
+import { tmpdir } from 'node:os';
+import { dirname, join } from 'node:path';
+import { createInterface } from 'node:readline';
+
+const CHROMIUM = process.env.SMAGRIP_CHROMIUM ?? '/usr/bin/chromium';
+const ARGS = [
+  '--headless',
+  '--no-sandbox',
+  '--disable-gpu',
+  '--disable-quic',
+  '--disable-background-networking',
+  '--disable-component-update',
+  '--no-first-run',
+  '--disable-sync',
+];
+
+const [url, screenshot] = process.argv.slice(2).filter((a) => !a.startsWith('--'));
+const standalone = process.argv.includes('--standalone') || process.stdin.isTTY;
+if (!url || !screenshot) {
+  console.error('usage: node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone]');
+  process.exit(2);
+}
+
+const log = (...a) => console.error('[e2e]', ...a);
+const emit = (step, data = {}) => console.log(JSON.stringify({ step, ...data }));
+
+// The referee's answers, one line each.
+const lines = [];
+const waiters = [];
+let stdinClosed = false;
+let rl;
+if (!standalone) {
+  rl = createInterface({ input: process.stdin });
+  rl.on('line', (l) => (waiters.length ? waiters.shift()(l) : lines.push(l)));
+  rl.on('close', () => {
+    stdinClosed = true;
+    while (waiters.length) waiters.shift()(null);
+  });
+}
+async function referee(step, data) {
+  emit(step, data);
+  if (standalone) return;
+  const answer = lines.length ? lines.shift() : stdinClosed ? null : await new Promise((r) => waiters.push(r));
+  if (answer !== 'ok') throw new Error(`referee rejected step ${step}: ${answer ?? 'stdin closed'}`);
+}
+
+async function waitFor(page, what, fn, arg, timeoutMs = 60_000) {
+  const start = Date.now();
+  for (;;) {
+    const v = await page.evaluate(fn, arg);
+    if (v) return v;
+    if (Date.now() - start > timeoutMs) {
+      const debug = await page.evaluate(() => {
+        const d = window.__smagrip;
+        return d && { conn: d.conn, samples: d.samples, connects: d.connects, chartPoints: d.chartPoints, last: d.lastSample, jobs: d.jobs.map((j) => [j.id, j.state]) };
+      });
+      throw new Error(`timed out after ${timeoutMs / 1000} s waiting for ${what}; page: ${JSON.stringify(debug)}`);
+    }
+    await new Promise((r) => setTimeout(r, 100));
+  }
+}
+
+const profile = await mkdtemp(join(tmpdir(), 'smagrip-chromium-'));
+let context;
+const problems = [];
+try {
+  context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: ARGS,
+    viewport: { width: 1280, height: 1000 },
+    deviceScaleFactor: 1,
+  });
+  const page = context.pages()[0] ?? (await context.newPage());
+  page.on('pageerror', (e) => problems.push(`uncaught: ${e.message}`));
+  page.on('console', (m) => {
+    if (m.type() !== 'error' && m.type() !== 'warning') return;
+    const text = m.text();
+    // Refused connections are expected while the daemon restarts.
+    if (/ERR_CONNECTION_REFUSED|WebSocket connection to .* failed|ERR_EMPTY_RESPONSE|ERR_CONNECTION_RESET/.test(text)) return;
+    if (/Content Security Policy|Refused to/.test(text)) problems.push(`CSP: ${text}`);
+    log(`console.${m.type()}: ${text}`);
+  });
+  const fail = () => {
+    if (problems.length) throw new Error(`the page reported: ${problems.join(' | ')}`);
+  };
+
+  // 1. The chart fills from the history and then from the live feed.
+  const started = Date.now();
+  await page.goto(url, { waitUntil: 'load' });
+  await waitFor(page, 'the live feed', () => window.__smagrip?.conn === 'live');
+  const s0 = await page.evaluate(() => window.__smagrip.samples);
+  await waitFor(page, '20 more live samples', (n) => window.__smagrip.samples >= n + 20, s0);
+  const live = await page.evaluate(() => ({
+    samples: window.__smagrip.samples,
+    chartPoints: window.__smagrip.chartPoints,
+    canvas: !!document.querySelector('#chart canvas'),
+    conn: document.getElementById('conn-text').textContent,
+    objects: document.querySelectorAll('#job-object option').length,
+  }));
+  if (!live.canvas || live.chartPoints < 20) throw new Error(`no chart: ${JSON.stringify(live)}`);
+  if (live.objects < 1) throw new Error('the grasp form lists no objects');
+  fail();
+  emit('live', live);
+
+  // 2. A preset click sets the setpoint; the referee watches the spring move.
+  await page.click('#presets button[data-preset="50"]');
+  await waitFor(page, 'the setpoint in the samples', () => window.__smagrip.lastSample?.setpoint_c === 50);
+  await referee('setpoint', { temp_c: 50 });
+  await waitFor(page, 'the chart near 50 °C', () => {
+    const c = window.__smagrip.columns();
+    const t = c.temp.filter((v) => v !== null);
+    return t.length && Math.abs(t[t.length - 1] - 50) < 1.5 && Math.min(...t) < 40;
+  });
+  const shown = await page.textContent('#st-setpoint');
+  if (!shown.includes('50.0')) throw new Error(`the state panel shows setpoint ${shown}`);
+
+  // 3. A grasp job from the form completes and the job list says so.
+  await page.selectOption('#job-object', 'grape');
+  await page.fill('#job-hold', '20');
+  await page.click('#job-form button[type="submit"]');
+  const jobId = await waitFor(
+    page,
+    'the job to succeed in the job list',
+    () => document.querySelector('#jobs tr[data-state="succeeded"]')?.getAttribute('data-job'),
+    undefined,
+    90_000,
+  );
+  await referee('job', { id: Number(jobId) });
+  fail();
+
+  // 4. Recent runs, with a CSV that is the canonical recording.
+  await page.evaluate(() => new Promise((r) => setTimeout(r, 1500)));
+  const href = await waitFor(page, 'a run with a CSV link', () => document.querySelector('#runs a[download]')?.getAttribute('href'), undefined, 30_000);
+  const csvHead = await page.evaluate(async (h) => (await (await fetch(h)).text()).split('\n')[0], href);
+  if (!csvHead.startsWith('t_s,setpoint_c,action,duty_pct,fan,temp_c')) throw new Error(`${href}: ${csvHead}`);
+  emit('runs', { href, header: csvHead });
+
+  await mkdir(dirname(screenshot), { recursive: true });
+  await page.screenshot({ path: screenshot, fullPage: true });
+  emit('screenshot', { path: screenshot });
+
+  // 5. The daemon restarts behind the page: it reconnects by itself.
+  if (!standalone) {
+    const before = await page.evaluate(() => ({ connects: window.__smagrip.connects, t: window.__smagrip.lastSample.t_s }));
+    await referee('restart', before);
+    const restarted = Date.now();
+    await waitFor(
+      page,
+      'a reconnect to the new daemon',
+      (b) => window.__smagrip.conn === 'live' && window.__smagrip.connects > b.connects,
+      before,
+      60_000,
+    );
+    const reconnectS = (Date.now() - restarted) / 1000;
+    const s1 = await page.evaluate(() => window.__smagrip.samples);
+    await waitFor(page, 'samples from the new daemon', (n) => window.__smagrip.samples >= n + 10, s1);
+    const after = await page.evaluate(() => ({
+      connects: window.__smagrip.connects,
+      t: window.__smagrip.lastSample.t_s,
+      conn: document.getElementById('conn-text').textContent,
+    }));
+    // The referee checks that the new daemon counts this page as its WebSocket client.
+    await referee('reconnected', { ...after, reconnect_s: reconnectS });
+    await page.screenshot({ path: screenshot.replace(/\.png$/, '-reconnected.png'), fullPage: true });
+  }
+  fail();
+  emit('done', { seconds: (Date.now() - started) / 1000 });
+} catch (e) {
+  log(e instanceof Error ? e.stack ?? e.message : e);
+  process.exitCode = 1;
+} finally {
+  await context?.close().catch(() => {});
+  await rm(profile, { recursive: true, force: true }).catch(() => {});
+  rl?.close();
+  process.stdin.destroy();
+}
