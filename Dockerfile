@@ -1,11 +1,12 @@
 # smagrip: the daemon in a container (docs/deploy.md).
 #
 #   deploy/seed-base-images.sh            # once: the two local base images (no registry here)
-#   podman build --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 -t smagrip .
+#   podman build --format docker --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 -t smagrip .
 #   podman run --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 \
 #     -p 127.0.0.1:8080:8080 -e SMAGRIP_TOKEN="$(openssl rand -hex 16)" -v smagrip-data:/var/lib/smagrip smagrip
 #
 # Sim mode by default (the calibrated plant in real time, the shipped DQN on ONNX Runtime).
+# `--format docker`: the OCI image format has no HEALTHCHECK, and buildah drops it.
 # With a registry, use upstream bases instead of the seeded ones:
 #   --build-arg BASE=debian:bookworm-slim --build-arg BUILD_BASE=rust:1-bookworm
 # (BUILD_BASE needs cargo/rustc >= 1.91, a C compiler and python3 with pip.)
@@ -65,7 +66,7 @@ LABEL org.opencontainers.image.title="smagrip" \
       org.opencontainers.image.documentation="docs/deploy.md" \
       org.smagrip.onnxruntime="${ONNXRUNTIME_VERSION}"
 
-# A fixed non-root uid/gid (Kubernetes runAsNonRoot needs a numeric USER), in dialout for the
+# A fixed non-root uid (Kubernetes runAsNonRoot needs a numeric USER), in dialout for the
 # serial device; its home is the data volume.
 RUN groupadd --system --gid 10001 smagrip \
     && useradd --system --uid 10001 --gid smagrip --groups dialout \
@@ -74,9 +75,9 @@ RUN groupadd --system --gid 10001 smagrip \
 
 COPY --from=onnxruntime /opt/onnxruntime/ /opt/onnxruntime/
 COPY --from=build /out/ /
-COPY models/*.onnx models/*.card.json models/plant-nominal.toml /usr/share/smagrip/models/
-COPY deploy/container/entrypoint.sh /usr/local/bin/smagrip-entrypoint
-COPY deploy/container/healthcheck.sh /usr/local/bin/smagrip-healthcheck
+COPY --chmod=0644 models/*.onnx models/*.card.json models/plant-nominal.toml /usr/share/smagrip/models/
+COPY --chmod=0755 deploy/container/entrypoint.sh /usr/local/bin/smagrip-entrypoint
+COPY --chmod=0755 deploy/container/healthcheck.sh /usr/local/bin/smagrip-healthcheck
 
 # Sim mode on every interface: the daemon then requires a token (SMAGRIP_TOKEN, or the secret
 # file SMAGRIP_TOKEN_FILE that the entrypoint reads) and refuses to start without one.
@@ -91,7 +92,8 @@ VOLUME ["/var/lib/smagrip"]
 WORKDIR /var/lib/smagrip
 # The REST/WebSocket API, the dashboard and GET /metrics (Prometheus) share this port.
 EXPOSE 8080/tcp
-USER 10001:10001
+# uid only, not uid:gid: with a group given, runtimes drop the supplementary groups (dialout).
+USER 10001
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=15s --timeout=5s --start-period=20s --retries=3 CMD ["/usr/local/bin/smagrip-healthcheck"]
 ENTRYPOINT ["/usr/local/bin/smagrip-entrypoint"]
