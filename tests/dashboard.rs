@@ -25,6 +25,10 @@ use std::time::{Duration, Instant};
 
 /// Accelerated plant: heating 25 → 50 °C takes a few seconds of wall time.
 const SPEED: f64 = 20.0;
+/// One browser at a time: two chromiums and two accelerated daemons on a 2-core
+/// machine would make the timing checks a matter of luck.
+static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// Longest a single step may take (the grasp job is the slowest, ≈ 10 s).
 const STEP_TIMEOUT: Duration = Duration::from_secs(120);
 
@@ -68,11 +72,13 @@ struct Driver {
 }
 
 impl Driver {
-    fn spawn(url: &str, screenshot: &Path) -> Driver {
+    fn spawn(url: &str, screenshot: &Path, scenario: &str, token: Option<&str>) -> Driver {
         let mut child = Command::new("node")
             .arg("tests/dashboard.e2e.mjs")
             .arg(url)
             .arg(screenshot)
+            .arg(format!("--scenario={scenario}"))
+            .env("SMAGRIP_E2E_TOKEN", token.unwrap_or_default())
             .current_dir(root().join("web"))
             .env("SMAGRIP_CHROMIUM", chromium())
             .stdin(Stdio::piped())
@@ -177,6 +183,7 @@ impl Drop for Driver {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_drives_the_daemon_in_a_real_browser() {
     check_prerequisites();
+    let _one = ONE_BROWSER.lock().await;
     let started = Instant::now();
     let dir = tempfile::tempdir().unwrap();
     let mut s: TestServer = start(config(dir.path(), SPEED)).await;
@@ -196,7 +203,7 @@ async fn the_dashboard_drives_the_daemon_in_a_real_browser() {
         index.headers()
     );
 
-    let mut page = Driver::spawn(&format!("{}/", s.base), &screenshot);
+    let mut page = Driver::spawn(&format!("{}/", s.base), &screenshot, "main", None);
 
     let live = page.expect("live").await;
     assert!(live["samples"].as_u64() >= Some(20), "{live}");
@@ -273,5 +280,50 @@ async fn the_dashboard_drives_the_daemon_in_a_real_browser() {
         done["seconds"],
         screenshot.display()
     );
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_a_token_the_page_asks_for_it_and_keeps_it() {
+    check_prerequisites();
+    let _one = ONE_BROWSER.lock().await;
+    const TOKEN: &str = "dash-s3cret";
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), SPEED);
+    cfg.token = Some(TOKEN.into());
+    let s = start(cfg).await;
+    // The assets need no token; the API's mutations still do.
+    for path in ["/", "/app.js", "/app.css"] {
+        let r = s.http.get(s.url(path)).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{path}");
+    }
+    let r = s
+        .http
+        .put(s.url("/api/v1/setpoint"))
+        .json(&serde_json::json!({"temp_c": 40}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401);
+
+    let shot = root().join("target/test-artifacts/dashboard-token.png");
+    let mut page = Driver::spawn(&format!("{}/", s.base), &shot, "token", Some(TOKEN));
+    let step = page.expect("unauthorized").await;
+    assert!(step["notice"].as_str().is_some_and(|n| n.contains("token")));
+    page.expect("setpoint").await;
+    s.wait_status("the setpoint from the page, with the token", |v| {
+        v["setpoint_c"] == 40.0
+    })
+    .await;
+    page.ok();
+    page.expect("stopped").await;
+    s.wait_status("idle after the page's Stop", |v| {
+        v["setpoint_c"].is_null() && v["state"] == "idle"
+    })
+    .await;
+    page.ok();
+    page.expect("done").await;
+    let status = page.wait().await;
+    assert!(status.success(), "driver: {status}");
     s.daemon.stop().await;
 }

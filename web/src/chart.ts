@@ -17,10 +17,13 @@ const COLORS = {
   fan: 'rgba(0, 121, 191, 0.14)',
 };
 
+/** Engine seconds as m:ss, or h:mm:ss from an hour on. */
 function mmss(t: number): string {
   const s = Math.max(0, Math.round(t));
-  const m = Math.floor(s / 60);
-  return `${m}:${String(s % 60).padStart(2, '0')}`;
+  const two = (n: number) => String(n).padStart(2, '0');
+  const h = Math.floor(s / 3600);
+  const m = Math.floor((s % 3600) / 60);
+  return h ? `${h}:${two(m)}:${two(s % 60)}` : `${m}:${two(s % 60)}`;
 }
 
 export class Chart {
@@ -67,10 +70,12 @@ export class Chart {
       scales: {
         x: {
           time: false,
-          range: (_u, min, max) => [Math.max(min, max - this.windowS), Math.max(max, min + 1)],
+          range: (_u, min, max) =>
+            this.t.length < 2 ? [0, this.windowS] : [Math.max(min, max - this.windowS), Math.max(max, min + 10)],
         },
         C: {
           range: (_u, min, max) => {
+            if (this.t.length === 0 || min == null || max == null) return [20, 60];
             const lo = Math.floor((Math.min(min, 25) - 2) / 5) * 5;
             const hi = Math.ceil((Math.max(max, lo + 10) + 2) / 5) * 5;
             return [lo, hi];
@@ -80,7 +85,12 @@ export class Chart {
         fan: { range: [0, 1] },
       },
       axes: [
-        { values: (_u, ticks) => ticks.map(mmss), label: 'engine time (m:ss)', labelSize: 20 },
+        {
+          values: (_u, ticks) => ticks.map(mmss),
+          incrs: [1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600],
+          label: 'engine time',
+          labelSize: 20,
+        },
         { scale: 'C', label: '°C', labelSize: 20, values: (_u, ticks) => ticks.map((v) => v.toFixed(0)) },
         { scale: 'pct', side: 1, label: 'duty %', labelSize: 20, grid: { show: false } },
       ],
@@ -91,6 +101,7 @@ export class Chart {
           scale: 'C',
           stroke: COLORS.temp,
           width: 2,
+          points: { show: false },
           value: (_u, v) => (v == null ? '–' : `${v.toFixed(2)} °C`),
         },
         {
@@ -100,6 +111,7 @@ export class Chart {
           width: 1.5,
           dash: [6, 4],
           paths: stepped,
+          points: { show: false },
           value: (_u, v) => (v == null ? 'idle' : `${v.toFixed(1)} °C`),
         },
         {
@@ -108,6 +120,7 @@ export class Chart {
           stroke: COLORS.duty,
           width: 1,
           paths: stepped,
+          points: { show: false },
           value: (_u, v) => (v == null ? '–' : `${v.toFixed(0)} %`),
         },
         {

@@ -100,19 +100,44 @@ class Dashboard {
     $<HTMLInputElement>('token').value = loadToken();
     this.live.restart();
     void this.loadObjects();
-    window.setInterval(() => void this.refreshStatus(), 2000);
+    // Reads are open: without the live feed (no token yet, or reconnecting) the page
+    // still shows the state and keeps the chart going by polling.
+    void this.resync();
+    window.setInterval(() => {
+      void this.refreshStatus();
+      if (this.debug.conn !== 'live') void this.pollHistory();
+    }, 2000);
+  }
+
+  /** Without the live feed: append what the history has that the chart has not. */
+  private async pollHistory(): Promise<void> {
+    let recent: Sample[];
+    try {
+      recent = await api<Sample[]>('GET', '/api/v1/telemetry?seconds=900');
+    } catch {
+      return;
+    }
+    if (this.debug.conn === 'live' || this.buffered) return;
+    const newest = recent[recent.length - 1];
+    if (newest && newest.t_s < this.chart.lastT - 1) this.chart.replace(recent);
+    else for (const s of recent) this.chart.push(s);
+    this.debug.chartPoints = this.chart.length;
+    if (newest) this.renderLive(newest);
   }
 
   // ---- live feed ----
 
-  /** On every (re)connect: history, status, jobs and runs afresh (the daemon may have restarted). */
+  /** On load and every (re)connect: history, status, jobs and runs afresh (the daemon may have restarted). */
   private async resync(): Promise<void> {
     this.debug.connects = this.live.connects;
+    if (this.buffered) return; // a resync is under way; it keeps what arrives meanwhile
     this.buffered = [];
     try {
       const history = await api<Sample[]>('GET', '/api/v1/telemetry?seconds=900');
       this.chart.replace(history);
       this.debug.historyLoaded = history.length;
+      const newest = history[history.length - 1];
+      if (newest && !this.buffered?.length) this.renderLive(newest);
       for (const s of this.buffered ?? []) this.chart.push(s);
     } catch (e) {
       this.notify(e);

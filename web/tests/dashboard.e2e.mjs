@@ -1,14 +1,16 @@
 // The dashboard in a real headless browser: Debian's /usr/bin/chromium driven
 // by playwright-core (which never downloads a browser of its own).
 //
-//   node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone]
+//   node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone] [--scenario=token]
 //
 // Normally run by tests/dashboard.rs, the referee: each step prints one JSON
 // line on stdout ({"step": …}) and, where the referee must check the daemon
 // through its API or restart it, waits for a line "ok" on stdin (anything
 // else fails the step). --standalone (or a terminal on stdin) runs the page
 // checks alone against any daemon with a sim plant, without the restart.
-// Diagnostics go to stderr. Exit code 0 = every step passed.
+// --scenario=token checks the token handling instead, against a daemon whose
+// token is in SMAGRIP_E2E_TOKEN. Diagnostics go to stderr. Exit code 0 =
+// every step passed.
 
 import { chromium } from 'playwright-core';
 import { mkdtemp, mkdir, rm } from 'node:fs/promises';
@@ -30,6 +32,7 @@ const ARGS = [
 
 const [url, screenshot] = process.argv.slice(2).filter((a) => !a.startsWith('--'));
 const standalone = process.argv.includes('--standalone') || process.stdin.isTTY;
+const scenario = process.argv.find((a) => a.startsWith('--scenario='))?.slice('--scenario='.length) ?? 'main';
 if (!url || !screenshot) {
   console.error('usage: node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone]');
   process.exit(2);
@@ -74,33 +77,8 @@ async function waitFor(page, what, fn, arg, timeoutMs = 60_000) {
   }
 }
 
-const profile = await mkdtemp(join(tmpdir(), 'smagrip-chromium-'));
-let context;
-const problems = [];
-try {
-  context = await chromium.launchPersistentContext(profile, {
-    executablePath: CHROMIUM,
-    headless: true,
-    args: ARGS,
-    viewport: { width: 1280, height: 1000 },
-    deviceScaleFactor: 1,
-  });
-  const page = context.pages()[0] ?? (await context.newPage());
-  page.on('pageerror', (e) => problems.push(`uncaught: ${e.message}`));
-  page.on('console', (m) => {
-    if (m.type() !== 'error' && m.type() !== 'warning') return;
-    const text = m.text();
-    // Refused connections are expected while the daemon restarts.
-    if (/ERR_CONNECTION_REFUSED|WebSocket connection to .* failed|ERR_EMPTY_RESPONSE|ERR_CONNECTION_RESET/.test(text)) return;
-    if (/Content Security Policy|Refused to/.test(text)) problems.push(`CSP: ${text}`);
-    log(`console.${m.type()}: ${text}`);
-  });
-  const fail = () => {
-    if (problems.length) throw new Error(`the page reported: ${problems.join(' | ')}`);
-  };
-
+async function mainScenario(page, fail) {
   // 1. The chart fills from the history and then from the live feed.
-  const started = Date.now();
   await page.goto(url, { waitUntil: 'load' });
   await waitFor(page, 'the live feed', () => window.__smagrip?.conn === 'live');
   const s0 = await page.evaluate(() => window.__smagrip.samples);
@@ -178,6 +156,71 @@ try {
     await referee('reconnected', { ...after, reconnect_s: reconnectS });
     await page.screenshot({ path: screenshot.replace(/\.png$/, '-reconnected.png'), fullPage: true });
   }
+}
+// Reads are open, so the page loads and shows the state without the token;
+// the live feed and the controls need it, from the field or from ?token=.
+async function tokenScenario(page, base) {
+  const token = process.env.SMAGRIP_E2E_TOKEN;
+  if (!token) throw new Error('--scenario=token needs SMAGRIP_E2E_TOKEN');
+  await page.goto(base, { waitUntil: 'load' });
+  await waitFor(page, 'the page to say a token is needed', () => window.__smagrip?.conn === 'unauthorized');
+  await waitFor(page, 'the state without a token', () => document.getElementById('st-plant').textContent.includes('sim'));
+  const notice = await page.textContent('#notice');
+  if (!/token/i.test(notice)) throw new Error(`notice: ${notice}`);
+  await mkdir(dirname(screenshot), { recursive: true });
+  await page.screenshot({ path: screenshot, fullPage: true });
+  emit('unauthorized', { notice });
+
+  await page.fill('#token', token);
+  await page.click('#token-form button[type="submit"]');
+  await waitFor(page, 'the live feed with the token', () => window.__smagrip.conn === 'live');
+  await page.click('#presets button[data-preset="40"]');
+  await waitFor(page, 'the setpoint in the samples', () => window.__smagrip.lastSample?.setpoint_c === 40);
+  await referee('setpoint', { temp_c: 40 });
+
+  // Kept in this browser: a reload is live again without asking.
+  await page.reload({ waitUntil: 'load' });
+  await waitFor(page, 'the live feed after a reload', () => window.__smagrip?.conn === 'live');
+
+  // ?token= is taken, stored and removed from the address bar.
+  await page.evaluate(() => window.localStorage.clear());
+  await page.goto(`${base}?token=${encodeURIComponent(token)}`, { waitUntil: 'load' });
+  await waitFor(page, 'the live feed from ?token=', () => window.__smagrip?.conn === 'live');
+  const where = await page.evaluate(() => ({ search: window.location.search, stored: window.localStorage.getItem('smagrip.token') }));
+  if (where.search.includes('token') || where.stored !== token) throw new Error(`?token= handling: ${JSON.stringify(where)}`);
+  await page.click('#stop');
+  await waitFor(page, 'idle after Stop', () => window.__smagrip.lastSample?.setpoint_c === null);
+  await referee('stopped');
+}
+
+const profile = await mkdtemp(join(tmpdir(), 'smagrip-chromium-'));
+let context;
+const problems = [];
+try {
+  context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: ARGS,
+    viewport: { width: 1280, height: 1000 },
+    deviceScaleFactor: 1,
+  });
+  const page = context.pages()[0] ?? (await context.newPage());
+  page.on('pageerror', (e) => problems.push(`uncaught: ${e.message}`));
+  page.on('console', (m) => {
+    if (m.type() !== 'error' && m.type() !== 'warning') return;
+    const text = m.text();
+    // Refused connections are expected while the daemon restarts.
+    if (/ERR_CONNECTION_REFUSED|WebSocket connection to .* failed|ERR_EMPTY_RESPONSE|ERR_CONNECTION_RESET/.test(text)) return;
+    if (/Content Security Policy|Refused to/.test(text)) problems.push(`CSP: ${text}`);
+    log(`console.${m.type()}: ${text}`);
+  });
+  const fail = () => {
+    if (problems.length) throw new Error(`the page reported: ${problems.join(' | ')}`);
+  };
+
+  const started = Date.now();
+  if (scenario === 'token') await tokenScenario(page, url);
+  else await mainScenario(page, fail);
   fail();
   emit('done', { seconds: (Date.now() - started) / 1000 });
 } catch (e) {
