@@ -30,20 +30,28 @@ ENV CARGO_HOME=/usr/local/cargo \
 WORKDIR /src
 # Dependencies first, against stub sources: this layer is rebuilt only when Cargo.toml,
 # Cargo.lock, build.rs or the .proto change, not on every source edit. The stubs are the
-# targets the manifest names (lib, bin, the [[bench]]es).
+# targets the manifest names: src/lib.rs, src/main.rs and every [[bench]], [[test]],
+# [[example]] and [[bin]] section at its default path (cargo refuses a manifest whose
+# targets are missing).
 COPY Cargo.toml Cargo.lock build.rs ./
 COPY proto/ proto/
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
-    mkdir -p src benches \
+    mkdir -p src \
     && echo 'fn main() {}' > src/main.rs \
     && touch src/lib.rs \
-    && for b in plant eval load serial; do echo 'fn main() {}' > "benches/$b.rs"; done \
+    && awk '/^\[\[(bench|test|example|bin)\]\]/ { kind = $0; gsub(/[][]/, "", kind); next } \
+            kind != "" && /^name *=/ { n = $0; gsub(/^name *= *"|"$/, "", n); \
+              dir = kind == "bench" ? "benches" : kind == "test" ? "tests" : kind == "example" ? "examples" : "src/bin"; \
+              print dir "/" n ".rs"; kind = "" }' Cargo.toml \
+       | while read -r stub; do mkdir -p "$(dirname "$stub")" && echo 'fn main() {}' > "$stub"; done \
     && cargo build --release --locked --bin smagrip \
-    && rm -rf src benches target/release/smagrip* target/release/deps/smagrip-* target/release/deps/libsmagrip-*
+    && rm -rf src benches tests examples \
+       target/release/smagrip* target/release/deps/smagrip-* target/release/deps/libsmagrip-*
 COPY src/ src/
 COPY benches/ benches/
 COPY models/ models/
-COPY web/ web/
+# Only the committed bundle: src/server/web.rs embeds web/dist/ (no node or npm here).
+COPY web/dist/ web/dist/
 # COPY keeps the context's mtimes, older than the stub build: touch so cargo rebuilds the crate.
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
     touch src/main.rs src/lib.rs \

@@ -48,8 +48,8 @@ cleanup() {
     podman logs --tail 60 "$name" 2>&1 || true
   fi
   [ -n "$prom_pid" ] && kill "$prom_pid" 2>/dev/null && wait "$prom_pid" 2>/dev/null
-  podman rm -f -t 0 "$name" >/dev/null 2>&1 || true
-  podman rm -f -t 0 "$name-notoken" >/dev/null 2>&1 || true
+  podman rm -f -v -t 0 "$name" >/dev/null 2>&1 || true
+  podman rm -f -v -t 0 "$name-notoken" >/dev/null 2>&1 || true
   podman volume rm -f "$volume" >/dev/null 2>&1 || true
   rm -rf "$work"
   exit "$rc"
@@ -110,7 +110,7 @@ kubernetes-validate --strict --quiet deploy/k8s/namespace.yaml deploy/k8s/secret
   deploy/k8s/configmap.yaml deploy/k8s/gripper-g0.yaml
 python3 -c 'import sys, yaml; [list(yaml.safe_load_all(open(f))) for f in sys.argv[1:]]' deploy/k8s/*.yaml \
   deploy/grafana/provisioning/*/*.yml
-python3 -m json.tool deploy/grafana/dashboards/smagrip.json >/dev/null
+python3 deploy/grafana/make-dashboard.py --check
 python3 deploy/check-deploy.py
 if command -v systemd-analyze >/dev/null; then
   # The unit's binary is not installed on a CI machine: verify a copy that runs /bin/true.
@@ -146,7 +146,7 @@ if podman run "${podman_limits[@]}" --health-interval disable --name "$name-noto
 fi
 grep -q "refusing to listen on 0.0.0.0:8080 without an API token" "$work/notoken.log" ||
   { cat "$work/notoken.log"; fail "no token refusal in the log"; }
-podman rm -f "$name-notoken" >/dev/null
+podman rm -f -v "$name-notoken" >/dev/null
 
 step "run in sim mode, wait for /healthz"
 port="$(free_port)"
@@ -275,7 +275,7 @@ podman logs "$name" >"$work/daemon.log" 2>&1
 grep -q "smagrip stopped" "$work/daemon.log" || { tail -20 "$work/daemon.log"; fail "no clean shutdown in the log"; }
 [ "$rc" = 0 ] || fail "the daemon exited with $rc after SIGTERM"
 echo "exit code $rc"
-podman rm "$name" >/dev/null
+podman rm -v "$name" >/dev/null
 
 step "serial backend: the image drives an emulated MCU on a mapped tty (dialout group)"
 # The MCU emulator (the image's own binary, run on the host) on a pseudo-terminal owned by
@@ -284,7 +284,7 @@ step "serial backend: the image drives an emulated MCU on a mapped tty (dialout 
 # through a node made by --device outside its devpts, which a real /dev/ttyACM* can.
 cid="$(podman create "$image")"
 podman cp "$cid:/usr/local/bin/smagrip" "$work/smagrip" >/dev/null
-podman rm "$cid" >/dev/null
+podman rm -v "$cid" >/dev/null
 "$work/smagrip" mcu-emulator --link "$work/ttyMCU" >"$work/emulator.log" 2>&1 &
 emu_pid=$!
 for _ in $(seq 50); do [ -e "$work/ttyMCU" ] && break; sleep 0.1; done
@@ -304,9 +304,22 @@ frames="$(awk '/^smagrip_serial_frames_total\{result="ok"\}/ {print $2}' "$work/
 curl -fsS "http://127.0.0.1:$sport/api/v1/status" | python3 -c 'import json, sys; s = json.load(sys.stdin); assert not s["faults"], s["faults"]; print("serial:", s["backend"], s["state"], "faults", s["faults"])'
 echo "$frames frames from the emulated MCU"
 podman stop -t 20 "$name" >/dev/null
-podman rm "$name" >/dev/null
+podman rm -v "$name" >/dev/null
 kill "$emu_pid" 2>/dev/null || true
 wait "$emu_pid" 2>/dev/null || true
+
+step "the shipped configurations start the daemon (systemd smagrip.toml, k8s ConfigMap)"
+# No --check-config exists: each must get the daemon to "smagrip serving" (on loopback; the
+# serial device is absent here, so it latches a backend fault, as on a PC without the board).
+python3 -c 'import sys, yaml; d = list(yaml.safe_load_all(open(sys.argv[1])))[0]; open(sys.argv[2], "w").write(d["data"]["smagrip.toml"])' \
+  deploy/k8s/configmap.yaml "$work/k8s.toml"
+for cfg in deploy/systemd/smagrip.toml "$work/k8s.toml"; do
+  mkdir -p "$work/cfg-data"
+  timeout -s INT 4 "$work/smagrip" serve --config "$cfg" --listen "127.0.0.1:$(free_port)" \
+    --data-dir "$work/cfg-data" >"$work/cfg.log" 2>&1 || true
+  grep -q "smagrip serving" "$work/cfg.log" || { tail "$work/cfg.log"; fail "$cfg does not start the daemon"; }
+  echo "$cfg: accepted"
+done
 
 step_end
 echo "== container: done in $((SECONDS - t_total)) s"

@@ -34,10 +34,14 @@ services:
     ports:
       - "127.0.0.1:8080:8080"
     ulimits:
+      # Explicit, because podman's default nofile (1048576) can exceed a host's hard limit.
       nofile: {soft: 1024, hard: 1024}
+      nproc: {soft: 1024, hard: 1024}
       # RLIMIT_RTPRIO lets the non-root daemon put its control thread under SCHED_FIFO
-      # (realtime_priority = 10, docs/deploy.md) without CAP_SYS_NICE.
-      rtprio: {soft: 10, hard: 10}
+      # (realtime_priority = 10, docs/deploy.md) without CAP_SYS_NICE. Only a runtime allowed
+      # to raise limits (rootful, with CAP_SYS_RESOURCE) can set it; elsewhere the container
+      # would not start, so it is opt-in. Pointless for the simulated plant anyway.
+      # rtprio: {soft: 10, hard: 10}
     # For the real MCU on the host (deploy/systemd/99-smagrip.rules makes the link):
     # devices:
     #   - /dev/smagrip-0:/dev/ttyMCU
