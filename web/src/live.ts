@@ -78,11 +78,11 @@ export class Live {
     this.failures = Math.min(this.failures + 1, 10);
     window.clearTimeout(this.timer);
     this.timer = window.setTimeout(() => this.open(), delay);
-    if (probeAuth && (await wsUnauthorized())) {
-      this.onState({ kind: 'unauthorized', retryInMs: delay });
-    } else {
-      this.onState({ kind: 'waiting', retryInMs: delay, reason });
-    }
+    const unauthorized = probeAuth && (await wsUnauthorized());
+    // The retry may already be under way (the probe took its time): it reports itself.
+    if (this.ws) return;
+    if (unauthorized) this.onState({ kind: 'unauthorized', retryInMs: delay });
+    else this.onState({ kind: 'waiting', retryInMs: delay, reason });
   }
 
   private watchdog(): void {
