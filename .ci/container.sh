@@ -148,9 +148,13 @@ grep -q "refusing to listen on 0.0.0.0:8080 without an API token" "$work/notoken
   { cat "$work/notoken.log"; fail "no token refusal in the log"; }
 podman rm -f -v "$name-notoken" >/dev/null
 
-step "run in sim mode, wait for /healthz"
+step "run in sim mode (token from a secret file, read-only root), wait for /healthz"
 port="$(free_port)"
 token="$(python3 -c 'import secrets; print(secrets.token_hex(16))')"
+# The token as a secret file (the entrypoint reads SMAGRIP_TOKEN_FILE, by default
+# /run/secrets/smagrip_token); the serial run below passes it as SMAGRIP_TOKEN instead.
+echo "$token" >"$work/token"
+chmod 0644 "$work/token"
 podman volume create "$volume" >/dev/null
 # RLIMIT_RTPRIO lets the non-root daemon use SCHED_FIFO; the runtime can raise it only where
 # it holds CAP_SYS_RESOURCE (not in every sandbox): use it when a probe container starts.
@@ -160,8 +164,8 @@ if podman run --rm "${podman_limits[@]}" --ulimit rtprio=10:10 --entrypoint true
 fi
 # No systemd here to schedule health checks: `podman healthcheck run` runs them below.
 podman run -d "${podman_limits[@]}" "${rt[@]}" --health-interval disable --name "$name" \
-  -p "127.0.0.1:$port:8080" -v "$volume:/var/lib/smagrip" -e SMAGRIP_TOKEN="$token" \
-  --read-only --tmpfs /tmp "$image" >/dev/null
+  -p "127.0.0.1:$port:8080" -v "$volume:/var/lib/smagrip" \
+  -v "$work/token:/run/secrets/smagrip_token:ro" --read-only --tmpfs /tmp "$image" >/dev/null
 base="http://127.0.0.1:$port"
 wait_http "$base/healthz" 60 || fail "/healthz did not answer within 60 s"
 wait_http "$base/readyz" 30 || fail "/readyz did not answer within 30 s"
@@ -315,8 +319,12 @@ python3 -c 'import sys, yaml; d = list(yaml.safe_load_all(open(sys.argv[1])))[0]
   deploy/k8s/configmap.yaml "$work/k8s.toml"
 for cfg in deploy/systemd/smagrip.toml "$work/k8s.toml"; do
   mkdir -p "$work/cfg-data"
-  timeout -s INT 4 "$work/smagrip" serve --config "$cfg" --listen "127.0.0.1:$(free_port)" \
-    --data-dir "$work/cfg-data" >"$work/cfg.log" 2>&1 || true
+  "$work/smagrip" serve --config "$cfg" --listen "127.0.0.1:$(free_port)" \
+    --data-dir "$work/cfg-data" >"$work/cfg.log" 2>&1 &
+  cfg_pid=$!
+  for _ in $(seq 50); do grep -qs "smagrip serving" "$work/cfg.log" && break; sleep 0.1; done
+  kill -INT "$cfg_pid" 2>/dev/null || true
+  wait "$cfg_pid" 2>/dev/null || true
   grep -q "smagrip serving" "$work/cfg.log" || { tail "$work/cfg.log"; fail "$cfg does not start the daemon"; }
   echo "$cfg: accepted"
 done
