@@ -330,5 +330,10 @@ for cfg in deploy/systemd/smagrip.toml "$work/k8s.toml"; do
 done
 
 step_end
+# CI machines may be reused: drop images left untagged by earlier builds (GBs each); the tagged
+# image, the base images and the layers behind them stay as the next build's cache.
+if [ "${CI:-}" = true ]; then
+  podman image prune -f >/dev/null || true
+fi
 echo "== container: done in $((SECONDS - t_total)) s"
 printf '%s\n' "${steps[@]}"
