@@ -17,6 +17,8 @@
 //! | [`engine`] | the control loop: backends, one synchronous tick, the async task and its channels |
 //! | [`recording`] | the canonical CSV every run writes and every tool reads |
 //! | [`eval`] | the paper's evaluation protocol and metrics |
+//! | [`synth`] | recordings from a plant with concealed physics of its own laws (the mismatch tool's proof) |
+//! | [`sysid`] | the mismatch tool: calibrate, locate residuals by regime, name and fit missing physics, report |
 //!
 //! The dependency direction is strictly downward in that table: `engine`
 //! knows controllers and backends only through their traits, and nothing
@@ -35,3 +37,5 @@ pub mod plot;
 pub mod recording;
 pub mod safety;
 pub mod server;
+pub mod synth;
+pub mod sysid;

@@ -3,7 +3,9 @@
 use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::eval::{Protocol, evaluate, robustness};
+use smagrip::eval::{Protocol, evaluate, evaluate_on, robustness};
+use smagrip::plant::EffectKind;
+use smagrip::synth::{TruthBackend, TruthSpec};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -27,6 +29,13 @@ pub struct EvalArgs {
     /// Run the protocol on the perturbed plants (h ±20 %, power ±10 %, ambient 18/30 °C) instead.
     #[arg(long)]
     pub robustness: bool,
+    /// Run it on `smagrip synth`'s concealed-effect plant with these hidden effects instead
+    /// (comma-separated), e.g. to compare DQNs trained on the nominal and the improved plant.
+    #[arg(long, value_name = "LIST", conflicts_with = "robustness")]
+    pub synth_effects: Option<String>,
+    /// Seed of that concealed-effect plant (as `smagrip synth --seed`).
+    #[arg(long, default_value_t = 1, requires = "synth_effects")]
+    pub synth_seed: u64,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
@@ -45,9 +54,23 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let started = std::time::Instant::now();
-    let (report, recordings) = evaluate(&plant, args.seed, &Protocol::default(), || {
-        factory.build(kind)
-    })?;
+    let (report, recordings) = match &args.synth_effects {
+        None => evaluate(&plant, args.seed, &Protocol::default(), || {
+            factory.build(kind)
+        })?,
+        Some(list) => {
+            let effects = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
+            let spec = TruthSpec::draw(&effects, args.synth_seed);
+            let label = spec.base.clone();
+            evaluate_on(
+                &label,
+                &|seed| Box::new(TruthBackend::new(spec.clone(), seed)),
+                args.seed,
+                &Protocol::default(),
+                || factory.build(kind),
+            )?
+        }
+    };
     tracing::info!(
         elapsed_s = started.elapsed().as_secs_f64(),
         "evaluation finished"

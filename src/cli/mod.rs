@@ -7,6 +7,8 @@ mod mcu_emulator;
 mod plant;
 mod run;
 mod serve;
+mod synth;
+mod sysid;
 mod train;
 
 use anyhow::Context;
@@ -66,6 +68,10 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Show the effective plant file and what follows from it.
     Plant(plant::PlantArgs),
+    /// Find where a real recording and the model differ, name the missing physics, model it.
+    Sysid(sysid::SysidArgs),
+    /// Record a session of a simulated gripper with concealed physics (the proof data for sysid).
+    Synth(synth::SynthArgs),
 }
 
 /// `--plant FILE`, shared by every subcommand that simulates.
@@ -184,5 +190,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Plant(a) => plant::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Sysid(a) => sysid::run(a),
+        Command::Synth(a) => synth::run(a),
     }
 }

@@ -17,7 +17,7 @@ pub mod metrics;
 pub use metrics::SetpointMetrics;
 
 use crate::control::Controller;
-use crate::engine::{ControlCore, CoreConfig, SimBackend};
+use crate::engine::{Backend, ControlCore, CoreConfig, SimBackend};
 use crate::plant::PlantParams;
 use crate::recording::{Recording, RecordingRow};
 use crate::safety::SafetyConfig;
@@ -113,11 +113,22 @@ pub fn run_schedule(
     steps: &[(f64, f64)],
     duration_s: f64,
 ) -> Vec<RecordingRow> {
+    let backend = Box::new(SimBackend::new(plant.clone(), seed));
+    run_schedule_on(backend, controller, period_s, steps, duration_s)
+}
+
+/// Run a schedule of setpoints against any backend, in lockstep.
+pub fn run_schedule_on(
+    backend: Box<dyn Backend>,
+    controller: Box<dyn Controller>,
+    period_s: f64,
+    steps: &[(f64, f64)],
+    duration_s: f64,
+) -> Vec<RecordingRow> {
     let cfg = CoreConfig {
         period_s,
         ..CoreConfig::default()
     };
-    let backend = Box::new(SimBackend::new(plant.clone(), seed));
     let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
     let ticks = (duration_s / period_s).round() as usize;
     let mut rows = Vec::with_capacity(ticks);
@@ -143,6 +154,25 @@ pub fn evaluate<E>(
     plant: &PlantParams,
     seed: u64,
     protocol: &Protocol,
+    make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
+) -> Result<(EvalReport, EvalRecordings), E> {
+    evaluate_on(
+        plant,
+        &|s| Box::new(SimBackend::new(plant.clone(), s)),
+        seed,
+        protocol,
+        make_controller,
+    )
+}
+
+/// [`evaluate`] on plants that `make_backend(seed)` builds (e.g. the
+/// concealed-effect plant of [`crate::synth`]); `plant` names it in the report
+/// and gives the heater power the energy figures use.
+pub fn evaluate_on<E>(
+    plant: &PlantParams,
+    make_backend: &dyn Fn(u64) -> Box<dyn Backend>,
+    seed: u64,
+    protocol: &Protocol,
     mut make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
 ) -> Result<(EvalReport, EvalRecordings), E> {
     let power = plant.heater.power_at_full_duty_w;
@@ -153,9 +183,8 @@ pub fn evaluate<E>(
         let controller = make_controller()?;
         kind = controller.kind().to_string();
         let duration = protocol.settle_s + protocol.window_s;
-        let rows = run_schedule(
-            plant,
-            seed.wrapping_add(i as u64),
+        let rows = run_schedule_on(
+            make_backend(seed.wrapping_add(i as u64)),
             controller,
             protocol.period_s,
             &[(0.0, sp)],
@@ -189,9 +218,8 @@ pub fn evaluate<E>(
             / setpoints.len().max(1) as f64,
     };
 
-    let tracking_rows = run_schedule(
-        plant,
-        seed.wrapping_add(1000),
+    let tracking_rows = run_schedule_on(
+        make_backend(seed.wrapping_add(1000)),
         make_controller()?,
         protocol.period_s,
         &protocol.tracking_steps,

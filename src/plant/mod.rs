@@ -8,6 +8,7 @@
 //!
 //! - [`params`]: the plant file (TOML), physical names, SI units, validation.
 //! - [`model`]: the heat balance as a sum of physics terms, and the RK4 integrator.
+//! - [`effects`]: the optional physics (sensor lag, latent heat, enclosure …) the mismatch tool fits.
 //! - [`sensor`]: thermistor, divider and ADC quantisation, plus white noise.
 //! - [`calibrate`]: the paper's Eq. 3, `h = P_in / (A·(T_steady − T_amb))`, as code.
 //!
@@ -24,17 +25,20 @@
 //! ```
 
 pub mod calibrate;
+pub mod effects;
 pub mod model;
 pub mod params;
 pub mod sensor;
 
-pub use model::{HeatTerm, PlantInput, PlantState, ThermalModel};
+pub use effects::{EffectKind, Effects};
+pub use model::{HeatFlows, PlantInput, PlantState, ThermalModel};
 pub use params::{PlantFileError, PlantParams};
 pub use sensor::{Sensor, Thermistor};
 
 use crate::actions::Actuation;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
 
 /// One sensor reading: the raw ADC value and the temperature it converts to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,21 +58,31 @@ pub struct Plant {
     state: PlantState,
     t_s: f64,
     rng: ChaCha8Rng,
+    /// Commands not yet acting (`actuation_delay`): (time it acts from, actuation).
+    pending: VecDeque<(f64, Actuation)>,
+    /// The actuation acting on the plant now.
+    acting: Actuation,
 }
+
+const IDLE: Actuation = Actuation {
+    duty_pct: 0.0,
+    fan: false,
+};
 
 impl Plant {
     /// A plant at rest at ambient temperature.
     pub fn new(params: PlantParams, seed: u64) -> Plant {
         let sensor = Sensor::new(&params.sensor);
-        let state = PlantState {
-            spring_c: params.environment.ambient_c,
-        };
+        let ambient_c = params.environment.ambient_c;
+        let state = PlantState::at_rest(ambient_c, ambient_c, &params.effects);
         Plant {
             model: ThermalModel::new(params),
             sensor,
             state,
             t_s: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            pending: VecDeque::new(),
+            acting: IDLE,
         }
     }
 
@@ -94,20 +108,71 @@ impl Plant {
         self.state.spring_c
     }
 
+    /// The temperature of the thermistor element before noise and quantisation.
+    pub fn sensed_temp_c(&self) -> f64 {
+        self.model.sensed_c(&self.state)
+    }
+
+    /// Room temperature now (the plant file's, plus any drift).
     pub fn ambient_c(&self) -> f64 {
-        self.model.params().environment.ambient_c
+        self.ambient_at(self.t_s)
     }
 
-    /// Put the spring at a temperature (episode resets, test set-ups).
+    fn ambient_at(&self, t_s: f64) -> f64 {
+        let p = self.model.params();
+        let drift = p
+            .effects
+            .ambient_drift
+            .map_or(0.0, |d| d.rate_c_per_h * t_s / 3600.0);
+        p.environment.ambient_c + drift
+    }
+
+    /// Put the spring (and its sensor) at a temperature, the chamber air at
+    /// the room's (episode resets, test set-ups, the first sample of a
+    /// replayed recording).
     pub fn set_temperature(&mut self, temp_c: f64) {
-        self.state.spring_c = temp_c;
+        let fan_speed = self.state.fan_speed;
+        let ambient_c = self.ambient_c();
+        self.state = PlantState::at_rest(temp_c, ambient_c, &self.model.params().effects);
+        self.state.fan_speed = fan_speed;
     }
 
-    /// Advance the physics by `dt_s` under a constant actuation.
+    /// Command `actuation` now and advance the physics by `dt_s`. With an
+    /// actuation delay the command acts `delay_s` later; the step is then
+    /// integrated piecewise between the moments the acting command changes.
     pub fn step(&mut self, actuation: Actuation, dt_s: f64) {
+        let delay_s = self
+            .model
+            .params()
+            .effects
+            .actuation_delay
+            .map_or(0.0, |d| d.delay_s);
+        if delay_s <= 0.0 {
+            self.acting = actuation;
+            self.advance(dt_s);
+            return;
+        }
+        self.pending.push_back((self.t_s + delay_s, actuation));
+        let end_s = self.t_s + dt_s;
+        while let Some(&(from_s, next)) = self.pending.front() {
+            if from_s > end_s {
+                break;
+            }
+            self.advance(from_s - self.t_s);
+            self.acting = next;
+            self.pending.pop_front();
+        }
+        self.advance(end_s - self.t_s);
+    }
+
+    fn advance(&mut self, dt_s: f64) {
+        if dt_s <= 0.0 {
+            return;
+        }
+        // Drift is minutes-to-hours slow: the mid-step value is exact enough.
         let u = PlantInput {
-            actuation,
-            ambient_c: self.ambient_c(),
+            actuation: self.acting,
+            ambient_c: self.ambient_at(self.t_s + dt_s / 2.0),
         };
         self.state = self.model.step(self.state, &u, dt_s);
         self.t_s += dt_s;
@@ -115,7 +180,7 @@ impl Plant {
 
     /// Read the thermistor now (noise, then ADC quantisation).
     pub fn measure(&mut self) -> Reading {
-        let (adc_counts, temp_c) = self.sensor.read(self.state.spring_c, &mut self.rng);
+        let (adc_counts, temp_c) = self.sensor.read(self.sensed_temp_c(), &mut self.rng);
         Reading { adc_counts, temp_c }
     }
 }

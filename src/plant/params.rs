@@ -5,6 +5,7 @@
 //! Unknown keys are rejected so that a typo in a plant file is an error rather
 //! than a silently ignored parameter.
 
+use super::effects::Effects;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -26,6 +27,9 @@ pub struct PlantParams {
     pub sensor: SensorParams,
     #[serde(default)]
     pub integrator: IntegratorParams,
+    /// Physics beyond the paper's first-order model; all off by default.
+    #[serde(default, skip_serializing_if = "Effects::is_none")]
+    pub effects: Effects,
 }
 
 fn default_name() -> String {
@@ -200,7 +204,7 @@ impl PlantParams {
             1e-6,
             1.0,
         )?;
-        Ok(())
+        self.effects.validate()
     }
 
     /// Lumped heat capacity m·c.

@@ -1,0 +1,64 @@
+//! `smagrip synth`: a recording from a plant with concealed physics, plus its answer key.
+
+use anyhow::Context;
+use clap::Args;
+use smagrip::plant::EffectKind;
+use smagrip::synth::{SynthConfig, generate};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Hidden effects, comma-separated (sensor_lag, actuation_delay, latent_heat,
+    /// enclosure_heating, fan_dynamics, ambient_drift, radiation, power_dependence), or `none`.
+    #[arg(long, value_name = "LIST", default_value = "none")]
+    pub effects: String,
+    /// Draws the hidden plant (its parameters); the same seed is the same plant.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Draws the session (excitation and noise) on that plant.
+    #[arg(long, default_value_t = 0)]
+    pub session: u64,
+    /// Length of the recording.
+    #[arg(long, default_value_t = 40.0)]
+    pub minutes: f64,
+    /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
+    #[arg(long, value_name = "CSV")]
+    pub out: PathBuf,
+}
+
+pub fn run(args: SynthArgs) -> anyhow::Result<()> {
+    let effects = EffectKind::parse_list(&args.effects).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(
+        args.minutes.is_finite() && args.minutes >= 1.0 && args.minutes <= 24.0 * 60.0,
+        "--minutes must be between 1 and 1440, got {}",
+        args.minutes
+    );
+    let cfg = SynthConfig {
+        session: args.session,
+        ..SynthConfig::new(effects, args.seed, args.minutes)
+    };
+    let (recording, truth) = generate(&cfg);
+    recording
+        .write_path(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let key = truth_path(&args.out);
+    std::fs::write(&key, serde_json::to_string_pretty(&truth)?)
+        .with_context(|| format!("writing {}", key.display()))?;
+    tracing::info!(
+        rows = recording.rows.len(),
+        out = %args.out.display(),
+        truth = %key.display(),
+        "synthetic recording written"
+    );
+    Ok(())
+}
+
+/// `FILE.csv` → `FILE.truth.json`.
+pub fn truth_path(csv: &std::path::Path) -> PathBuf {
+    let mut name = csv
+        .file_stem()
+        .map(|s| s.to_os_string())
+        .unwrap_or_default();
+    name.push(".truth.json");
+    csv.with_file_name(name)
+}

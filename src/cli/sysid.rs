@@ -1,0 +1,82 @@
+//! `smagrip sysid`: locate and name the physics a recording shows and the model lacks.
+
+use super::PlantArg;
+use anyhow::Context;
+use clap::Args;
+use smagrip::plant::EffectKind;
+use smagrip::recording::Recording;
+use smagrip::sysid::{SysidOptions, analyse, report};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct SysidArgs {
+    /// Canonical recording (proto/recording.md) to calibrate on and analyse.
+    #[arg(long, value_name = "CSV")]
+    pub recording: PathBuf,
+    /// A second recording of the same gripper to score on; default: hold out the last 30 %.
+    #[arg(long, value_name = "CSV")]
+    pub holdout: Option<PathBuf>,
+    #[command(flatten)]
+    pub plant: PlantArg,
+    /// Write improved-plant.toml, report.md, figures and report.json here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print the JSON report on stdout instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Candidate effects to try (comma-separated); default: all eight.
+    #[arg(long, value_name = "LIST")]
+    pub candidates: Option<String>,
+}
+
+pub fn run(args: SysidArgs) -> anyhow::Result<()> {
+    let base = args.plant.load()?;
+    let recording = Recording::read_path(&args.recording)
+        .with_context(|| format!("reading {}", args.recording.display()))?;
+    let holdout = args
+        .holdout
+        .as_ref()
+        .map(|p| Recording::read_path(p).with_context(|| format!("reading {}", p.display())))
+        .transpose()?;
+    let mut opts = SysidOptions::default();
+    if let Some(list) = &args.candidates {
+        opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
+    }
+    let mut analysis = analyse(&recording, holdout.as_ref(), &base, &opts)?;
+    if let Some(dir) = &args.out {
+        report::write_all(&mut analysis, dir)?;
+        tracing::info!(dir = %dir.display(), "report written");
+    }
+    let r = &analysis.report;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(r)?);
+        return Ok(());
+    }
+    println!(
+        "calibrated nominal model: RMSE {:.3} °C, held-out {:.3} °C ({} / {} samples, noise {:.3} °C)",
+        r.nominal.rmse_c, r.nominal.holdout_rmse_c, r.samples, r.holdout_samples, r.noise_c
+    );
+    println!("mismatch:");
+    for line in &r.mismatch_summary {
+        println!("  - {line}");
+    }
+    if r.findings.is_empty() {
+        println!("findings: none — the nominal model explains the recording down to its noise");
+    } else {
+        println!("findings:");
+        for f in &r.findings {
+            println!("  - {}: {}", f.effect, f.evidence);
+        }
+    }
+    println!(
+        "improved model: RMSE {:.3} °C, held-out {:.3} °C{}",
+        r.improved.rmse_c,
+        r.improved.holdout_rmse_c,
+        r.improved
+            .plant_file
+            .as_ref()
+            .map_or(String::new(), |p| format!(", plant file {p}"))
+    );
+    println!("analysis took {:.1} s", r.elapsed_s);
+    Ok(())
+}

@@ -1,0 +1,403 @@
+//! Physics the paper's first-order model leaves out, as optional plant-file terms.
+//!
+//! Each effect is a documented physical mechanism with named parameters. It is
+//! off unless its table is present in the plant file (`[effects.sensor_lag]`
+//! …), so the nominal plant stays the paper's Eq. 2. The mismatch tool
+//! (`smagrip sysid`) fits these same terms to recordings and writes the ones it
+//! finds into an improved plant file, which the simulator, the trainer, the
+//! evaluation, the MCU emulator and the daemon then load like any other plant:
+//! one set of equations for every consumer.
+//!
+//! | effect | mechanism | parameters |
+//! |---|---|---|
+//! | `sensor_lag` | the thermistor bead and its glue are a thermal mass of their own: the sensed temperature follows the spring's with a first-order lag | `tau_s` |
+//! | `actuation_delay` | commands take effect late (USB latency, firmware queue, MOSFET gate driver) | `delay_s` |
+//! | `latent_heat` | the martensite ↔ austenite transformation absorbs enthalpy while heating through one window and releases it while cooling through a lower one (hysteresis) | `enthalpy_j`, `heating_start_c`, `heating_end_c`, `cooling_start_c`, `cooling_end_c` |
+//! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room | `heat_capacity_j_per_k`, `conductance_w_per_k` |
+//! | `fan_dynamics` | the fan spins up and down over seconds, so forced convection ramps | `tau_s` |
+//! | `ambient_drift` | the room warms or cools during a session | `rate_c_per_h` |
+//! | `radiation` | grey-body exchange with the surroundings, ∝ T⁴ | `emissivity` |
+//! | `power_dependence` | the MOSFET switches a constant voltage across a resistance that grows with temperature (and phase), so the delivered power falls as the spring heats | `resistance_temp_coeff_per_k` |
+//!
+//! `docs/plant.md` and `docs/sysid.md` give the equations.
+
+use super::params::PlantFileError;
+use serde::{Deserialize, Serialize};
+
+/// The optional terms of one plant; `None` is off.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Effects {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_lag: Option<SensorLag>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuation_delay: Option<ActuationDelay>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latent_heat: Option<LatentHeat>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enclosure_heating: Option<EnclosureHeating>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fan_dynamics: Option<FanDynamics>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ambient_drift: Option<AmbientDrift>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radiation: Option<Radiation>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub power_dependence: Option<PowerDependence>,
+}
+
+/// `dT_sensor/dt = (T_spring − T_sensor) / tau_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorLag {
+    pub tau_s: f64,
+}
+
+/// The actuation commanded at `t` acts from `t + delay_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuationDelay {
+    pub delay_s: f64,
+}
+
+/// Transformation enthalpy with separate heating and cooling windows.
+///
+/// The austenite fraction ξ relaxes (time constant `kinetics_tau_s`) towards
+/// a linear ramp in temperature: on heating towards
+/// `(T − heating_start_c)/(heating_end_c − heating_start_c)` when that is above
+/// ξ, on cooling towards `(T − cooling_end_c)/(cooling_start_c − cooling_end_c)`
+/// when that is below ξ, and it stays put in between (the hysteresis loop).
+/// The spring's heat balance carries `−enthalpy_j · dξ/dt`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LatentHeat {
+    pub enthalpy_j: f64,
+    /// Austenite start, A_s.
+    pub heating_start_c: f64,
+    /// Austenite finish, A_f.
+    pub heating_end_c: f64,
+    /// Martensite start, M_s (the upper end of the cooling window).
+    pub cooling_start_c: f64,
+    /// Martensite finish, M_f.
+    pub cooling_end_c: f64,
+    /// How fast ξ follows its equilibrium ramp; small against the thermal time constants.
+    #[serde(default = "default_kinetics_tau_s")]
+    pub kinetics_tau_s: f64,
+}
+
+fn default_kinetics_tau_s() -> f64 {
+    0.5
+}
+
+/// Chamber air between the spring and the room.
+///
+/// `C_e · dT_e/dt = h·A·(T − T_e) − G·(T_e − T_amb)`; the spring then
+/// convects to `T_e` instead of to the room.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnclosureHeating {
+    pub heat_capacity_j_per_k: f64,
+    pub conductance_w_per_k: f64,
+}
+
+/// Fan speed `s ∈ [0, 1]` with `ds/dt = (fan − s)/tau_s`; `h = h_nat + s·(h_forced − h_nat)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FanDynamics {
+    pub tau_s: f64,
+}
+
+/// `T_amb(t) = ambient_c + rate_c_per_h · t / 3600`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AmbientDrift {
+    pub rate_c_per_h: f64,
+}
+
+/// `−ε·σ·A·(T⁴ − T_amb⁴)`, temperatures in kelvin.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Radiation {
+    pub emissivity: f64,
+}
+
+/// `P = duty · P_full / (1 + α·(T − 25 °C))`: constant voltage across `R(T) = R₂₅·(1 + α·(T − 25))`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PowerDependence {
+    pub resistance_temp_coeff_per_k: f64,
+}
+
+/// The eight effects by name, in the order reports list them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EffectKind {
+    SensorLag,
+    ActuationDelay,
+    LatentHeat,
+    EnclosureHeating,
+    FanDynamics,
+    AmbientDrift,
+    Radiation,
+    PowerDependence,
+}
+
+impl EffectKind {
+    pub const ALL: [EffectKind; 8] = [
+        EffectKind::SensorLag,
+        EffectKind::ActuationDelay,
+        EffectKind::LatentHeat,
+        EffectKind::EnclosureHeating,
+        EffectKind::FanDynamics,
+        EffectKind::AmbientDrift,
+        EffectKind::Radiation,
+        EffectKind::PowerDependence,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EffectKind::SensorLag => "sensor_lag",
+            EffectKind::ActuationDelay => "actuation_delay",
+            EffectKind::LatentHeat => "latent_heat",
+            EffectKind::EnclosureHeating => "enclosure_heating",
+            EffectKind::FanDynamics => "fan_dynamics",
+            EffectKind::AmbientDrift => "ambient_drift",
+            EffectKind::Radiation => "radiation",
+            EffectKind::PowerDependence => "power_dependence",
+        }
+    }
+
+    /// Parse a name as written in plant files, reports and `--effects`.
+    pub fn parse(name: &str) -> Option<EffectKind> {
+        EffectKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Parse a comma-separated list; an empty string or `none` is the empty list.
+    pub fn parse_list(list: &str) -> Result<Vec<EffectKind>, String> {
+        let mut out = Vec::new();
+        for part in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            if part == "none" {
+                continue;
+            }
+            let kind = EffectKind::parse(part).ok_or_else(|| {
+                let known: Vec<&str> = EffectKind::ALL.iter().map(|k| k.name()).collect();
+                format!("unknown effect `{part}` (known: {})", known.join(", "))
+            })?;
+            if !out.contains(&kind) {
+                out.push(kind);
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl std::fmt::Display for EffectKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Effects {
+    /// True when every effect is off: the paper's model.
+    pub fn is_none(&self) -> bool {
+        self.active().is_empty()
+    }
+
+    /// Which effects are switched on.
+    pub fn active(&self) -> Vec<EffectKind> {
+        EffectKind::ALL
+            .into_iter()
+            .filter(|k| self.is_on(*k))
+            .collect()
+    }
+
+    pub fn is_on(&self, kind: EffectKind) -> bool {
+        match kind {
+            EffectKind::SensorLag => self.sensor_lag.is_some(),
+            EffectKind::ActuationDelay => self.actuation_delay.is_some(),
+            EffectKind::LatentHeat => self.latent_heat.is_some(),
+            EffectKind::EnclosureHeating => self.enclosure_heating.is_some(),
+            EffectKind::FanDynamics => self.fan_dynamics.is_some(),
+            EffectKind::AmbientDrift => self.ambient_drift.is_some(),
+            EffectKind::Radiation => self.radiation.is_some(),
+            EffectKind::PowerDependence => self.power_dependence.is_some(),
+        }
+    }
+
+    /// Switch an effect on with its starting-point parameters (the mismatch
+    /// tool's initial guess), keeping it as it is when it is already on.
+    pub fn enable_default(&mut self, kind: EffectKind) {
+        match kind {
+            EffectKind::SensorLag => {
+                self.sensor_lag.get_or_insert(SensorLag { tau_s: 1.0 });
+            }
+            EffectKind::ActuationDelay => {
+                self.actuation_delay
+                    .get_or_insert(ActuationDelay { delay_s: 0.5 });
+            }
+            EffectKind::LatentHeat => {
+                self.latent_heat.get_or_insert(LatentHeat {
+                    enthalpy_j: 5.0,
+                    heating_start_c: 45.0,
+                    heating_end_c: 60.0,
+                    cooling_start_c: 50.0,
+                    cooling_end_c: 35.0,
+                    kinetics_tau_s: default_kinetics_tau_s(),
+                });
+            }
+            EffectKind::EnclosureHeating => {
+                self.enclosure_heating.get_or_insert(EnclosureHeating {
+                    heat_capacity_j_per_k: 20.0,
+                    conductance_w_per_k: 0.1,
+                });
+            }
+            EffectKind::FanDynamics => {
+                self.fan_dynamics.get_or_insert(FanDynamics { tau_s: 1.0 });
+            }
+            EffectKind::AmbientDrift => {
+                self.ambient_drift
+                    .get_or_insert(AmbientDrift { rate_c_per_h: 0.0 });
+            }
+            EffectKind::Radiation => {
+                self.radiation.get_or_insert(Radiation { emissivity: 0.3 });
+            }
+            EffectKind::PowerDependence => {
+                self.power_dependence.get_or_insert(PowerDependence {
+                    resistance_temp_coeff_per_k: 0.001,
+                });
+            }
+        }
+    }
+
+    /// Reject parameters that are non-physical or would break the integrator.
+    pub fn validate(&self) -> Result<(), PlantFileError> {
+        if let Some(e) = &self.sensor_lag {
+            range("effects.sensor_lag.tau_s", e.tau_s, 0.0, 600.0)?;
+        }
+        if let Some(e) = &self.actuation_delay {
+            range("effects.actuation_delay.delay_s", e.delay_s, 0.0, 60.0)?;
+        }
+        if let Some(e) = &self.latent_heat {
+            range("effects.latent_heat.enthalpy_j", e.enthalpy_j, 0.0, 1e4)?;
+            for (field, v) in [
+                ("effects.latent_heat.heating_start_c", e.heating_start_c),
+                ("effects.latent_heat.heating_end_c", e.heating_end_c),
+                ("effects.latent_heat.cooling_start_c", e.cooling_start_c),
+                ("effects.latent_heat.cooling_end_c", e.cooling_end_c),
+            ] {
+                range(field, v, -50.0, 200.0)?;
+            }
+            if e.heating_end_c <= e.heating_start_c {
+                return Err(invalid(
+                    "effects.latent_heat.heating_end_c",
+                    "must be above heating_start_c",
+                ));
+            }
+            if e.cooling_start_c <= e.cooling_end_c {
+                return Err(invalid(
+                    "effects.latent_heat.cooling_start_c",
+                    "must be above cooling_end_c (cooling runs from start down to end)",
+                ));
+            }
+            range(
+                "effects.latent_heat.kinetics_tau_s",
+                e.kinetics_tau_s,
+                0.05,
+                600.0,
+            )?;
+        }
+        if let Some(e) = &self.enclosure_heating {
+            range(
+                "effects.enclosure_heating.heat_capacity_j_per_k",
+                e.heat_capacity_j_per_k,
+                1e-3,
+                1e6,
+            )?;
+            range(
+                "effects.enclosure_heating.conductance_w_per_k",
+                e.conductance_w_per_k,
+                1e-6,
+                1e3,
+            )?;
+        }
+        if let Some(e) = &self.fan_dynamics {
+            range("effects.fan_dynamics.tau_s", e.tau_s, 0.0, 600.0)?;
+        }
+        if let Some(e) = &self.ambient_drift {
+            range(
+                "effects.ambient_drift.rate_c_per_h",
+                e.rate_c_per_h,
+                -50.0,
+                50.0,
+            )?;
+        }
+        if let Some(e) = &self.radiation {
+            range("effects.radiation.emissivity", e.emissivity, 0.0, 1.0)?;
+        }
+        if let Some(e) = &self.power_dependence {
+            range(
+                "effects.power_dependence.resistance_temp_coeff_per_k",
+                e.resistance_temp_coeff_per_k,
+                -0.005,
+                0.05,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn invalid(field: &'static str, reason: &str) -> PlantFileError {
+    PlantFileError::Invalid {
+        field,
+        reason: reason.to_owned(),
+    }
+}
+
+fn range(field: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), PlantFileError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(PlantFileError::Invalid {
+            field,
+            reason: format!("{v} is outside {lo}–{hi}"),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_lists_parse() {
+        for k in EffectKind::ALL {
+            assert_eq!(EffectKind::parse(k.name()), Some(k));
+        }
+        assert_eq!(
+            EffectKind::parse_list("sensor_lag, latent_heat,sensor_lag").unwrap(),
+            vec![EffectKind::SensorLag, EffectKind::LatentHeat]
+        );
+        assert!(EffectKind::parse_list("none").unwrap().is_empty());
+        let err = EffectKind::parse_list("sensor_lagg").unwrap_err();
+        assert!(
+            err.contains("sensor_lagg") && err.contains("radiation"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn defaults_are_valid_and_inverted_windows_are_refused() {
+        let mut e = Effects::default();
+        for k in EffectKind::ALL {
+            e.enable_default(k);
+        }
+        e.validate().unwrap();
+        assert_eq!(e.active(), EffectKind::ALL.to_vec());
+        let mut bad = e;
+        if let Some(l) = bad.latent_heat.as_mut() {
+            l.cooling_start_c = 30.0;
+        }
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("cooling_start_c"), "{err}");
+    }
+}

@@ -1,0 +1,589 @@
+//! The concealed-effect plant: a spring with physics the mismatch tool must discover.
+//!
+//! This is deliberately *not* the plant model of [`crate::plant`]. A tool
+//! that only recognises data made by its own equations proves little, so each
+//! hidden effect here follows a law of its own, different from the candidate
+//! term `smagrip sysid` fits:
+//!
+//! | effect | generator law (here) | candidate the tool fits |
+//! |---|---|---|
+//! | `sensor_lag` | a bead coupled to the spring *and* (weakly, fan-dependent) to the air, then a housing lag: two states, a small static error | one first-order lag |
+//! | `actuation_delay` | FIFO transport delay with per-command jitter | one fixed delay |
+//! | `latent_heat` | rate-independent Liang–Rogers cosine kinetics (apparent heat capacity) | linear ramps with relaxation kinetics |
+//! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass) | one lumped air mass |
+//! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | one symmetric lag, `h` linear in speed |
+//! | `ambient_drift` | sinusoidal HVAC cycle of a few hours | a linear drift |
+//! | `radiation` | to walls 0.5–1.5 °C colder than the air, emissivity rising with oxidation/temperature, `ε(T) = ε₂₅ + k·(T − 25)` | constant ε, to the air temperature |
+//! | `power_dependence` | resistance jumping through the phase change (logistic in T) on top of a small linear metal coefficient | a linear resistance coefficient |
+//!
+//! The base parameters are the nominal plant's, perturbed per seed (±10 % on
+//! heat capacity and both `h`, ±2 °C ambient; heater power is what a lab
+//! measures electrically, so it is the plant file's), and every hidden
+//! parameter is drawn per seed from a physical range away from the candidates'
+//! starting points. It integrates with its own fixed 10 ms Heun step, and
+//! measures through the same thermistor/ADC chain as the hardware, with white
+//! noise plus a slow AR(1) wander of the electronics.
+
+use crate::actions::Actuation;
+use crate::plant::{EffectKind, PlantParams, Sensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+use std::collections::VecDeque;
+use std::f64::consts::PI;
+
+const STEP_S: f64 = 0.01;
+const KELVIN_OFFSET: f64 = 273.15;
+const SIGMA: f64 = 5.670_374_419e-8;
+
+/// A glued bead: it exchanges heat with the spring through its contact and,
+/// more weakly, with the air around it (more with the fan on); its reading
+/// then passes the smaller lag of its epoxy housing.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TwoStageSensor {
+    /// Contact time constant bead ↔ spring.
+    pub bead_tau_s: f64,
+    pub housing_tau_s: f64,
+    /// Bead ↔ air time constants, fan off and fan on (≫ the contact's).
+    pub air_tau_fan_off_s: f64,
+    pub air_tau_fan_on_s: f64,
+}
+
+/// FIFO transport delay with a uniform per-command jitter.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct JitteredDelay {
+    pub base_s: f64,
+    pub jitter_s: f64,
+}
+
+/// Liang–Rogers cosine kinetics, rate independent.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct CosineTransformation {
+    pub enthalpy_j: f64,
+    pub austenite_start_c: f64,
+    pub austenite_finish_c: f64,
+    pub martensite_start_c: f64,
+    pub martensite_finish_c: f64,
+}
+
+/// Chamber air plus a three-node wall between it and the room.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct DistributedEnclosure {
+    pub air_heat_capacity_j_per_k: f64,
+    pub wall_heat_capacity_j_per_k: f64,
+    pub air_to_wall_w_per_k: f64,
+    /// Conductance through the whole wall thickness.
+    pub wall_w_per_k: f64,
+    pub wall_to_room_w_per_k: f64,
+}
+
+/// Asymmetric fan with a power-law convection coefficient.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct AsymmetricFan {
+    pub spin_up_tau_s: f64,
+    pub coast_down_tau_s: f64,
+    pub exponent: f64,
+}
+
+/// Room temperature on an HVAC cycle.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SinusoidalRoom {
+    pub amplitude_c: f64,
+    pub period_s: f64,
+    pub phase_rad: f64,
+}
+
+/// Radiation to walls colder than the air (a window, an air-conditioned
+/// ceiling), with an emissivity that rises slightly with temperature (oxide film).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct OxideEmissivity {
+    pub emissivity_at_25c: f64,
+    pub per_k: f64,
+    /// How much colder than the air the surfaces the spring sees are.
+    pub walls_below_air_c: f64,
+}
+
+/// Resistance: a small metallic coefficient plus a logistic step through the transformation.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PhaseResistance {
+    pub linear_per_k: f64,
+    /// R_austenite / R_martensite.
+    pub austenite_ratio: f64,
+    pub center_c: f64,
+    pub width_c: f64,
+}
+
+/// The generator's hidden physics; `None` is absent.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct HiddenEffects {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_lag: Option<TwoStageSensor>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actuation_delay: Option<JitteredDelay>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latent_heat: Option<CosineTransformation>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub enclosure_heating: Option<DistributedEnclosure>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fan_dynamics: Option<AsymmetricFan>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ambient_drift: Option<SinusoidalRoom>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radiation: Option<OxideEmissivity>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub power_dependence: Option<PhaseResistance>,
+}
+
+/// The parameters a plant with hidden effects was drawn with (the answer key).
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthSpec {
+    pub seed: u64,
+    pub effects: Vec<EffectKind>,
+    pub base: PlantParams,
+    pub hidden: HiddenEffects,
+}
+
+fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    rng.random_range(lo..=hi)
+}
+
+impl TruthSpec {
+    /// Draw a plant with `effects` hidden in it.
+    pub fn draw(effects: &[EffectKind], seed: u64) -> TruthSpec {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_7A07);
+        let mut base = PlantParams::nominal();
+        base.name = "synthetic (concealed effects)".to_owned();
+        base.spring.specific_heat_j_per_kg_k *= draw(&mut rng, 0.9, 1.1);
+        base.convection.h_natural_w_per_m2_k *= draw(&mut rng, 0.9, 1.1);
+        base.convection.h_forced_w_per_m2_k *= draw(&mut rng, 0.9, 1.1);
+        base.environment.ambient_c += draw(&mut rng, -2.0, 2.0);
+        let mut hidden = HiddenEffects::default();
+        // Draw every effect's parameters whatever is asked, so that a seed gives the
+        // same hidden parameters for an effect alone and in any combination.
+        let sensor = TwoStageSensor {
+            bead_tau_s: draw(&mut rng, 1.5, 3.0),
+            housing_tau_s: draw(&mut rng, 0.2, 0.4),
+            air_tau_fan_off_s: draw(&mut rng, 150.0, 250.0),
+            air_tau_fan_on_s: draw(&mut rng, 40.0, 60.0),
+        };
+        let delay = JitteredDelay {
+            base_s: draw(&mut rng, 0.8, 1.6),
+            jitter_s: 0.2,
+        };
+        let a_s = draw(&mut rng, 42.0, 48.0);
+        let m_s = a_s + draw(&mut rng, -2.0, 2.0);
+        let latent = CosineTransformation {
+            enthalpy_j: draw(&mut rng, 6.0, 12.0),
+            austenite_start_c: a_s,
+            austenite_finish_c: a_s + draw(&mut rng, 10.0, 14.0),
+            martensite_start_c: m_s,
+            martensite_finish_c: m_s - draw(&mut rng, 10.0, 14.0),
+        };
+        // A small printed chamber: ~7 L of air, 2–3 mm walls of ~20 g of plastic.
+        let enclosure = DistributedEnclosure {
+            air_heat_capacity_j_per_k: draw(&mut rng, 6.0, 10.0),
+            wall_heat_capacity_j_per_k: draw(&mut rng, 20.0, 35.0),
+            air_to_wall_w_per_k: draw(&mut rng, 0.3, 0.45),
+            wall_w_per_k: draw(&mut rng, 1.0, 1.5),
+            wall_to_room_w_per_k: draw(&mut rng, 0.12, 0.18),
+        };
+        let spin_up_tau_s = draw(&mut rng, 1.5, 3.0);
+        let fan = AsymmetricFan {
+            spin_up_tau_s,
+            // A small brushless fan coasts down somewhat slower than it spins up.
+            coast_down_tau_s: spin_up_tau_s * draw(&mut rng, 1.2, 1.5),
+            exponent: 0.8,
+        };
+        let room = SinusoidalRoom {
+            amplitude_c: draw(&mut rng, 2.0, 3.0),
+            period_s: draw(&mut rng, 6.0, 10.0) * 3600.0,
+            phase_rad: draw(&mut rng, -0.5, 0.5),
+        };
+        let radiation = OxideEmissivity {
+            // Heat-treated NiTi wears a dark oxide: a high emissivity.
+            emissivity_at_25c: draw(&mut rng, 0.75, 0.9),
+            per_k: draw(&mut rng, 0.0001, 0.0003),
+            walls_below_air_c: draw(&mut rng, 0.5, 1.5),
+        };
+        let resistance = PhaseResistance {
+            linear_per_k: draw(&mut rng, 0.0005, 0.0015),
+            austenite_ratio: draw(&mut rng, 1.08, 1.15),
+            center_c: draw(&mut rng, 48.0, 56.0),
+            width_c: draw(&mut rng, 8.0, 12.0),
+        };
+        for kind in effects {
+            match kind {
+                EffectKind::SensorLag => hidden.sensor_lag = Some(sensor),
+                EffectKind::ActuationDelay => hidden.actuation_delay = Some(delay),
+                EffectKind::LatentHeat => hidden.latent_heat = Some(latent),
+                EffectKind::EnclosureHeating => hidden.enclosure_heating = Some(enclosure),
+                EffectKind::FanDynamics => hidden.fan_dynamics = Some(fan),
+                EffectKind::AmbientDrift => hidden.ambient_drift = Some(room),
+                EffectKind::Radiation => hidden.radiation = Some(radiation),
+                EffectKind::PowerDependence => hidden.power_dependence = Some(resistance),
+            }
+        }
+        let mut effects = effects.to_vec();
+        effects.sort();
+        TruthSpec {
+            seed,
+            effects,
+            base,
+            hidden,
+        }
+    }
+}
+
+impl CosineTransformation {
+    /// Equilibrium austenite fraction on heating and its slope dξ/dT.
+    fn heating(&self, t: f64) -> (f64, f64) {
+        cosine(t, self.austenite_start_c, self.austenite_finish_c)
+    }
+    /// Equilibrium austenite fraction on cooling and its slope dξ/dT.
+    fn cooling(&self, t: f64) -> (f64, f64) {
+        cosine(t, self.martensite_finish_c, self.martensite_start_c)
+    }
+}
+
+/// `(1 − cos(π·(t − lo)/(hi − lo)))/2` on [lo, hi], and its derivative.
+fn cosine(t: f64, lo: f64, hi: f64) -> (f64, f64) {
+    if t <= lo {
+        (0.0, 0.0)
+    } else if t >= hi {
+        (1.0, 0.0)
+    } else {
+        let w = hi - lo;
+        let a = PI * (t - lo) / w;
+        ((1.0 - a.cos()) / 2.0, PI * a.sin() / (2.0 * w))
+    }
+}
+
+/// A running concealed-effect plant.
+#[derive(Debug, Clone)]
+pub struct TruthPlant {
+    spec: TruthSpec,
+    sensor: Sensor,
+    rng: ChaCha8Rng,
+    electronics_wander: Normal<f64>,
+    t_s: f64,
+    spring_c: f64,
+    bead_c: f64,
+    housing_c: f64,
+    air_c: f64,
+    wall_c: [f64; 3],
+    fan_speed: f64,
+    austenite: f64,
+    wander_c: f64,
+    pending: VecDeque<(f64, Actuation)>,
+    acting: Actuation,
+}
+
+impl TruthPlant {
+    pub fn new(spec: TruthSpec, seed: u64) -> TruthPlant {
+        let ambient = spec.base.environment.ambient_c;
+        let sensor = Sensor::new(&spec.base.sensor);
+        let mut plant = TruthPlant {
+            sensor,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            electronics_wander: Normal::new(0.0, 0.004)
+                .expect("a constant, valid standard deviation"),
+            t_s: 0.0,
+            spring_c: ambient,
+            bead_c: ambient,
+            housing_c: ambient,
+            air_c: ambient,
+            wall_c: [ambient; 3],
+            fan_speed: 0.0,
+            austenite: 0.0,
+            wander_c: 0.0,
+            pending: VecDeque::new(),
+            acting: Actuation {
+                duty_pct: 0.0,
+                fan: false,
+            },
+            spec,
+        };
+        plant.austenite = plant
+            .spec
+            .hidden
+            .latent_heat
+            .map_or(0.0, |l| l.heating(ambient).0);
+        plant
+    }
+
+    pub fn spec(&self) -> &TruthSpec {
+        &self.spec
+    }
+
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+
+    pub fn true_temp_c(&self) -> f64 {
+        self.spring_c
+    }
+
+    pub fn ambient_c(&self) -> f64 {
+        let base = self.spec.base.environment.ambient_c;
+        match self.spec.hidden.ambient_drift {
+            Some(r) => {
+                base + r.amplitude_c
+                    * ((2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin() - r.phase_rad.sin())
+            }
+            None => base,
+        }
+    }
+
+    /// Temperature of the sensing element.
+    fn element_c(&self) -> f64 {
+        if self.spec.hidden.sensor_lag.is_some() {
+            self.housing_c
+        } else {
+            self.spring_c
+        }
+    }
+
+    /// Command an actuation now and advance by `dt_s`.
+    pub fn step(&mut self, actuation: Actuation, dt_s: f64) {
+        match self.spec.hidden.actuation_delay {
+            Some(d) => {
+                let jitter = self.rng.random_range(0.0..=d.jitter_s);
+                let last = self.pending.back().map_or(f64::NEG_INFINITY, |p| p.0);
+                self.pending
+                    .push_back(((self.t_s + d.base_s + jitter).max(last), actuation));
+            }
+            None => self.acting = actuation,
+        }
+        let end = self.t_s + dt_s;
+        while self.t_s < end - 1e-12 {
+            while let Some(&(from, a)) = self.pending.front() {
+                if from > self.t_s {
+                    break;
+                }
+                self.acting = a;
+                self.pending.pop_front();
+            }
+            let h = STEP_S.min(end - self.t_s);
+            self.substep(h);
+        }
+        let step = self.electronics_wander.sample(&mut self.rng);
+        self.wander_c = 0.995 * self.wander_c + step;
+    }
+
+    fn heater_w(&self, t: f64) -> f64 {
+        let p = self.acting.duty_ratio() * self.spec.base.heater.power_at_full_duty_w;
+        match self.spec.hidden.power_dependence {
+            Some(r) => {
+                let resistance = |t: f64| {
+                    let step = 1.0 / (1.0 + (-(t - r.center_c) / r.width_c).exp());
+                    (1.0 + r.linear_per_k * (t - 25.0)) * (1.0 + (r.austenite_ratio - 1.0) * step)
+                };
+                p * resistance(25.0) / resistance(t)
+            }
+            None => p,
+        }
+    }
+
+    fn h_w_per_m2_k(&self) -> f64 {
+        let c = &self.spec.base.convection;
+        match self.spec.hidden.fan_dynamics {
+            Some(f) => {
+                c.h_natural_w_per_m2_k
+                    + (c.h_forced_w_per_m2_k - c.h_natural_w_per_m2_k)
+                        * self.fan_speed.clamp(0.0, 1.0).powf(f.exponent)
+            }
+            None if self.acting.fan => c.h_forced_w_per_m2_k,
+            None => c.h_natural_w_per_m2_k,
+        }
+    }
+
+    /// Heat into the spring except latent heat, and the air temperature it sees.
+    fn spring_heat_w(&self, t: f64, air: f64, ambient: f64) -> f64 {
+        let area = self.spec.base.spring.surface_area_m2;
+        let mut q = self.heater_w(t) - self.h_w_per_m2_k() * area * (t - air);
+        if let Some(r) = self.spec.hidden.radiation {
+            let eps = (r.emissivity_at_25c + r.per_k * (t - 25.0)).clamp(0.0, 1.0);
+            let (tk, ak) = (
+                t + KELVIN_OFFSET,
+                ambient - r.walls_below_air_c + KELVIN_OFFSET,
+            );
+            q -= eps * SIGMA * area * (tk.powi(4) - ak.powi(4));
+        }
+        q
+    }
+
+    /// One Heun (explicit trapezoid) step of the sensible heat balance, then the phase update.
+    fn substep(&mut self, h: f64) {
+        let ambient = self.ambient_c();
+        let c_spring = self.spec.base.heat_capacity_j_per_k();
+        let area = self.spec.base.spring.surface_area_m2;
+        let enclosure = self.spec.hidden.enclosure_heating;
+        let air = if enclosure.is_some() {
+            self.air_c
+        } else {
+            ambient
+        };
+        let q0 = self.spring_heat_w(self.spring_c, air, ambient);
+        let c0 = c_spring + self.apparent_extra(q0, self.spring_c);
+        let t_pred = self.spring_c + h * q0 / c0;
+        let q1 = self.spring_heat_w(t_pred, air, ambient);
+        let c1 = c_spring + self.apparent_extra(q1, t_pred);
+        let t_new = self.spring_c + h * 0.5 * (q0 / c0 + q1 / c1);
+
+        if let Some(e) = enclosure {
+            let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
+            let node_c = e.wall_heat_capacity_j_per_k / 3.0;
+            let g_inner = 3.0 * e.wall_w_per_k;
+            let to_wall = e.air_to_wall_w_per_k * (self.air_c - self.wall_c[0]);
+            let w = self.wall_c;
+            let q01 = g_inner * (w[0] - w[1]);
+            let q12 = g_inner * (w[1] - w[2]);
+            let out = e.wall_to_room_w_per_k * (w[2] - ambient);
+            self.air_c += h * (from_spring - to_wall) / e.air_heat_capacity_j_per_k;
+            self.wall_c[0] += h * (to_wall - q01) / node_c;
+            self.wall_c[1] += h * (q01 - q12) / node_c;
+            self.wall_c[2] += h * (q12 - out) / node_c;
+        }
+        if let Some(f) = self.spec.hidden.fan_dynamics {
+            let target = f64::from(u8::from(self.acting.fan));
+            let tau = if target > self.fan_speed {
+                f.spin_up_tau_s
+            } else {
+                f.coast_down_tau_s
+            };
+            self.fan_speed += (target - self.fan_speed) * (1.0 - (-h / tau).exp());
+        }
+        if let Some(s) = self.spec.hidden.sensor_lag {
+            let air_tau = if self.acting.fan {
+                s.air_tau_fan_on_s
+            } else {
+                s.air_tau_fan_off_s
+            };
+            self.bead_c +=
+                h * ((self.spring_c - self.bead_c) / s.bead_tau_s + (air - self.bead_c) / air_tau);
+            self.housing_c += (self.bead_c - self.housing_c) * (1.0 - (-h / s.housing_tau_s).exp());
+        }
+        self.spring_c = t_new;
+        if let Some(l) = self.spec.hidden.latent_heat {
+            if q0 > 0.0 {
+                self.austenite = self.austenite.max(l.heating(t_new).0);
+            } else {
+                self.austenite = self.austenite.min(l.cooling(t_new).0);
+            }
+        }
+        self.t_s += h;
+    }
+
+    /// `L·dξ/dT` while the spring is transforming in the direction the heat flows.
+    fn apparent_extra(&self, q_w: f64, t: f64) -> f64 {
+        let Some(l) = self.spec.hidden.latent_heat else {
+            return 0.0;
+        };
+        let (eq, slope) = if q_w > 0.0 {
+            l.heating(t)
+        } else {
+            l.cooling(t)
+        };
+        let transforming = if q_w > 0.0 {
+            eq >= self.austenite - 1e-9
+        } else {
+            eq <= self.austenite + 1e-9
+        };
+        if transforming {
+            l.enthalpy_j * slope
+        } else {
+            0.0
+        }
+    }
+
+    /// Read the thermistor: element temperature, electronics wander, white noise, ADC.
+    pub fn measure(&mut self) -> (u32, f64) {
+        let element = self.element_c() + self.wander_c;
+        self.sensor.read(element, &mut self.rng)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn heat_then_cool(effects: &[EffectKind]) -> (Vec<f64>, Vec<f64>) {
+        let mut p = TruthPlant::new(TruthSpec::draw(effects, 3), 1);
+        let (mut up, mut down) = (Vec::new(), Vec::new());
+        for _ in 0..240 {
+            p.step(
+                Actuation {
+                    duty_pct: 60.0,
+                    fan: false,
+                },
+                0.5,
+            );
+            up.push(p.true_temp_c());
+        }
+        for _ in 0..240 {
+            p.step(
+                Actuation {
+                    duty_pct: 0.0,
+                    fan: false,
+                },
+                0.5,
+            );
+            down.push(p.true_temp_c());
+        }
+        (up, down)
+    }
+
+    #[test]
+    fn without_hidden_effects_it_is_the_first_order_plant() {
+        let spec = TruthSpec::draw(&[], 3);
+        let model = crate::plant::Plant::new(spec.base.clone(), 0);
+        let mut reference = model;
+        let mut p = TruthPlant::new(spec, 1);
+        let a = Actuation {
+            duty_pct: 70.0,
+            fan: false,
+        };
+        for _ in 0..400 {
+            p.step(a, 0.5);
+            reference.step(a, 0.5);
+        }
+        assert!((p.true_temp_c() - reference.true_temp_c()).abs() < 0.01);
+    }
+
+    #[test]
+    fn transformation_slows_heating_through_its_window_and_conserves_energy_shape() {
+        let (plain_up, _) = heat_then_cool(&[]);
+        let (latent_up, latent_down) = heat_then_cool(&[EffectKind::LatentHeat]);
+        // Slower to climb through the window, but the same final steady state.
+        let idx = 60; // 30 s in: inside the window for a 60 % duty
+        assert!(
+            latent_up[idx] < plain_up[idx] - 1.0,
+            "{} vs {}",
+            latent_up[idx],
+            plain_up[idx]
+        );
+        assert!((latent_up[239] - plain_up[239]).abs() < 0.2);
+        assert!(latent_down.last().copied().unwrap_or(f64::NAN) < 40.0);
+    }
+
+    #[test]
+    fn sensor_lags_and_seeds_fix_the_hidden_parameters() {
+        let a = TruthSpec::draw(&[EffectKind::SensorLag], 9);
+        let b = TruthSpec::draw(&[EffectKind::SensorLag, EffectKind::Radiation], 9);
+        let (sa, sb) = (
+            a.hidden.sensor_lag.map(|s| s.bead_tau_s),
+            b.hidden.sensor_lag.map(|s| s.bead_tau_s),
+        );
+        assert_eq!(sa, sb);
+        let mut p = TruthPlant::new(a, 2);
+        p.step(
+            Actuation {
+                duty_pct: 100.0,
+                fan: false,
+            },
+            2.0,
+        );
+        assert!(p.element_c() < p.true_temp_c() - 1.0);
+    }
+}

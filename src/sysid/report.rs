@@ -1,0 +1,235 @@
+//! What `sysid --out DIR` writes: the improved plant file, a Markdown report
+//! with SVG figures, and the JSON.
+//!
+//! - `improved-plant.toml`: loadable with `--plant` by sim, eval, train and serve;
+//! - `report.md`: findings in words, RMSE table, parameters with uncertainty,
+//!   residuals by regime before and after, the candidates tried;
+//! - `trajectories.svg`, `residual-by-temperature.svg`: the figures it embeds;
+//! - `report.json`: the same content as `--json`.
+
+use super::{Analysis, RegimeStat, SysidReport, figures};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// A report that could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+    #[error("cannot serialise the report: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn write(path: &Path, text: &str) -> Result<(), ReportError> {
+    std::fs::write(path, text).map_err(|source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// The improved plant as a commented plant file.
+pub fn plant_file_text(a: &Analysis) -> String {
+    let r = &a.report;
+    let mut out = String::new();
+    let _ = writeln!(out, "# smagrip plant file written by `smagrip sysid`.");
+    let _ = writeln!(
+        out,
+        "# Calibrated on {} samples; held-out RMSE {:.3} °C (calibrated nominal model: {:.3} °C).",
+        r.samples, r.improved.holdout_rmse_c, r.nominal.holdout_rmse_c
+    );
+    if r.findings.is_empty() {
+        let _ = writeln!(
+            out,
+            "# No missing physics was found: this is the calibrated nominal model."
+        );
+    } else {
+        let names: Vec<&str> = r.findings.iter().map(|f| f.effect.name()).collect();
+        let _ = writeln!(out, "# Effects found and modelled: {}.", names.join(", "));
+    }
+    let _ = writeln!(
+        out,
+        "# Load it with --plant FILE (serve, eval, train, run, mcu-emulator).\n"
+    );
+    out.push_str(&a.improved.plant.to_toml_string());
+    out
+}
+
+fn regime_table(out: &mut String, before: &[RegimeStat], after: &[RegimeStat]) {
+    let _ = writeln!(
+        out,
+        "| family | regime | samples | mean before (°C) | RMS before (°C) | share of error before | mean after (°C) | RMS after (°C) |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    let mut rows: Vec<&RegimeStat> = before.iter().collect();
+    rows.sort_by(|a, b| b.concentration.total_cmp(&a.concentration));
+    for s in rows {
+        let after = after
+            .iter()
+            .find(|x| x.family == s.family && x.regime == s.regime);
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {:+.3} | {:.3} | {:.0} % | {} | {} |",
+            s.family,
+            s.regime,
+            s.samples,
+            s.mean_residual_c,
+            s.rms_residual_c,
+            100.0 * s.share_of_error,
+            after.map_or("–".to_owned(), |x| format!("{:+.3}", x.mean_residual_c)),
+            after.map_or("–".to_owned(), |x| format!("{:.3}", x.rms_residual_c)),
+        );
+    }
+}
+
+/// The report in Markdown.
+pub fn markdown(a: &Analysis, plant_file: &str) -> String {
+    let r: &SysidReport = &a.report;
+    let mut out = String::new();
+    let _ = writeln!(out, "# Sim-vs-real mismatch report\n");
+    let holdout = if r.holdout == "split" {
+        "the last 30 % of the recording (the model runs on from the fitted part)"
+    } else {
+        "a separate recording"
+    };
+    let _ = writeln!(
+        out,
+        "{} samples fitted by open-loop replay of the recorded actuations; held out: {} ({} samples). Measurement noise estimated at {:.3} °C. Analysis took {:.1} s.\n",
+        r.samples
+            - if r.holdout == "split" {
+                r.holdout_samples
+            } else {
+                0
+            },
+        holdout,
+        r.holdout_samples,
+        r.noise_c,
+        r.elapsed_s
+    );
+    let _ = writeln!(out, "## Findings\n");
+    if r.findings.is_empty() {
+        let _ = writeln!(
+            out,
+            "No candidate effect lowered the held-out error significantly: the calibrated nominal model explains this recording down to its noise.\n"
+        );
+    }
+    for f in &r.findings {
+        let _ = writeln!(out, "- **{}** — {}", f.effect, f.evidence);
+    }
+    let _ = writeln!(out, "\n## Where the calibrated nominal model is wrong\n");
+    for s in &r.mismatch_summary {
+        let _ = writeln!(out, "- {s}");
+    }
+    let _ = writeln!(out, "\n## RMSE\n");
+    let _ = writeln!(out, "| model | fit RMSE (°C) | held-out RMSE (°C) |");
+    let _ = writeln!(out, "|---|---|---|");
+    let _ = writeln!(
+        out,
+        "| calibrated nominal (paper's model) | {:.3} | {:.3} |",
+        r.nominal.rmse_c, r.nominal.holdout_rmse_c
+    );
+    let effects: Vec<&str> = r.improved.effects.iter().map(|e| e.name()).collect();
+    let _ = writeln!(
+        out,
+        "| improved ({}) | {:.3} | {:.3} |\n",
+        if effects.is_empty() {
+            "nothing added".to_owned()
+        } else {
+            effects.join(" + ")
+        },
+        r.improved.rmse_c,
+        r.improved.holdout_rmse_c
+    );
+    let _ = writeln!(
+        out,
+        "![measured vs nominal vs improved](trajectories.svg)\n"
+    );
+    let _ = writeln!(
+        out,
+        "![residual by temperature](residual-by-temperature.svg)\n"
+    );
+    let _ = writeln!(
+        out,
+        "## Parameters (± one standard error, widened for correlated residuals)\n"
+    );
+    let _ = writeln!(out, "| parameter | calibrated nominal | improved |");
+    let _ = writeln!(out, "|---|---|---|");
+    for (k, v) in &r.nominal.params {
+        let u = r.nominal.uncertainty.get(k).copied().unwrap_or(f64::NAN);
+        let imp = r
+            .improved
+            .params
+            .get(k)
+            .map_or("–".to_owned(), |x| format!("{x:.4}"));
+        let _ = writeln!(out, "| {k} | {v:.4} ± {u:.2} | {imp} |");
+    }
+    for f in &r.findings {
+        for (k, v) in &f.params {
+            let u = f.uncertainty.get(k).copied().unwrap_or(f64::NAN);
+            let _ = writeln!(out, "| {}.{k} | – | {v:.4} ± {u:.3} |", f.effect);
+        }
+    }
+    let _ = writeln!(out, "\n## Candidates tried (greedy forward selection)\n");
+    let _ = writeln!(
+        out,
+        "Accepted when the held-out RMSE falls by at least 10 %, the BIC falls, the error it explains exceeds the measurement noise, and no parameter of the term is pinned at the edge of its physical range.\n"
+    );
+    let _ = writeln!(
+        out,
+        "| round | effect | fit RMSE (°C) | held-out RMSE (°C) | held-out gain | ΔBIC | accepted |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    for t in &r.candidates {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
+            t.round,
+            t.effect,
+            t.rmse_c,
+            t.holdout_rmse_c,
+            100.0 * t.holdout_gain,
+            t.delta_bic,
+            if t.accepted {
+                "yes".to_owned()
+            } else {
+                t.pinned
+                    .clone()
+                    .map_or(String::new(), |p| format!("no: {p}"))
+            }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\n## Residuals by regime (fitted data), before and after\n"
+    );
+    regime_table(&mut out, &r.mismatch, &r.improved.mismatch);
+    let _ = writeln!(out, "\n## Improved plant file\n");
+    let _ = writeln!(
+        out,
+        "`{plant_file}` — load it with `--plant` in `serve`, `eval`, `train`, `run` and `mcu-emulator`."
+    );
+    out
+}
+
+/// Write everything into `dir`; sets `report.improved.plant_file`.
+pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    let plant_path = dir.join("improved-plant.toml");
+    write(&plant_path, &plant_file_text(a))?;
+    a.report.improved.plant_file = Some(plant_path.display().to_string());
+    figures::trajectories(&dir.join("trajectories.svg"), a)?;
+    figures::residual_by_temperature(&dir.join("residual-by-temperature.svg"), a)?;
+    write(&dir.join("report.md"), &markdown(a, "improved-plant.toml"))?;
+    write(
+        &dir.join("report.json"),
+        &serde_json::to_string_pretty(&a.report)?,
+    )?;
+    Ok(())
+}
