@@ -210,6 +210,72 @@ mod tests {
         assert_ne!(run(7), run(8));
     }
 
+    fn heat(p: &mut Plant, seconds: usize) -> Vec<(f64, f64)> {
+        (0..seconds * 2)
+            .map(|_| {
+                p.step(
+                    Actuation {
+                        duty_pct: 80.0,
+                        fan: false,
+                    },
+                    0.5,
+                );
+                (p.true_temp_c(), p.sensed_temp_c())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sensor_lag_makes_the_reading_trail_the_spring() {
+        let mut params = PlantParams::nominal();
+        params.effects.sensor_lag = Some(effects::SensorLag { tau_s: 3.0 });
+        let mut p = Plant::new(params, 0);
+        let trace = heat(&mut p, 20);
+        let (truth, sensed) = trace[19];
+        // While heating at ~1.5 °C/s the reading trails by ≈ rate · τ.
+        assert!(truth - sensed > 2.0, "{truth} vs {sensed}");
+    }
+
+    #[test]
+    fn actuation_delay_postpones_the_response_by_the_delay() {
+        let mut params = PlantParams::nominal();
+        params.effects.actuation_delay = Some(effects::ActuationDelay { delay_s: 1.25 });
+        let mut p = Plant::new(params, 0);
+        let trace = heat(&mut p, 3);
+        let ambient = p.params().environment.ambient_c;
+        assert!(
+            (trace[1].0 - ambient).abs() < 1e-12,
+            "no heat before 1.25 s"
+        );
+        assert!(trace[2].0 > ambient + 0.1, "heating from 1.25 s on");
+    }
+
+    #[test]
+    fn latent_heat_slows_heating_through_its_window_only() {
+        let mut params = PlantParams::nominal();
+        let plain = heat(&mut Plant::new(params.clone(), 0), 60);
+        params.effects.enable_default(EffectKind::LatentHeat);
+        let latent = heat(&mut Plant::new(params, 0), 60);
+        let at = |trace: &[(f64, f64)], temp: f64| trace.iter().position(|s| s.0 >= temp);
+        // Same time to 40 °C (below the 45–60 °C window), later to 65 °C (above it).
+        assert_eq!(at(&plain, 40.0), at(&latent, 40.0));
+        assert!(at(&latent, 65.0) > at(&plain, 65.0).map(|i| i + 4));
+    }
+
+    #[test]
+    fn a_plant_file_with_effects_round_trips() {
+        let mut params = PlantParams::nominal();
+        for k in EffectKind::ALL {
+            params.effects.enable_default(k);
+        }
+        let back = PlantParams::from_toml_str(&params.to_toml_string(), "effects.toml").unwrap();
+        assert_eq!(back, params);
+        // Every effect on at once still integrates to something finite and physical.
+        let trace = heat(&mut Plant::new(back, 0), 120);
+        assert!(trace.iter().all(|(t, s)| t.is_finite() && s.is_finite()));
+        assert!(trace[239].0 > 40.0 && trace[239].0 < 150.0);
+    }
+
     #[test]
     fn starts_at_ambient_and_heats_under_power() {
         let mut p = Plant::new(PlantParams::nominal(), 0);

@@ -511,7 +511,7 @@ mod tests {
     fn heat_then_cool(effects: &[EffectKind]) -> (Vec<f64>, Vec<f64>) {
         let mut p = TruthPlant::new(TruthSpec::draw(effects, 3), 1);
         let (mut up, mut down) = (Vec::new(), Vec::new());
-        for _ in 0..240 {
+        for _ in 0..1000 {
             p.step(
                 Actuation {
                     duty_pct: 60.0,
@@ -521,7 +521,7 @@ mod tests {
             );
             up.push(p.true_temp_c());
         }
-        for _ in 0..240 {
+        for _ in 0..1000 {
             p.step(
                 Actuation {
                     duty_pct: 0.0,
@@ -563,7 +563,7 @@ mod tests {
             latent_up[idx],
             plain_up[idx]
         );
-        assert!((latent_up[239] - plain_up[239]).abs() < 0.2);
+        assert!((latent_up[999] - plain_up[999]).abs() < 0.05);
         assert!(latent_down.last().copied().unwrap_or(f64::NAN) < 40.0);
     }
 

@@ -738,6 +738,8 @@ pub fn analyse(
     // The improved plant keeps the base's integrator bound and latent-heat kinetics.
     let mut improved_fit = current.clone();
     improved_fit.plant.integrator = base.integrator;
+    // The sensor noise the simulator adds: what this recording showed.
+    improved_fit.plant.sensor.noise_std_c = (noise_c * 1000.0).round() / 1000.0;
     improved_fit.plant.name = format!(
         "{} + sysid ({})",
         base.name,

@@ -1,0 +1,382 @@
+//! The mismatch tool's proof: recordings from `smagrip synth`'s concealed-effect
+//! plant (each effect made by a law of its own, see `src/synth/truth.rs`) must
+//! be diagnosed correctly by `smagrip sysid`:
+//!
+//! - each effect concealed alone is named — and nothing else — and its
+//!   parameters are recovered within the tolerances stated in docs/sysid.md;
+//! - combinations are all named;
+//! - a recording with no hidden effect yields no findings;
+//! - whenever an effect is present the held-out RMSE falls by at least 50 %.
+//!
+//! The seeds are fixed so the tests are exact; docs/sysid.md has the same
+//! matrix over more seeds, misses included.
+
+mod common_cli;
+
+use common_cli::smagrip;
+use smagrip::plant::{EffectKind, PlantParams};
+use smagrip::synth::{SynthConfig, TruthSpec, generate};
+use smagrip::sysid::{Analysis, SysidOptions, analyse};
+use std::collections::BTreeMap;
+
+fn analyse_synth(effects: &[EffectKind], seed: u64) -> (Analysis, TruthSpec) {
+    let (recording, truth) = generate(&SynthConfig::new(effects.to_vec(), seed, 40.0));
+    let analysis = analyse(
+        &recording,
+        None,
+        &PlantParams::nominal(),
+        &SysidOptions::default(),
+    )
+    .expect("analysis runs");
+    (analysis, truth)
+}
+
+fn named(a: &Analysis) -> Vec<EffectKind> {
+    let mut v: Vec<EffectKind> = a.report.findings.iter().map(|f| f.effect).collect();
+    v.sort();
+    v
+}
+
+fn params(a: &Analysis, effect: EffectKind) -> BTreeMap<String, f64> {
+    a.report
+        .findings
+        .iter()
+        .find(|f| f.effect == effect)
+        .map(|f| f.params.clone())
+        .unwrap_or_default()
+}
+
+fn assert_within(what: &str, got: f64, expected: f64, rel: f64) {
+    assert!(
+        (got - expected).abs() <= rel * expected.abs(),
+        "{what}: recovered {got:.4}, truth {expected:.4} (tolerance ±{:.0} %)",
+        rel * 100.0
+    );
+}
+
+fn assert_abs(what: &str, got: f64, expected: f64, tol: f64) {
+    assert!(
+        (got - expected).abs() <= tol,
+        "{what}: recovered {got:.4}, truth {expected:.4} (tolerance ±{tol})"
+    );
+}
+
+fn assert_halves_holdout_error(a: &Analysis) {
+    let (before, after) = (
+        a.report.nominal.holdout_rmse_c,
+        a.report.improved.holdout_rmse_c,
+    );
+    assert!(
+        after <= 0.5 * before,
+        "held-out RMSE only {before:.3} → {after:.3} °C"
+    );
+}
+
+/// The tolerances of docs/sysid.md, against what the generator's own law implies.
+fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
+    let p = params(a, effect);
+    let get = |k: &str| p.get(k).copied().unwrap_or(f64::NAN);
+    let h = &truth.hidden;
+    match effect {
+        EffectKind::SensorLag => {
+            let s = h.sensor_lag.expect("hidden sensor lag");
+            assert_within("tau_s", get("tau_s"), s.bead_tau_s + s.housing_tau_s, 0.25);
+        }
+        EffectKind::ActuationDelay => {
+            let d = h.actuation_delay.expect("hidden delay");
+            assert_abs("delay_s", get("delay_s"), d.base_s + d.jitter_s / 2.0, 0.3);
+        }
+        EffectKind::LatentHeat => {
+            let l = h.latent_heat.expect("hidden transformation");
+            assert_within("enthalpy_j", get("enthalpy_j"), l.enthalpy_j, 0.25);
+            assert_abs(
+                "heating_start_c",
+                get("heating_start_c"),
+                l.austenite_start_c,
+                3.0,
+            );
+            assert_abs(
+                "heating_end_c",
+                get("heating_end_c"),
+                l.austenite_finish_c,
+                3.0,
+            );
+            assert_abs(
+                "cooling_start_c",
+                get("cooling_start_c"),
+                l.martensite_start_c,
+                3.0,
+            );
+            assert_abs(
+                "cooling_end_c",
+                get("cooling_end_c"),
+                l.martensite_finish_c,
+                3.0,
+            );
+        }
+        EffectKind::EnclosureHeating => {
+            let e = h.enclosure_heating.expect("hidden enclosure");
+            let series = 1.0
+                / (1.0 / e.air_to_wall_w_per_k
+                    + 1.0 / e.wall_w_per_k
+                    + 1.0 / e.wall_to_room_w_per_k);
+            assert_within(
+                "conductance_w_per_k",
+                get("conductance_w_per_k"),
+                series,
+                0.35,
+            );
+            let c = get("heat_capacity_j_per_k");
+            let (lo, hi) = (
+                e.air_heat_capacity_j_per_k,
+                e.air_heat_capacity_j_per_k + e.wall_heat_capacity_j_per_k,
+            );
+            assert!(
+                (lo..=hi).contains(&c),
+                "heat_capacity_j_per_k {c:.2} outside air {lo:.2} … air + wall {hi:.2}"
+            );
+        }
+        EffectKind::FanDynamics => {
+            let f = h.fan_dynamics.expect("hidden fan");
+            let tau = get("tau_s");
+            assert!(
+                (0.8 * f.spin_up_tau_s..=1.3 * f.coast_down_tau_s).contains(&tau),
+                "fan tau_s {tau:.2} outside 0.8 × spin-up {:.2} … 1.3 × coast-down {:.2}",
+                f.spin_up_tau_s,
+                f.coast_down_tau_s
+            );
+        }
+        EffectKind::AmbientDrift => {
+            let r = h.ambient_drift.expect("hidden drift");
+            // The room's mean slope over the fitted part (the first 70 % of 40 min).
+            let t1 = 0.7 * 2400.0;
+            let rise = r.amplitude_c
+                * ((2.0 * std::f64::consts::PI * t1 / r.period_s + r.phase_rad).sin()
+                    - r.phase_rad.sin());
+            assert_within(
+                "rate_c_per_h",
+                get("rate_c_per_h"),
+                rise / t1 * 3600.0,
+                0.35,
+            );
+        }
+        EffectKind::Radiation => {
+            let r = h.radiation.expect("hidden radiation");
+            let at_50c = r.emissivity_at_25c + 25.0 * r.per_k;
+            assert_abs("emissivity", get("emissivity"), at_50c, 0.2);
+        }
+        EffectKind::PowerDependence => {
+            let r = h.power_dependence.expect("hidden resistance law");
+            let resistance = |t: f64| {
+                let step = 1.0 / (1.0 + (-(t - r.center_c) / r.width_c).exp());
+                (1.0 + r.linear_per_k * (t - 25.0)) * (1.0 + (r.austenite_ratio - 1.0) * step)
+            };
+            let chord = (resistance(70.0) - resistance(35.0)) / (35.0 * resistance(25.0));
+            assert_within(
+                "resistance_temp_coeff_per_k",
+                get("resistance_temp_coeff_per_k"),
+                chord,
+                0.4,
+            );
+        }
+    }
+}
+
+fn single(effect: EffectKind) {
+    let (a, truth) = analyse_synth(&[effect], 1);
+    assert_eq!(named(&a), vec![effect], "{:#?}", a.report.candidates);
+    check_recovery(&a, &truth, effect);
+    assert_halves_holdout_error(&a);
+    // The improved plant is an ordinary, valid plant file with the effect switched on.
+    let text = smagrip::sysid::report::plant_file_text(&a);
+    let plant = PlantParams::from_toml_str(&text, "improved").expect("improved plant parses");
+    assert_eq!(plant.effects.active(), vec![effect]);
+}
+
+#[test]
+fn sensor_lag_alone_is_named_and_recovered() {
+    single(EffectKind::SensorLag);
+}
+
+#[test]
+fn actuation_delay_alone_is_named_and_recovered() {
+    single(EffectKind::ActuationDelay);
+}
+
+#[test]
+fn latent_heat_alone_is_named_and_recovered() {
+    single(EffectKind::LatentHeat);
+}
+
+#[test]
+fn enclosure_heating_alone_is_named_and_recovered() {
+    single(EffectKind::EnclosureHeating);
+}
+
+#[test]
+fn fan_dynamics_alone_is_named_and_recovered() {
+    single(EffectKind::FanDynamics);
+}
+
+#[test]
+fn ambient_drift_alone_is_named_and_recovered() {
+    single(EffectKind::AmbientDrift);
+}
+
+#[test]
+fn radiation_alone_is_named_and_recovered() {
+    single(EffectKind::Radiation);
+}
+
+#[test]
+fn power_dependence_alone_is_named_and_recovered() {
+    single(EffectKind::PowerDependence);
+}
+
+#[test]
+fn no_hidden_effect_no_findings() {
+    for seed in 1..=3 {
+        let (a, _) = analyse_synth(&[], seed);
+        assert!(a.report.findings.is_empty(), "seed {seed}: {:?}", named(&a));
+        assert!(a.report.mismatch_summary[0].contains("no systematic mismatch"));
+        assert!(a.report.nominal.holdout_rmse_c < 1.5 * a.report.noise_c);
+    }
+}
+
+#[test]
+fn combinations_are_all_named() {
+    for (effects, seed) in [
+        (vec![EffectKind::SensorLag, EffectKind::LatentHeat], 2),
+        (
+            vec![EffectKind::EnclosureHeating, EffectKind::FanDynamics],
+            3,
+        ),
+        (
+            vec![
+                EffectKind::ActuationDelay,
+                EffectKind::AmbientDrift,
+                EffectKind::PowerDependence,
+            ],
+            3,
+        ),
+    ] {
+        let (a, _) = analyse_synth(&effects, seed);
+        let mut expected = effects.clone();
+        expected.sort();
+        assert_eq!(named(&a), expected, "seed {seed}");
+        assert_halves_holdout_error(&a);
+    }
+}
+
+#[test]
+fn latent_heat_mismatch_is_located_as_hysteretic_and_temperature_localised() {
+    let (a, _) = analyse_synth(&[EffectKind::LatentHeat], 1);
+    let words = a.report.mismatch_summary.join("\n");
+    assert!(
+        words.contains("hysteretic and temperature-localised"),
+        "{words}"
+    );
+    // Heating through the upper window reads low, cooling through the lower window reads high.
+    let band_mean = |prefix: &str, lo: f64, hi: f64, negative: bool| {
+        a.report.mismatch.iter().any(|s| {
+            let band: Option<f64> = s
+                .regime
+                .strip_prefix(prefix)
+                .and_then(|r| r.trim().split('–').next())
+                .and_then(|v| v.parse().ok());
+            band.is_some_and(|b| b >= lo && b < hi)
+                && if negative {
+                    s.mean_residual_c < -0.3
+                } else {
+                    s.mean_residual_c > 0.3
+                }
+        })
+    };
+    assert!(band_mean("heating", 50.0, 65.0, true), "{words}");
+    assert!(band_mean("cooling", 35.0, 50.0, false), "{words}");
+}
+
+#[test]
+fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    let (csv, out) = (path("real.csv"), path("report"));
+    let synth = smagrip(&[
+        "synth",
+        "--effects",
+        "sensor_lag",
+        "--seed",
+        "1",
+        "--out",
+        &csv,
+    ]);
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+    assert!(dir.path().join("real.truth.json").exists());
+    let output = smagrip(&["sysid", "--json", "--recording", &csv, "--out", &out]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("JSON on stdout");
+    assert_eq!(json["samples"], 4800);
+    assert!(json["nominal"]["params"]["h_natural_w_per_m2_k"].is_number());
+    assert!(json["nominal"]["rmse_c"].is_number() && json["nominal"]["holdout_rmse_c"].is_number());
+    assert!(json["mismatch"][0]["regime"].is_string());
+    assert!(json["mismatch"][0]["mean_residual_c"].is_number());
+    assert_eq!(json["findings"][0]["effect"], "sensor_lag");
+    assert!(json["findings"][0]["params"]["tau_s"].is_number());
+    assert!(json["findings"][0]["holdout_rmse_c"].is_number());
+    assert!(
+        json["findings"][0]["evidence"]
+            .as_str()
+            .is_some_and(|e| e.contains("held-out"))
+    );
+    assert_eq!(json["improved"]["effects"][0], "sensor_lag");
+    assert!(json["improved"]["holdout_rmse_c"].is_number());
+    let plant_file = json["improved"]["plant_file"]
+        .as_str()
+        .expect("plant file path");
+    let report_dir = dir.path().join("report");
+    for file in [
+        "report.md",
+        "report.json",
+        "trajectories.svg",
+        "residual-by-temperature.svg",
+    ] {
+        assert!(report_dir.join(file).exists(), "{file} missing");
+    }
+    let md = std::fs::read_to_string(report_dir.join("report.md")).expect("report");
+    assert!(md.contains("| calibrated nominal (paper's model) |") && md.contains("sensor_lag"));
+
+    // The improved plant drives the simulator like any other plant file.
+    let eval = smagrip(&[
+        "eval",
+        "--controller",
+        "pid",
+        "--json",
+        "--plant",
+        plant_file,
+    ]);
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).expect("eval JSON");
+    assert!(report["summary"]["max_overshoot_c"].is_number());
+
+    // Bad input: a clear error, not a panic.
+    let bad = smagrip(&["synth", "--effects", "sensor_lagg", "--out", &path("x.csv")]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown effect `sensor_lagg`"));
+    let short = smagrip(&["synth", "--minutes", "1", "--out", &path("short.csv")]);
+    assert!(short.status.success());
+    let refused = smagrip(&["sysid", "--recording", &path("short.csv")]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 200"));
+}
