@@ -151,7 +151,7 @@ fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 impl TruthSpec {
     /// Draw a plant with `effects` hidden in it.
     pub fn draw(effects: &[EffectKind], seed: u64) -> TruthSpec {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_7A07);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x005E_ED0F_7A07);
         let mut base = PlantParams::nominal();
         base.name = "synthetic (concealed effects)".to_owned();
         base.spring.specific_heat_j_per_kg_k *= draw(&mut rng, 0.9, 1.1);

@@ -163,6 +163,8 @@ where
         .collect()
 }
 
+// Index loops read as the textbook's matrix algebra; iterator chains would not.
+#[allow(clippy::needless_range_loop)]
 fn normal_equations(jac: &[Vec<f64>], r: &[f64], p: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
     let mut jtj = vec![vec![0.0; p]; p];
     let mut jtr = vec![0.0; p];
@@ -186,6 +188,7 @@ fn normal_equations(jac: &[Vec<f64>], r: &[f64], p: usize) -> (Vec<Vec<f64>>, Ve
 }
 
 /// Gaussian elimination with partial pivoting; `None` when singular.
+#[allow(clippy::needless_range_loop)]
 pub fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
     let n = b.len();
     for col in 0..n {

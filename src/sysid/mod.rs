@@ -590,7 +590,7 @@ pub fn analyse(
     let data = Data::new(recording, holdout, opts.holdout_fraction);
     let mut fit_base = base.clone();
     fit_base.effects = Default::default();
-    fit_base.integrator.max_substep_s = opts.fit_substep_s.min(1.0).max(1e-3);
+    fit_base.integrator.max_substep_s = opts.fit_substep_s.clamp(1e-3, 1.0);
     let fitter = Fitter {
         data: &data,
         base: fit_base,

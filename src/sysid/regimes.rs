@@ -77,6 +77,8 @@ pub fn lag1_autocorrelation(r: &[f64]) -> f64 {
 }
 
 /// Regime labels of every sample, one list per family.
+// Sample k is read together with k − 1 and k − 2 of several columns: an index loop.
+#[allow(clippy::needless_range_loop)]
 fn labels(trace: &Trace) -> Vec<(&'static str, Vec<String>)> {
     let n = trace.len();
     let slope = measured_slope(trace);
@@ -253,7 +255,7 @@ pub fn describe(stats: &[RegimeStat], rmse_c: f64, noise_c: f64) -> Vec<String> 
             .filter_map(|s| band_of(&s.regime).map(|(_, lo)| (lo, *s)))
             .collect();
         bands.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let hit = |s: &RegimeStat| significant(&&s) && (s.mean_residual_c < 0.0) == negative;
+        let hit = |s: &RegimeStat| significant(&s) && (s.mean_residual_c < 0.0) == negative;
         // The longest run of adjacent significant bands.
         let mut best: Option<(usize, usize)> = None;
         let mut i = 0;
