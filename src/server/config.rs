@@ -150,6 +150,12 @@ impl ServeConfig {
                 ),
             );
         }
+        if self.backend == BackendChoice::Sim && self.serial_port.is_some() {
+            return invalid(
+                "serial_port",
+                "a serial port is set but backend = sim: set backend = serial (SMAGRIP_BACKEND / --backend) or drop the port".into(),
+            );
+        }
         if self.backend == BackendChoice::Serial && self.serial_port.is_none() {
             return invalid(
                 "serial_port",
@@ -205,6 +211,20 @@ mod tests {
             ..ServeConfig::default()
         };
         assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn a_serial_port_on_the_sim_backend_is_refused_not_ignored() {
+        let c = ServeConfig {
+            backend: BackendChoice::Sim,
+            serial_port: Some("/dev/ttyACM0".into()),
+            ..ServeConfig::default()
+        };
+        let err = c.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("serial_port") && err.contains("backend = sim"),
+            "{err}"
+        );
     }
 
     #[test]

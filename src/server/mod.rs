@@ -64,6 +64,9 @@ pub struct AppState {
     pub serial: Option<Arc<crate::engine::serial_backend::LinkShared>>,
     pub plant_name: String,
     pub verdicts_simulated: bool,
+    /// Turns true when the daemon stops; long-lived handlers (WebSocket
+    /// clients) close on it instead of holding the shutdown up.
+    pub stopping: tokio::sync::watch::Receiver<bool>,
 }
 
 /// A daemon that failed to start.
@@ -235,7 +238,9 @@ impl Daemon {
             server_events.clone(),
             Arc::new(move |s: JobState| grasp_metrics.with_label_values(&[s.as_str()]).inc()),
         )?;
+        let (shutdown, shutdown_rx) = tokio::sync::watch::channel(false);
         let state = Arc::new(AppState {
+            stopping: shutdown_rx.clone(),
             history: telemetry::History::new(config.telemetry_history_s),
             engine: engine.handle.clone(),
             factory,
@@ -275,7 +280,7 @@ impl Daemon {
                 })?;
         let addr = listener.local_addr().map_err(ServeError::Server)?;
         let app = router(state.clone());
-        let (shutdown, mut shutdown_rx) = tokio::sync::watch::channel(false);
+        let mut shutdown_rx = shutdown_rx;
         let server = tokio::spawn(async move {
             axum::serve(listener, app)
                 .with_graceful_shutdown(async move {

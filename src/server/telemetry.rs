@@ -72,9 +72,12 @@ pub async fn ws_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade
 
 async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     let mut feed = state.ws_feed.subscribe();
+    let mut stopping = state.stopping.clone();
     state.metrics.websocket_clients.inc();
     loop {
         let text: Arc<str> = tokio::select! {
+            // The daemon is stopping: close the socket so the client reconnects elsewhere.
+            _ = stopping.wait_for(|stop| *stop) => break,
             e = feed.recv() => match e {
                 Ok(text) => text,
                 Err(RecvError::Lagged(n)) => Arc::from(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
