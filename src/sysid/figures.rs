@@ -63,7 +63,8 @@ pub fn trajectories(path: &Path, a: &Analysis) -> Result<(), PlotError> {
         .draw()
         .map_err(|x| e(x.to_string()))?;
     let series: [(&str, &[f64], RGBColor, u32); 3] = [
-        ("measured", measured, RGBColor(90, 90, 90), 1),
+        // Wide and light, drawn first: it shows as a halo where a model follows it exactly.
+        ("measured", measured, RGBColor(170, 170, 170), 4),
         ("nominal (calibrated)", nominal, RED, 1),
         ("improved", improved, BLUE, 1),
     ];
