@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::Args;
 use smagrip::eval::{Protocol, evaluate, evaluate_on, robustness};
 use smagrip::plant::EffectKind;
-use smagrip::synth::{TruthBackend, TruthSpec};
+use smagrip::synth::{TruthSpec, truth_backend};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -64,7 +64,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             let label = spec.base.clone();
             evaluate_on(
                 &label,
-                &|seed| Box::new(TruthBackend::new(spec.clone(), seed)),
+                &|seed| Box::new(truth_backend(spec.clone(), seed)),
                 args.seed,
                 &Protocol::default(),
                 || factory.build(kind),

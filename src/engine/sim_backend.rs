@@ -8,26 +8,53 @@
 
 use super::backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
 use crate::actions::Actuation;
-use crate::plant::{Plant, PlantParams};
+use crate::plant::{Plant, PlantParams, Reading};
 
-pub struct SimBackend {
-    plant: Plant,
+/// What the backend needs of a simulated plant: the shared [`Plant`], or the
+/// concealed-effect plant of [`crate::synth`] that stands in for a real gripper.
+pub trait SimulatedPlant: Send {
+    /// Simulated seconds since the start.
+    fn t_s(&self) -> f64;
+    /// Command an actuation now and advance by `dt_s`.
+    fn step(&mut self, actuation: Actuation, dt_s: f64);
+    /// Read the sensor now.
+    fn measure(&mut self) -> Reading;
+    fn true_temp_c(&self) -> f64;
+    fn ambient_c(&self) -> f64;
+}
+
+impl SimulatedPlant for Plant {
+    fn t_s(&self) -> f64 {
+        Plant::t_s(self)
+    }
+    fn step(&mut self, actuation: Actuation, dt_s: f64) {
+        Plant::step(self, actuation, dt_s);
+    }
+    fn measure(&mut self) -> Reading {
+        Plant::measure(self)
+    }
+    fn true_temp_c(&self) -> f64 {
+        Plant::true_temp_c(self)
+    }
+    fn ambient_c(&self) -> f64 {
+        Plant::ambient_c(self)
+    }
+}
+
+pub struct SimBackend<P: SimulatedPlant = Plant> {
+    plant: P,
     applied: Actuation,
 }
 
-impl SimBackend {
+impl SimBackend<Plant> {
     pub fn new(params: PlantParams, seed: u64) -> SimBackend {
-        SimBackend {
-            plant: Plant::new(params, seed),
-            applied: Actuation {
-                duty_pct: 0.0,
-                fan: false,
-            },
-        }
+        SimBackend::from_plant(Plant::new(params, seed))
     }
+}
 
+impl<P: SimulatedPlant> SimBackend<P> {
     /// Start from an existing plant (e.g. one preset to a temperature).
-    pub fn from_plant(plant: Plant) -> SimBackend {
+    pub fn from_plant(plant: P) -> SimBackend<P> {
         SimBackend {
             plant,
             applied: Actuation {
@@ -37,12 +64,12 @@ impl SimBackend {
         }
     }
 
-    pub fn plant(&self) -> &Plant {
+    pub fn plant(&self) -> &P {
         &self.plant
     }
 }
 
-impl Backend for SimBackend {
+impl<P: SimulatedPlant> Backend for SimBackend<P> {
     fn kind(&self) -> BackendKind {
         BackendKind::Sim
     }

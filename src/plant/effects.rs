@@ -21,7 +21,7 @@
 //!
 //! `docs/plant.md` and `docs/sysid.md` give the equations.
 
-use super::params::PlantFileError;
+use super::params::{PlantFileError, finite_in as range};
 use serde::{Deserialize, Serialize};
 
 /// The optional terms of one plant; `None` is off.
@@ -350,17 +350,6 @@ fn invalid(field: &'static str, reason: &str) -> PlantFileError {
     PlantFileError::Invalid {
         field,
         reason: reason.to_owned(),
-    }
-}
-
-fn range(field: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), PlantFileError> {
-    if v.is_finite() && (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(PlantFileError::Invalid {
-            field,
-            reason: format!("{v} is outside {lo}–{hi}"),
-        })
     }
 }
 

@@ -256,7 +256,13 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), PlantFileError> {
     }
 }
 
-fn finite_in(field: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), PlantFileError> {
+/// `v` finite and inside `lo..=hi`, else an error naming `field` (shared with [`super::effects`]).
+pub(super) fn finite_in(
+    field: &'static str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+) -> Result<(), PlantFileError> {
     if v.is_finite() && (lo..=hi).contains(&v) {
         Ok(())
     } else {

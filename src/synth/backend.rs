@@ -1,55 +1,36 @@
 //! The concealed-effect plant as a control-loop backend, so controllers can be
 //! evaluated on it (`smagrip eval --synth-effects …`): the "real gripper" of the
-//! close-the-loop experiment in `docs/sysid.md`.
+//! close-the-loop experiment in `docs/sysid.md`. It is the simulator backend
+//! over a [`TruthPlant`] instead of the shared model.
 
 use super::truth::{TruthPlant, TruthSpec};
 use crate::actions::Actuation;
-use crate::engine::backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
+use crate::engine::sim_backend::{SimBackend, SimulatedPlant};
+use crate::plant::Reading;
 
-pub struct TruthBackend {
-    plant: TruthPlant,
-    applied: Actuation,
+/// The simulator backend driving a concealed-effect plant.
+pub type TruthBackend = SimBackend<TruthPlant>;
+
+/// A concealed-effect plant with a fresh noise seed, as a backend.
+pub fn truth_backend(spec: TruthSpec, seed: u64) -> TruthBackend {
+    SimBackend::from_plant(TruthPlant::new(spec, seed))
 }
 
-impl TruthBackend {
-    pub fn new(spec: TruthSpec, seed: u64) -> TruthBackend {
-        TruthBackend {
-            plant: TruthPlant::new(spec, seed),
-            applied: Actuation {
-                duty_pct: 0.0,
-                fan: false,
-            },
-        }
+impl SimulatedPlant for TruthPlant {
+    fn t_s(&self) -> f64 {
+        TruthPlant::t_s(self)
     }
-}
-
-impl Backend for TruthBackend {
-    fn kind(&self) -> BackendKind {
-        BackendKind::Sim
+    fn step(&mut self, actuation: Actuation, dt_s: f64) {
+        TruthPlant::step(self, actuation, dt_s);
     }
-
-    fn poll(&mut self, t_s: f64) -> Result<Option<Sample>, BackendError> {
-        let dt = t_s - self.plant.t_s();
-        if dt > 0.0 {
-            self.plant.step(self.applied, dt);
-        }
-        let (adc_counts, temp_c) = self.plant.measure();
-        Ok(Some(Sample {
-            temp_c,
-            adc_counts: Some(adc_counts),
-            age_s: 0.0,
-        }))
+    fn measure(&mut self) -> Reading {
+        let (adc_counts, temp_c) = TruthPlant::measure(self);
+        Reading { adc_counts, temp_c }
     }
-
-    fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError> {
-        self.applied = actuation;
-        Ok(())
+    fn true_temp_c(&self) -> f64 {
+        TruthPlant::true_temp_c(self)
     }
-
-    fn truth(&self) -> Option<SimTruth> {
-        Some(SimTruth {
-            true_temp_c: self.plant.true_temp_c(),
-            ambient_c: self.plant.ambient_c(),
-        })
+    fn ambient_c(&self) -> f64 {
+        TruthPlant::ambient_c(self)
     }
 }

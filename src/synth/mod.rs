@@ -13,7 +13,7 @@
 pub mod backend;
 pub mod truth;
 
-pub use backend::TruthBackend;
+pub use backend::{TruthBackend, truth_backend};
 pub use truth::{TruthPlant, TruthSpec};
 
 use crate::actions::Action;
