@@ -14,14 +14,16 @@ pub struct PlotError {
     pub reason: String,
 }
 
-fn plot_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+/// Error constructor naming the figure's file (shared with the sysid report's figures).
+pub(crate) fn plot_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
     move |reason| PlotError {
         path: path.display().to_string(),
         reason,
     }
 }
 
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+/// Finite range of `values` padded by 5 %, or 0–1 when there is none.
+pub(crate) fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {

@@ -2,30 +2,9 @@
 
 use super::Analysis;
 use super::regimes::measured_slope;
-use crate::plot::PlotError;
+use crate::plot::{PlotError, plot_err as err, range as span};
 use plotters::prelude::*;
 use std::path::Path;
-
-fn err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
-    move |reason| PlotError {
-        path: path.display().to_string(),
-        reason,
-    }
-}
-
-fn span(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if lo.is_finite() && hi > lo {
-        let pad = 0.05 * (hi - lo);
-        (lo - pad, hi + pad)
-    } else {
-        (-1.0, 1.0)
-    }
-}
 
 /// Every n-th point, so a 40-minute recording stays a light SVG.
 const STRIDE: usize = 2;

@@ -655,7 +655,6 @@ pub fn analyse(
             {
                 best = Some((e, f));
             }
-            let _ = accepted;
         }
         let Some((effect, fit)) = best else {
             break;
