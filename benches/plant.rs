@@ -24,6 +24,7 @@ fn plant_step(c: &mut Criterion) {
     let input = smagrip::plant::PlantInput {
         actuation: act,
         ambient_c: 25.0,
+        unmodelled_w: 0.0,
     };
     group.bench_function("rk4_substep_0.05s", |b| {
         b.iter(|| black_box(model.step(black_box(state), &input, 0.05)))

@@ -1,9 +1,10 @@
-//! Which controllers this process can build: the baselines always, the DQN
-//! when a model is loaded. The engine, eval and the daemon ask this factory
-//! for fresh controllers by kind.
+//! Which controllers this process can build: the baselines always, the MPC
+//! on the plant model it is given, the DQN when a model is loaded. The
+//! engine, eval and the daemon ask this factory for fresh controllers by kind.
 
-use crate::control::{Controller, ControllerKind, ControllerSettings, build_baseline};
+use crate::control::{Controller, ControllerKind, ControllerSettings, Mpc, build_baseline};
 use crate::dqn::inference::{DqnModel, InferenceBackend, InferenceError, runtime_backend};
+use crate::plant::PlantParams;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -19,11 +20,15 @@ pub enum ControllerError {
 /// Called with the duration of every DQN decision (on the loop thread: keep it cheap).
 pub type DecisionObserver = Arc<dyn Fn(Duration) + Send + Sync>;
 
-/// Settings for every kind, plus the DQN model if one is loaded.
-#[derive(Clone, Default)]
+/// Settings for every kind, the plant model, and the DQN model if one is loaded.
+#[derive(Clone)]
 pub struct ControllerFactory {
     pub settings: ControllerSettings,
     pub dqn: Option<DqnModel>,
+    /// The plant file the model-based controller predicts with (on the
+    /// simulator: the simulated plant's; on hardware or an external plant:
+    /// `--plant`, e.g. `sysid`'s improved plant).
+    pub model_plant: PlantParams,
     /// Times DQN decisions (the inference-duration metric).
     pub dqn_observer: Option<DecisionObserver>,
 }
@@ -52,18 +57,34 @@ impl Controller for Timed {
     }
 }
 
+impl Default for ControllerFactory {
+    fn default() -> Self {
+        ControllerFactory::new(ControllerSettings::default(), None)
+    }
+}
+
 impl ControllerFactory {
     pub fn new(settings: ControllerSettings, dqn: Option<DqnModel>) -> ControllerFactory {
         ControllerFactory {
             settings,
             dqn,
+            model_plant: PlantParams::nominal(),
             dqn_observer: None,
         }
+    }
+
+    /// The plant file the MPC predicts with.
+    pub fn with_model_plant(mut self, plant: PlantParams) -> ControllerFactory {
+        self.model_plant = plant;
+        self
     }
 
     pub fn build(&self, kind: ControllerKind) -> Result<Box<dyn Controller>, ControllerError> {
         if let Some(c) = build_baseline(kind, &self.settings) {
             return Ok(c);
+        }
+        if kind == ControllerKind::Mpc {
+            return Ok(Box::new(Mpc::new(&self.model_plant, self.settings.mpc)));
         }
         let model = self.dqn.as_ref().ok_or(ControllerError::NoModel)?;
         let dqn: Box<dyn Controller> = Box::new(model.controller()?);

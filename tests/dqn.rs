@@ -23,12 +23,18 @@ fn shipped_model_card_matches_the_current_definitions() {
         file, embedded,
         "models/dqn.card.json is not the card inside models/dqn.onnx"
     );
-    let current = definition_fingerprint(&StateScaling::default(), &RewardConfig::default());
+    let current = definition_fingerprint(
+        &embedded.observation,
+        &embedded.state_scaling,
+        &embedded.reward,
+    );
     assert_eq!(
         embedded.definition, current,
         "the shipped model was trained for other state/reward/action definitions: retrain it (docs/training.md)"
     );
     assert!(embedded.matches_current_definitions());
+    assert_eq!(embedded.state_scaling, StateScaling::default());
+    assert_eq!(embedded.reward.goal_mode, RewardConfig::default().goal_mode);
     assert_eq!(embedded.actions.len(), 12);
     for key in [
         "smagrip.plant",

@@ -3,7 +3,8 @@
 use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
-use smagrip::eval::{Protocol, evaluate, evaluate_on, robustness};
+use smagrip::engine::{Backend, ExternalBackend};
+use smagrip::eval::{PlantFailure, Protocol, evaluate, evaluate_on, robustness};
 use smagrip::plant::EffectKind;
 use smagrip::synth::{TruthSpec, truth_backend};
 use std::path::PathBuf;
@@ -36,11 +37,17 @@ pub struct EvalArgs {
     /// Seed of that concealed-effect plant (as `smagrip synth --seed`).
     #[arg(long, default_value_t = 1, requires = "synth_effects")]
     pub synth_seed: u64,
+    /// Run it on a plant in another process instead: CMD (run with `sh -c`, afresh for each
+    /// test, SMAGRIP_PERIOD_S and SMAGRIP_SEED in its environment) prints the first
+    /// temperature, then one per action index it reads on stdin (docs/eval.md). `--plant`
+    /// then names the model the MPC predicts with.
+    #[arg(long, value_name = "CMD", conflicts_with_all = ["robustness", "synth_effects"])]
+    pub external_plant: Option<String>,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
-    let factory = args.controller.factory()?;
+    let factory = args.controller.factory(&plant)?;
     let kind = args.controller.controller;
     if args.robustness {
         let report = robustness(&plant, args.seed, &Protocol::default(), || {
@@ -54,22 +61,39 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let started = std::time::Instant::now();
-    let (report, recordings) = match &args.synth_effects {
-        None => evaluate(&plant, args.seed, &Protocol::default(), || {
-            factory.build(kind)
-        })?,
-        Some(list) => {
+    let protocol = Protocol::default();
+    let build = || factory.build(kind).map_err(anyhow::Error::from);
+    let (report, recordings) = match (&args.synth_effects, &args.external_plant) {
+        (Some(list), _) => {
             let effects = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
             let spec = TruthSpec::draw(&effects, args.synth_seed);
             let label = spec.base.clone();
             evaluate_on(
                 &label,
-                &|seed| Box::new(truth_backend(spec.clone(), seed)),
+                &|seed| Ok(Box::new(truth_backend(spec.clone(), seed)) as Box<dyn Backend>),
                 args.seed,
-                &Protocol::default(),
-                || factory.build(kind),
+                &protocol,
+                build,
             )?
         }
+        (None, Some(command)) => {
+            let mut label = plant.clone();
+            label.name = format!("external: {command}");
+            let period_s = protocol.period_s;
+            evaluate_on(
+                &label,
+                &|seed| {
+                    ExternalBackend::spawn(command, period_s, seed)
+                        .map(|b| Box::new(b) as Box<dyn Backend>)
+                        .map_err(|e| PlantFailure(e.to_string()))
+                },
+                args.seed,
+                &protocol,
+                build,
+            )
+            .context("evaluation on the external plant failed")?
+        }
+        (None, None) => evaluate(&plant, args.seed, &protocol, build)?,
     };
     tracing::info!(
         elapsed_s = started.elapsed().as_secs_f64(),

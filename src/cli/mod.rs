@@ -92,7 +92,8 @@ impl PlantArg {
 /// subcommand that controls.
 #[derive(Args, Debug, Clone)]
 pub struct ControllerArg {
-    /// dqn (the shipped model by default), pid or bangbang.
+    /// dqn (the shipped model by default), pid, bangbang or mpc (model-predictive, on the
+    /// `--plant` model).
     #[arg(long, value_enum, default_value_t = ControllerKind::Dqn)]
     pub controller: ControllerKind,
     /// TOML with `[pid]` and `[bangbang]` tables (see docs/controllers.md); default: built-in tuning.
@@ -153,14 +154,17 @@ impl ControllerArg {
         }
     }
 
-    /// The controller factory, with the DQN model loaded when the DQN is asked for.
-    pub fn factory(&self) -> anyhow::Result<ControllerFactory> {
+    /// The controller factory, with the DQN model loaded when the DQN is asked
+    /// for; the MPC predicts with `model_plant`.
+    pub fn factory(&self, model_plant: &PlantParams) -> anyhow::Result<ControllerFactory> {
         let dqn = if self.controller == ControllerKind::Dqn {
             Some(self.model.load()?)
         } else {
             None
         };
-        Ok(ControllerFactory::new(self.settings()?, dqn))
+        let settings = self.settings()?;
+        settings.mpc.validate().map_err(anyhow::Error::msg)?;
+        Ok(ControllerFactory::new(settings, dqn).with_model_plant(model_plant.clone()))
     }
 }
 

@@ -67,7 +67,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         };
         let controller = args
             .controller
-            .factory()?
+            .factory(&plant)?
             .build(args.controller.controller)?;
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
         let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());

@@ -6,7 +6,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use smagrip::control::Controller;
 use smagrip::dqn::card::ModelCard;
-use smagrip::dqn::env::Randomization;
+use smagrip::dqn::env::{EffectRandomization, Randomization};
+use smagrip::dqn::observation::ObservationSpec;
 use smagrip::dqn::onnx;
 use smagrip::dqn::spec::GoalMode;
 use smagrip::dqn::train::{CandleController, TrainConfig, train};
@@ -28,6 +29,14 @@ pub struct TrainArgs {
     /// Domain randomisation: a new plant per episode (ranges in docs/training.md).
     #[arg(long)]
     pub randomize: bool,
+    /// Domain randomisation including the plant model's effect terms (sensor lag, actuation
+    /// delay, latent heat, …) at random strengths; implies --randomize.
+    #[arg(long)]
+    pub randomize_effects: bool,
+    /// What the network sees: `paper` ([e, ė]) or `history` ([e, ė] + setpoint, error
+    /// integral, low-passed duty, last applied actions; docs/training.md).
+    #[arg(long, value_enum)]
+    pub observation: Option<ObservationChoice>,
     #[command(flatten)]
     pub plant: PlantArg,
     /// Output directory.
@@ -36,6 +45,12 @@ pub struct TrainArgs {
     /// File stem of the outputs: NAME.onnx, NAME.card.json, NAME.training-log.csv, NAME.learning-curve.svg.
     #[arg(long, default_value = "dqn")]
     pub name: String,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObservationChoice {
+    Paper,
+    History,
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
@@ -57,9 +72,25 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(m) = args.goal_mode {
         cfg.reward.goal_mode = m;
     }
-    if args.randomize && cfg.randomize.is_none() {
+    if (args.randomize || args.randomize_effects) && cfg.randomize.is_none() {
         cfg.randomize = Some(Randomization::default());
     }
+    if args.randomize_effects
+        && let Some(r) = cfg.randomize.as_mut()
+        && r.effects.is_none()
+    {
+        r.effects = Some(EffectRandomization::default());
+    }
+    match args.observation {
+        Some(ObservationChoice::Paper) => cfg.observation = ObservationSpec::Paper,
+        Some(ObservationChoice::History) if cfg.observation == ObservationSpec::Paper => {
+            cfg.observation = ObservationSpec::history()
+        }
+        _ => {}
+    }
+    cfg.observation
+        .validate()
+        .map_err(|e| anyhow::anyhow!("invalid training config: {e}"))?;
     anyhow::ensure!(cfg.episodes > 0, "--episodes must be at least 1");
     let plant = args.plant.load()?;
     std::fs::create_dir_all(&args.out)
@@ -83,7 +114,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let train_s = started.elapsed().as_secs_f64();
 
     let (report, recordings) = evaluate(&plant, 1, &Protocol::default(), || {
-        CandleController::new(&outcome.weights, cfg.scaling)
+        CandleController::new(&outcome.weights, cfg.observation, cfg.scaling)
             .map(|c| Box::new(c) as Box<dyn Controller>)
     })?;
     let card = ModelCard::new(&cfg, &plant, &outcome, &report.summary);

@@ -10,12 +10,19 @@
 //! - [`pid`]: PID with anti-windup and derivative on measurement, mapped onto
 //!   the action grid by error diffusion; fan when well above the setpoint.
 //! - [`bangbang`]: hysteresis on/off baseline.
+//! - [`observer`]: an extended Kalman filter on the plant file's model (the
+//!   spring behind a lagging sensor, commands in flight, unmodelled heat).
+//! - [`mpc`]: model-predictive control over the 12 actions on that observer.
 //! - The DQN (ONNX through `ort`) implements the same trait.
 
 pub mod bangbang;
+pub mod mpc;
+pub mod observer;
 pub mod pid;
 
 pub use bangbang::{BangBang, BangBangConfig};
+pub use mpc::{Mpc, MpcConfig};
+pub use observer::{ObserverConfig, PlantObserver};
 pub use pid::{Pid, PidConfig};
 
 use crate::actions::Action;
@@ -35,6 +42,11 @@ pub struct Observation {
     pub error_c: f64,
     /// `ė_t`, computed as `−dT_measured/dt` (see [`ObservationBuilder`]).
     pub error_rate_c_per_s: f64,
+    /// The action applied over the period that just ended, after the
+    /// supervisor's say (`None` on the first tick of a regulation). Policies
+    /// whose state carries the recent actions (what actuation delay and sensor
+    /// lag hide from the reading) read it here.
+    pub last_action: Option<Action>,
 }
 
 impl Observation {
@@ -55,6 +67,7 @@ impl Observation {
 #[derive(Debug, Clone, Default)]
 pub struct ObservationBuilder {
     previous_temp_c: Option<f64>,
+    last_action: Option<Action>,
 }
 
 impl ObservationBuilder {
@@ -65,6 +78,13 @@ impl ObservationBuilder {
     /// Forget the previous measurement (after a fault or an idle period).
     pub fn reset(&mut self) {
         self.previous_temp_c = None;
+        self.last_action = None;
+    }
+
+    /// Record the action actually applied for the coming period (after the
+    /// supervisor), so the next observation carries it.
+    pub fn applied(&mut self, action: Action) {
+        self.last_action = Some(action);
     }
 
     pub fn observe(&mut self, t_s: f64, dt_s: f64, setpoint_c: f64, temp_c: f64) -> Observation {
@@ -82,6 +102,7 @@ impl ObservationBuilder {
             temp_c,
             error_c: setpoint_c - temp_c,
             error_rate_c_per_s: rate,
+            last_action: self.last_action,
         }
     }
 }
@@ -105,6 +126,8 @@ pub enum ControllerKind {
     Pid,
     #[value(name = "bangbang")]
     BangBang,
+    /// Model-predictive control on the plant file's model.
+    Mpc,
 }
 
 impl ControllerKind {
@@ -113,6 +136,7 @@ impl ControllerKind {
             ControllerKind::Dqn => "dqn",
             ControllerKind::Pid => "pid",
             ControllerKind::BangBang => "bangbang",
+            ControllerKind::Mpc => "mpc",
         }
     }
 }
@@ -129,16 +153,17 @@ impl fmt::Display for ControllerKind {
 pub struct ControllerSettings {
     pub pid: PidConfig,
     pub bangbang: BangBangConfig,
+    pub mpc: MpcConfig,
 }
 
 /// Build a fresh classical controller; `None` for kinds that need a trained
-/// model (the DQN, see [`crate::controllers`]).
+/// model or a plant model (the DQN and the MPC, see [`crate::controllers`]).
 pub fn build_baseline(
     kind: ControllerKind,
     settings: &ControllerSettings,
 ) -> Option<Box<dyn Controller>> {
     match kind {
-        ControllerKind::Dqn => None,
+        ControllerKind::Dqn | ControllerKind::Mpc => None,
         ControllerKind::Pid => Some(Box::new(Pid::new(settings.pid))),
         ControllerKind::BangBang => Some(Box::new(BangBang::new(settings.bangbang))),
     }
@@ -187,6 +212,7 @@ mod tests {
         for (k, s) in [
             (ControllerKind::Pid, "\"pid\""),
             (ControllerKind::BangBang, "\"bangbang\""),
+            (ControllerKind::Mpc, "\"mpc\""),
         ] {
             assert_eq!(serde_json::to_string(&k).unwrap(), s);
             assert_eq!(serde_json::from_str::<ControllerKind>(s).unwrap(), k);

@@ -5,6 +5,7 @@
 //! which state, reward and action definitions it expects.
 
 use super::network::HIDDEN;
+use super::observation::ObservationSpec;
 use super::spec::{RewardConfig, StateScaling, definition_fingerprint};
 use super::train::{TrainConfig, TrainOutcome};
 use crate::actions::{ACTION_COUNT, Action};
@@ -61,6 +62,9 @@ pub struct ModelCard {
     pub input: String,
     pub output: String,
     pub actions: Vec<ActionInfo>,
+    /// What the network sees; absent in cards written before variants existed (= the paper's).
+    #[serde(default)]
+    pub observation: ObservationSpec,
     pub state_scaling: StateScaling,
     pub reward: RewardConfig,
     pub hyperparameters: TrainConfig,
@@ -78,11 +82,16 @@ impl ModelCard {
         outcome: &TrainOutcome,
         eval: &Summary,
     ) -> ModelCard {
+        let dim = cfg.observation.dim();
         ModelCard {
             format: CARD_FORMAT.into(),
-            definition: definition_fingerprint(&cfg.scaling, &cfg.reward),
-            architecture: format!("MLP 2 -> {HIDDEN} -> {HIDDEN} -> {ACTION_COUNT}, ReLU"),
-            input: "state: float32 [batch, 2] = [e / error_scale_c, edot / error_rate_scale_c_per_s], clipped".into(),
+            definition: definition_fingerprint(&cfg.observation, &cfg.scaling, &cfg.reward),
+            architecture: format!("MLP {dim} -> {HIDDEN} -> {HIDDEN} -> {ACTION_COUNT}, ReLU"),
+            input: format!(
+                "state: float32 [batch, {dim}] = observation `{}`: {}",
+                cfg.observation.name(),
+                cfg.observation.describe(&cfg.scaling)
+            ),
             output: "q_values: float32 [batch, 12], one per action; greedy = argmax".into(),
             actions: Action::all()
                 .map(|a| ActionInfo {
@@ -91,6 +100,7 @@ impl ModelCard {
                     fan: a.is_fan(),
                 })
                 .collect(),
+            observation: cfg.observation,
             state_scaling: cfg.scaling,
             reward: cfg.reward,
             hyperparameters: cfg.clone(),
@@ -113,6 +123,7 @@ impl ModelCard {
             (CARD_KEY.into(), json(self)),
             ("smagrip.definition".into(), self.definition.clone()),
             ("smagrip.seed".into(), self.seed.to_string()),
+            ("smagrip.observation".into(), json(&self.observation)),
             ("smagrip.state_scaling".into(), json(&self.state_scaling)),
             ("smagrip.reward".into(), json(&self.reward)),
             (
@@ -124,11 +135,12 @@ impl ModelCard {
         ]
     }
 
-    /// Whether this card was trained for the definitions the code uses now.
+    /// Whether this build reads the card's observation, scaling, reward and
+    /// actions as they were meant when the model was trained: the fingerprint
+    /// this code derives from the card's own parameters is the recorded one.
     pub fn matches_current_definitions(&self) -> bool {
-        self.definition == definition_fingerprint(&self.state_scaling, &self.reward)
-            && self.state_scaling == StateScaling::default()
-            && self.reward == RewardConfig::default()
+        self.definition
+            == definition_fingerprint(&self.observation, &self.state_scaling, &self.reward)
     }
 }
 

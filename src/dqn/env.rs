@@ -10,11 +10,19 @@
 //! is meant to hold (sensor noise should not be punished).
 //!
 //! With `randomize`, every episode samples its own plant (domain
-//! randomisation, the paper's future work in Section 4.3).
+//! randomisation, the paper's future work in Section 4.3) — optionally with
+//! the plant model's effect terms (sensor lag, actuation delay, latent heat …)
+//! switched on at random strengths, so a policy learns to hold a spring whose
+//! physics it is not told.
 
-use super::spec::{GoalMode, RewardConfig, STATE_DIM, StateScaling};
+use super::observation::{FeatureBuilder, ObservationSpec};
+use super::spec::{GoalMode, RewardConfig, StateScaling};
 use crate::actions::Action;
 use crate::control::ObservationBuilder;
+use crate::plant::effects::{
+    ActuationDelay, AmbientDrift, EnclosureHeating, FanDynamics, LatentHeat, PowerDependence,
+    Radiation, SensorLag,
+};
 use crate::plant::{Plant, PlantParams};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,6 +42,112 @@ pub struct Randomization {
     pub ambient_max_c: f64,
     pub noise_std_min_c: f64,
     pub noise_std_max_c: f64,
+    /// Effect terms drawn per episode; `None` keeps the base plant's effects.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub effects: Option<EffectRandomization>,
+}
+
+/// Ranges `[low, high]` of the plant model's effect terms for domain
+/// randomisation. Sensor lag and actuation delay are always drawn (a range
+/// that starts at 0 includes their absence); every other effect is on with
+/// probability `probability`. The ranges are physical ones for a small NiTi
+/// spring in a printed chamber, wider than any one gripper's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EffectRandomization {
+    pub probability: f64,
+    pub sensor_lag_tau_s: [f64; 2],
+    pub actuation_delay_s: [f64; 2],
+    pub latent_enthalpy_j: [f64; 2],
+    /// Austenite start A_s.
+    pub latent_heating_start_c: [f64; 2],
+    /// A_f − A_s and M_s − M_f.
+    pub latent_window_c: [f64; 2],
+    /// M_s − A_s.
+    pub latent_cooling_offset_c: [f64; 2],
+    pub enclosure_heat_capacity_j_per_k: [f64; 2],
+    pub enclosure_conductance_w_per_k: [f64; 2],
+    pub fan_tau_s: [f64; 2],
+    pub ambient_drift_c_per_h: [f64; 2],
+    pub emissivity: [f64; 2],
+    pub resistance_temp_coeff_per_k: [f64; 2],
+}
+
+impl Default for EffectRandomization {
+    fn default() -> Self {
+        EffectRandomization {
+            probability: 0.5,
+            sensor_lag_tau_s: [0.0, 4.0],
+            actuation_delay_s: [0.0, 2.0],
+            latent_enthalpy_j: [2.0, 14.0],
+            latent_heating_start_c: [38.0, 52.0],
+            latent_window_c: [8.0, 16.0],
+            latent_cooling_offset_c: [-4.0, 2.0],
+            enclosure_heat_capacity_j_per_k: [5.0, 40.0],
+            enclosure_conductance_w_per_k: [0.05, 0.4],
+            fan_tau_s: [0.5, 4.0],
+            ambient_drift_c_per_h: [-4.0, 4.0],
+            emissivity: [0.0, 0.95],
+            resistance_temp_coeff_per_k: [0.0, 0.004],
+        }
+    }
+}
+
+impl EffectRandomization {
+    /// Switch effects on in `p` with parameters drawn from the ranges.
+    pub fn apply<R: Rng>(&self, p: &mut PlantParams, rng: &mut R) {
+        let mut u = |r: [f64; 2]| {
+            if r[1] > r[0] {
+                rng.random_range(r[0]..=r[1])
+            } else {
+                r[0]
+            }
+        };
+        let e = &mut p.effects;
+        let tau_s = u(self.sensor_lag_tau_s);
+        e.sensor_lag = (tau_s > 0.05).then_some(SensorLag { tau_s });
+        let delay_s = u(self.actuation_delay_s);
+        e.actuation_delay = (delay_s > 0.01).then_some(ActuationDelay { delay_s });
+        // Draw every parameter whether or not its effect is on, so the
+        // stream of draws does not depend on earlier coin flips.
+        let latent = {
+            let start = u(self.latent_heating_start_c);
+            let cooling_start = start + u(self.latent_cooling_offset_c);
+            LatentHeat {
+                enthalpy_j: u(self.latent_enthalpy_j),
+                heating_start_c: start,
+                heating_end_c: start + u(self.latent_window_c),
+                cooling_start_c: cooling_start,
+                cooling_end_c: cooling_start - u(self.latent_window_c),
+                kinetics_tau_s: 0.5,
+            }
+        };
+        let enclosure = EnclosureHeating {
+            heat_capacity_j_per_k: u(self.enclosure_heat_capacity_j_per_k),
+            conductance_w_per_k: u(self.enclosure_conductance_w_per_k),
+        };
+        let fan = FanDynamics {
+            tau_s: u(self.fan_tau_s),
+        };
+        let drift = AmbientDrift {
+            rate_c_per_h: u(self.ambient_drift_c_per_h),
+        };
+        let radiation = Radiation {
+            emissivity: u(self.emissivity),
+        };
+        let power = PowerDependence {
+            resistance_temp_coeff_per_k: u(self.resistance_temp_coeff_per_k),
+        };
+        let coins: Vec<bool> = (0..6)
+            .map(|_| rng.random::<f64>() < self.probability)
+            .collect();
+        e.latent_heat = coins[0].then_some(latent);
+        e.enclosure_heating = coins[1].then_some(enclosure);
+        e.fan_dynamics = coins[2].then_some(fan);
+        e.ambient_drift = coins[3].then_some(drift);
+        e.radiation = coins[4].then_some(radiation);
+        e.power_dependence = coins[5].then_some(power);
+    }
 }
 
 impl Default for Randomization {
@@ -48,6 +162,7 @@ impl Default for Randomization {
             ambient_max_c: 31.0,
             noise_std_min_c: 0.02,
             noise_std_max_c: 0.12,
+            effects: None,
         }
     }
 }
@@ -64,6 +179,9 @@ impl Randomization {
         p.spring.mass_kg *= rel(self.heat_capacity_rel);
         p.environment.ambient_c = rng.random_range(self.ambient_min_c..=self.ambient_max_c);
         p.sensor.noise_std_c = rng.random_range(self.noise_std_min_c..=self.noise_std_max_c);
+        if let Some(effects) = &self.effects {
+            effects.apply(&mut p, rng);
+        }
         p
     }
 }
@@ -93,9 +211,9 @@ impl Default for EnvConfig {
 }
 
 /// The outcome of one step.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Step {
-    pub state: [f32; STATE_DIM],
+    pub state: Vec<f32>,
     pub reward: f64,
     /// A true terminal state (goal reached in the paper's mode): no bootstrap.
     pub terminal: bool,
@@ -107,7 +225,7 @@ pub struct TrainingEnv {
     base: PlantParams,
     cfg: EnvConfig,
     reward: RewardConfig,
-    scaling: StateScaling,
+    features: FeatureBuilder,
     randomize: Option<Randomization>,
     rng: ChaCha8Rng,
     plant: Plant,
@@ -122,6 +240,7 @@ impl TrainingEnv {
         base: PlantParams,
         cfg: EnvConfig,
         reward: RewardConfig,
+        observation: ObservationSpec,
         scaling: StateScaling,
         randomize: Option<Randomization>,
         seed: u64,
@@ -131,7 +250,7 @@ impl TrainingEnv {
             base,
             cfg,
             reward,
-            scaling,
+            features: observation.builder(scaling),
             randomize,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_E11F),
             plant,
@@ -151,7 +270,7 @@ impl TrainingEnv {
     }
 
     /// Start a new episode; returns the first state.
-    pub fn reset(&mut self) -> [f32; STATE_DIM] {
+    pub fn reset(&mut self) -> Vec<f32> {
         let params = match &self.randomize {
             Some(r) => r.sample(&self.base, &mut self.rng),
             None => self.base.clone(),
@@ -167,22 +286,24 @@ impl TrainingEnv {
             .random_range(ambient..=self.cfg.start_max_c.max(ambient));
         self.plant.set_temperature(start);
         self.observer.reset();
+        self.features.reset();
         self.previous = None;
         self.steps = 0;
         self.observe()
     }
 
-    fn observe(&mut self) -> [f32; STATE_DIM] {
+    fn observe(&mut self) -> Vec<f32> {
         let temp = self.plant.measure().temp_c;
         let obs = self
             .observer
             .observe(self.plant.t_s(), self.cfg.period_s, self.setpoint_c, temp);
-        self.scaling.state(&obs)
+        self.features.features(&obs)
     }
 
     /// Apply `action` for one control period.
     pub fn step(&mut self, action: Action) -> Step {
         self.plant.step(action.actuation(), self.cfg.period_s);
+        self.observer.applied(action);
         let r = self.reward.reward(
             self.plant.true_temp_c(),
             self.setpoint_c,
@@ -212,8 +333,12 @@ mod tests {
                 PlantParams::nominal(),
                 EnvConfig::default(),
                 RewardConfig::default(),
+                ObservationSpec::history(),
                 StateScaling::default(),
-                Some(Randomization::default()),
+                Some(Randomization {
+                    effects: Some(EffectRandomization::default()),
+                    ..Randomization::default()
+                }),
                 11,
             )
         };
@@ -221,6 +346,7 @@ mod tests {
         let mut setpoints = Vec::new();
         for _ in 0..5 {
             assert_eq!(a.reset(), b.reset());
+            assert_eq!(a.plant().params(), b.plant().params());
             assert_eq!(a.setpoint_c(), b.setpoint_c());
             setpoints.push(a.setpoint_c());
             for k in 0..20 {
@@ -233,6 +359,26 @@ mod tests {
     }
 
     #[test]
+    fn effect_randomisation_draws_valid_varied_plants() {
+        let r = EffectRandomization::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut seen = std::collections::BTreeMap::new();
+        for _ in 0..200 {
+            let mut p = PlantParams::nominal();
+            r.apply(&mut p, &mut rng);
+            p.validate().unwrap();
+            for k in p.effects.active() {
+                *seen.entry(k).or_insert(0) += 1;
+            }
+        }
+        // Lag and delay nearly always; every other effect about half the time.
+        for (k, n) in &seen {
+            assert!(*n > 60, "{k} on in {n}/200 episodes");
+        }
+        assert_eq!(seen.len(), 8);
+    }
+
+    #[test]
     fn paper_mode_terminates_in_the_band_hold_mode_truncates() {
         let mut reward = RewardConfig {
             goal_mode: GoalMode::Terminate,
@@ -242,6 +388,7 @@ mod tests {
             PlantParams::nominal(),
             EnvConfig::default(),
             reward,
+            ObservationSpec::Paper,
             StateScaling::default(),
             None,
             1,
@@ -256,6 +403,7 @@ mod tests {
             PlantParams::nominal(),
             EnvConfig::default(),
             reward,
+            ObservationSpec::Paper,
             StateScaling::default(),
             None,
             1,
@@ -263,8 +411,9 @@ mod tests {
         env.reset();
         let mut last = None;
         for _ in 0..300 {
-            last = Some(env.step(Action::OFF));
-            assert!(!last.unwrap().terminal);
+            let s = env.step(Action::OFF);
+            assert!(!s.terminal);
+            last = Some(s);
         }
         assert!(last.unwrap().truncated);
     }

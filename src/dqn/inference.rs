@@ -13,8 +13,8 @@
 
 use super::card::{CARD_KEY, ModelCard};
 use super::network::greedy;
-use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_metadata};
-use super::spec::{STATE_DIM, StateScaling};
+use super::observation::{FeatureBuilder, ObservationSpec};
+use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_input_width, read_metadata};
 use crate::actions::{ACTION_COUNT, Action};
 use crate::control::{Controller, ControllerKind, Observation};
 use ort::session::Session;
@@ -199,6 +199,9 @@ pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, Infere
     Ok(runtime.backend)
 }
 
+/// The `kind`s of [`ObservationSpec`] this build can build inputs for.
+pub const KNOWN_OBSERVATIONS: [&str; 2] = ["paper", "history"];
+
 /// A loaded, validated DQN model: its bytes and card.
 #[derive(Debug, Clone)]
 pub struct DqnModel {
@@ -237,8 +240,32 @@ impl DqnModel {
             .find(|(k, _)| k == CARD_KEY)
             .map(|(_, v)| v.as_str())
             .ok_or_else(|| bad(format!("no `{CARD_KEY}` metadata (not trained by smagrip)")))?;
-        let card: ModelCard = serde_json::from_str(card_json)
+        let raw: serde_json::Value = serde_json::from_str(card_json)
             .map_err(|e| bad(format!("unreadable model card: {e}")))?;
+        if let Some(kind) = raw.pointer("/observation/kind").and_then(|k| k.as_str())
+            && !KNOWN_OBSERVATIONS.contains(&kind)
+        {
+            return Err(bad(format!(
+                "it was trained on observation `{kind}`, which this build of smagrip does not know \
+                 (it knows {}); use a smagrip that does, or a model trained for one of these",
+                KNOWN_OBSERVATIONS.join(", ")
+            )));
+        }
+        let card: ModelCard =
+            serde_json::from_value(raw).map_err(|e| bad(format!("unreadable model card: {e}")))?;
+        card.observation
+            .validate()
+            .map_err(|e| bad(format!("invalid observation in the model card: {e}")))?;
+        let width =
+            read_input_width(&bytes).map_err(|e| bad(format!("not an ONNX protobuf ({e})")))?;
+        let dim = card.observation.dim();
+        if width.is_some_and(|w| w != dim) {
+            return Err(bad(format!(
+                "its input has {} values but its observation `{}` has {dim}",
+                width.unwrap_or(0),
+                card.observation.name()
+            )));
+        }
         if !card.matches_current_definitions() {
             tracing::warn!(
                 source,
@@ -274,14 +301,21 @@ impl DqnModel {
         Ok(DqnSession {
             session,
             backend: runtime.backend,
+            dim: self.card.observation.dim(),
         })
+    }
+
+    /// What the model sees.
+    pub fn observation(&self) -> ObservationSpec {
+        self.card.observation
     }
 
     /// A controller for the engine.
     pub fn controller(&self) -> Result<DqnController, InferenceError> {
         Ok(DqnController {
             session: self.session()?,
-            scaling: self.card.state_scaling,
+            features: self.card.observation.builder(self.card.state_scaling),
+            input: Vec::with_capacity(self.card.observation.dim()),
         })
     }
 }
@@ -290,6 +324,8 @@ impl DqnModel {
 pub struct DqnSession {
     session: Session,
     backend: InferenceBackend,
+    /// Input width.
+    dim: usize,
 }
 
 impl DqnSession {
@@ -297,18 +333,28 @@ impl DqnSession {
         self.backend
     }
 
-    /// Q-values for a batch of scaled states.
+    /// The model's input width.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Q-values for a batch of states, given flat (`dim` values per state).
     pub fn q_values_batch(
         &mut self,
-        states: &[[f32; STATE_DIM]],
+        flat: &[f32],
     ) -> Result<Vec<[f32; ACTION_COUNT]>, InferenceError> {
-        let flat: Vec<f32> = states.iter().flatten().copied().collect();
-        let input = TensorRef::from_array_view(([states.len(), STATE_DIM], flat.as_slice()))?;
+        if self.dim == 0 || flat.len() % self.dim != 0 {
+            return Err(InferenceError::BadModel(format!(
+                "{} input values are not whole states of {}",
+                flat.len(),
+                self.dim
+            )));
+        }
+        let batch = flat.len() / self.dim;
+        let input = TensorRef::from_array_view(([batch, self.dim], flat))?;
         let outputs = self.session.run(ort::inputs![INPUT_NAME => input])?;
         let (shape, data) = outputs[OUTPUT_NAME].try_extract_tensor::<f32>()?;
-        if shape.len() != 2
-            || shape[1] != ACTION_COUNT as i64
-            || data.len() != states.len() * ACTION_COUNT
+        if shape.len() != 2 || shape[1] != ACTION_COUNT as i64 || data.len() != batch * ACTION_COUNT
         {
             return Err(InferenceError::BadModel(format!(
                 "q_values has shape {shape:?}"
@@ -324,11 +370,8 @@ impl DqnSession {
             .collect())
     }
 
-    pub fn q_values(
-        &mut self,
-        state: [f32; STATE_DIM],
-    ) -> Result<[f32; ACTION_COUNT], InferenceError> {
-        let mut batch = self.q_values_batch(&[state])?;
+    pub fn q_values(&mut self, state: &[f32]) -> Result<[f32; ACTION_COUNT], InferenceError> {
+        let mut batch = self.q_values_batch(state)?;
         batch
             .pop()
             .ok_or_else(|| InferenceError::BadModel("empty output".into()))
@@ -338,7 +381,9 @@ impl DqnSession {
 /// The DQN as a [`Controller`]: greedy on the network's Q-values.
 pub struct DqnController {
     session: DqnSession,
-    scaling: StateScaling,
+    features: FeatureBuilder,
+    /// Reused input buffer (no allocation per decision).
+    input: Vec<f32>,
 }
 
 impl DqnController {
@@ -353,7 +398,8 @@ impl Controller for DqnController {
     }
 
     fn decide(&mut self, obs: &Observation) -> Action {
-        match self.session.q_values(self.scaling.state(obs)) {
+        self.features.features_into(obs, &mut self.input);
+        match self.session.q_values(&self.input) {
             Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
             Err(e) => {
                 // The supervisor still guards the plant; heater off is the conservative answer.
@@ -363,5 +409,11 @@ impl Controller for DqnController {
         }
     }
 
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.features.reset();
+    }
+
+    fn take_over(&mut self, _obs: &Observation, previous: Action) {
+        self.features.seed(previous);
+    }
 }

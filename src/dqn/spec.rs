@@ -1,16 +1,14 @@
-//! The DQN's definitions: state scaling, reward, actions — one place.
+//! The DQN's definitions: state scaling, reward, actions — one place (the
+//! observation variants are in [`super::observation`]).
 //!
 //! A trained model is only valid for the definitions it was trained with, so
 //! [`definition_fingerprint`] summarises them in one string that every model
 //! card records; a test compares the shipped model's card with the current
 //! code and fails when they drift (retrain then).
 
+use super::observation::ObservationSpec;
 use crate::actions::{ACTION_COUNT, Action};
-use crate::control::Observation;
 use serde::{Deserialize, Serialize};
-
-/// Network input width.
-pub const STATE_DIM: usize = 2;
 
 /// How `[e_t, ė_t]` is scaled into the network input.
 ///
@@ -35,25 +33,6 @@ impl Default for StateScaling {
             error_rate_scale_c_per_s: 1.0,
             clip: STATE_CLIP,
         }
-    }
-}
-
-impl StateScaling {
-    /// The network input for an observation.
-    pub fn state(&self, obs: &Observation) -> [f32; STATE_DIM] {
-        let [e, de] = obs.dqn_state();
-        let scale = |v: f64, s: f64| {
-            let x = v / s;
-            (if x.is_finite() {
-                x.clamp(-self.clip, self.clip)
-            } else {
-                0.0
-            }) as f32
-        };
-        [
-            scale(e, self.error_scale_c),
-            scale(de, self.error_rate_scale_c_per_s),
-        ]
     }
 }
 
@@ -150,7 +129,11 @@ impl RewardConfig {
 
 /// One line that changes whenever the meaning of a model's inputs, outputs or
 /// training objective changes.
-pub fn definition_fingerprint(scaling: &StateScaling, reward: &RewardConfig) -> String {
+pub fn definition_fingerprint(
+    observation: &ObservationSpec,
+    scaling: &StateScaling,
+    reward: &RewardConfig,
+) -> String {
     let actions: Vec<String> = Action::all()
         .map(|a| {
             format!(
@@ -162,10 +145,8 @@ pub fn definition_fingerprint(scaling: &StateScaling, reward: &RewardConfig) -> 
         })
         .collect();
     format!(
-        "state=[e/{},edot/{}]clip{};edot=-dTmeas/dt;actions={}[{}];reward=beta{},over{}@{},safe{}[{},{}],goal{}@{}:{:?},switch{},fan{}",
-        scaling.error_scale_c,
-        scaling.error_rate_scale_c_per_s,
-        scaling.clip,
+        "{};actions={}[{}];reward=beta{},over{}@{},safe{}[{},{}],goal{}@{}:{:?},switch{},fan{}",
+        observation.describe(scaling),
         ACTION_COUNT,
         actions.join(","),
         reward.beta,
@@ -199,19 +180,5 @@ mod tests {
         // Outside the envelope.
         assert!((r.reward(81.0, 70.0, a3, None).total - (-100.0 - 60.0 - 12.1)).abs() < 1e-9);
         assert!((r.reward(24.0, 35.0, a3, None).total - (-100.0 - 12.1)).abs() < 1e-9);
-    }
-
-    #[test]
-    fn state_is_scaled_and_clipped() {
-        let s = StateScaling::default();
-        let obs = Observation {
-            t_s: 0.0,
-            dt_s: 0.5,
-            setpoint_c: 70.0,
-            temp_c: 25.0,
-            error_c: 45.0,
-            error_rate_c_per_s: -30.0,
-        };
-        assert_eq!(s.state(&obs), [4.5, -10.0]);
     }
 }

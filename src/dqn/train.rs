@@ -13,7 +13,8 @@
 
 use super::env::{EnvConfig, Randomization, TrainingEnv};
 use super::network::{QNetwork, QWeights, greedy};
-use super::spec::{RewardConfig, STATE_DIM, StateScaling};
+use super::observation::{FeatureBuilder, ObservationSpec};
+use super::spec::{RewardConfig, StateScaling};
 use crate::actions::{ACTION_COUNT, Action};
 use crate::control::{Controller, ControllerKind, Observation};
 use crate::eval::{Protocol, evaluate};
@@ -45,8 +46,19 @@ pub struct TrainConfig {
     pub huber_delta: f64,
     /// Episodes between checkpoint evaluations (0: keep the last weights).
     pub eval_every: usize,
+    /// Overshoot the checkpoint score tolerates before it penalises (°C).
+    pub checkpoint_overshoot_allowance_c: f64,
+    /// Extra plants drawn from `randomize` (with a seed of their own, never a
+    /// training episode's) that checkpoints are also scored on.
+    pub checkpoint_plants: usize,
+    /// Double DQN: the online network picks the next action, the target network values it.
+    pub double_dqn: bool,
+    /// n-step returns (1 = the paper's one-step TD target).
+    pub n_step: usize,
     pub env: EnvConfig,
     pub reward: RewardConfig,
+    /// What the network sees (docs/training.md); the paper's `[e, ė]` by default.
+    pub observation: ObservationSpec,
     pub scaling: StateScaling,
     /// Domain randomisation; `None` trains on the base plant only.
     pub randomize: Option<Randomization>,
@@ -68,8 +80,13 @@ impl Default for TrainConfig {
             epsilon_decay: 0.99,
             huber_delta: 1.0,
             eval_every: 25,
+            checkpoint_overshoot_allowance_c: 1.0,
+            checkpoint_plants: 0,
+            double_dqn: false,
+            n_step: 1,
             env: EnvConfig::default(),
             reward: RewardConfig::default(),
+            observation: ObservationSpec::Paper,
             scaling: StateScaling::default(),
             randomize: None,
         }
@@ -109,71 +126,150 @@ pub struct TrainOutcome {
 #[error("training failed: {0}")]
 pub struct TrainError(#[from] candle_core::Error);
 
+/// Transitions, stored flat (`dim` inputs per state).
 struct Replay {
-    states: Vec<[f32; STATE_DIM]>,
+    dim: usize,
+    states: Vec<f32>,
     actions: Vec<u32>,
     rewards: Vec<f32>,
-    next_states: Vec<[f32; STATE_DIM]>,
-    not_done: Vec<f32>,
+    next_states: Vec<f32>,
+    /// γ^(k−1) for a k-step transition, 0 when it ended in a terminal state
+    /// (the TD target multiplies by γ once more).
+    discount: Vec<f32>,
     capacity: usize,
     next: usize,
 }
 
+/// One (possibly n-step) transition.
+struct Transition<'a> {
+    state: &'a [f32],
+    action: u32,
+    reward: f32,
+    next_state: &'a [f32],
+    discount: f32,
+}
+
 impl Replay {
-    fn new(capacity: usize) -> Replay {
+    fn new(capacity: usize, dim: usize) -> Replay {
         Replay {
-            states: Vec::with_capacity(capacity),
+            dim,
+            states: Vec::with_capacity(capacity * dim),
             actions: Vec::with_capacity(capacity),
             rewards: Vec::with_capacity(capacity),
-            next_states: Vec::with_capacity(capacity),
-            not_done: Vec::with_capacity(capacity),
+            next_states: Vec::with_capacity(capacity * dim),
+            discount: Vec::with_capacity(capacity),
             capacity,
             next: 0,
         }
     }
 
     fn len(&self) -> usize {
-        self.states.len()
+        self.actions.len()
     }
 
-    fn push(&mut self, s: [f32; STATE_DIM], a: u32, r: f32, s2: [f32; STATE_DIM], terminal: bool) {
-        let nd = if terminal { 0.0 } else { 1.0 };
-        if self.states.len() < self.capacity {
-            self.states.push(s);
-            self.actions.push(a);
-            self.rewards.push(r);
-            self.next_states.push(s2);
-            self.not_done.push(nd);
+    fn push(&mut self, t: Transition<'_>) {
+        if self.actions.len() < self.capacity {
+            self.states.extend_from_slice(t.state);
+            self.actions.push(t.action);
+            self.rewards.push(t.reward);
+            self.next_states.extend_from_slice(t.next_state);
+            self.discount.push(t.discount);
         } else {
             let i = self.next;
-            self.states[i] = s;
-            self.actions[i] = a;
-            self.rewards[i] = r;
-            self.next_states[i] = s2;
-            self.not_done[i] = nd;
+            let d = self.dim;
+            self.states[i * d..(i + 1) * d].copy_from_slice(t.state);
+            self.actions[i] = t.action;
+            self.rewards[i] = t.reward;
+            self.next_states[i * d..(i + 1) * d].copy_from_slice(t.next_state);
+            self.discount[i] = t.discount;
         }
         self.next = (self.next + 1) % self.capacity;
+    }
+}
+
+/// Folds one-step transitions into n-step ones within an episode.
+struct NStep {
+    n: usize,
+    gamma: f64,
+    /// (state, action, reward) of the last steps, oldest first.
+    window: std::collections::VecDeque<(Vec<f32>, u32, f64)>,
+}
+
+impl NStep {
+    fn new(n: usize, gamma: f64) -> NStep {
+        NStep {
+            n: n.max(1),
+            gamma,
+            window: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// Add a step; emit the transitions it completes into `replay`.
+    fn push(
+        &mut self,
+        replay: &mut Replay,
+        step: (Vec<f32>, u32, f64),
+        next_state: &[f32],
+        terminal: bool,
+        episode_over: bool,
+    ) {
+        self.window.push_back(step);
+        let mut emit = |w: &std::collections::VecDeque<(Vec<f32>, u32, f64)>, terminal: bool| {
+            let (state, action, _) = &w[0];
+            let (mut ret, mut g) = (0.0, 1.0);
+            for (_, _, r) in w {
+                ret += g * r;
+                g *= self.gamma;
+            }
+            let k = w.len() as i32;
+            let discount = if terminal {
+                0.0
+            } else {
+                self.gamma.powi(k - 1)
+            };
+            replay.push(Transition {
+                state,
+                action: *action,
+                reward: ret as f32,
+                next_state,
+                discount: discount as f32,
+            });
+        };
+        if self.window.len() == self.n {
+            emit(&self.window, terminal);
+            self.window.pop_front();
+        }
+        if episode_over {
+            while !self.window.is_empty() {
+                emit(&self.window, terminal);
+                self.window.pop_front();
+            }
+        }
     }
 }
 
 /// The training-side network as a controller (checkpoint evaluation, parity tests).
 pub struct CandleController {
     net: QNetwork,
-    scaling: StateScaling,
+    features: FeatureBuilder,
     device: Device,
 }
 
 impl CandleController {
-    pub fn new(weights: &QWeights, scaling: StateScaling) -> Result<CandleController, TrainError> {
+    pub fn new(
+        weights: &QWeights,
+        observation: ObservationSpec,
+        scaling: StateScaling,
+    ) -> Result<CandleController, TrainError> {
         let device = Device::Cpu;
         Ok(CandleController {
             net: QNetwork::frozen(weights, &device)?,
-            scaling,
+            features: observation.builder(scaling),
             device,
         })
     }
 
-    pub fn q_values(&self, state: [f32; STATE_DIM]) -> Result<[f32; ACTION_COUNT], TrainError> {
+    pub fn q_values(&self, state: &[f32]) -> Result<[f32; ACTION_COUNT], TrainError> {
         Ok(self.net.q_values(state, &self.device)?)
     }
 }
@@ -184,8 +280,8 @@ impl Controller for CandleController {
     }
 
     fn decide(&mut self, obs: &Observation) -> Action {
-        let state = self.scaling.state(obs);
-        match self.q_values(state) {
+        let state = self.features.features(obs);
+        match self.q_values(&state) {
             Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
             Err(e) => {
                 tracing::error!("DQN forward failed, heater off: {e}");
@@ -194,16 +290,36 @@ impl Controller for CandleController {
         }
     }
 
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.features.reset();
+    }
+
+    fn take_over(&mut self, _obs: &Observation, previous: Action) {
+        self.features.seed(previous);
+    }
 }
 
 /// Checkpoint score: mean steady-state error plus a heavy penalty for
-/// overshoot beyond the paper's 1 °C margin and for never settling.
+/// overshoot beyond `cfg.checkpoint_overshoot_allowance_c` (the paper's 1 °C
+/// margin by default) and for never settling, averaged over `plants`.
 pub fn checkpoint_score(
+    plants: &[PlantParams],
+    weights: &QWeights,
+    cfg: &TrainConfig,
+) -> Result<f64, TrainError> {
+    let mut total = 0.0;
+    for plant in plants {
+        total += plant_score(plant, weights, cfg)?;
+    }
+    Ok(total / plants.len().max(1) as f64)
+}
+
+fn plant_score(
     plant: &PlantParams,
     weights: &QWeights,
-    scaling: StateScaling,
+    cfg: &TrainConfig,
 ) -> Result<f64, TrainError> {
+    let allowance_c = cfg.checkpoint_overshoot_allowance_c;
     let protocol = Protocol {
         settle_s: 150.0,
         window_s: 150.0,
@@ -212,7 +328,8 @@ pub fn checkpoint_score(
         ..Protocol::default()
     };
     let (report, _) = evaluate(plant, 7, &protocol, || {
-        CandleController::new(weights, scaling).map(|c| Box::new(c) as Box<dyn Controller>)
+        CandleController::new(weights, cfg.observation, cfg.scaling)
+            .map(|c| Box::new(c) as Box<dyn Controller>)
     })?;
     Ok(report
         .setpoints
@@ -220,7 +337,7 @@ pub fn checkpoint_score(
         .map(|m| {
             m.steady_state_error_c
                 + 0.5 * m.mae_c
-                + 2.0 * (m.overshoot_c - 1.0).max(0.0)
+                + 2.0 * (m.overshoot_c - allowance_c).max(0.0)
                 + if m.settling_time_s.is_none() {
                     1.0
                 } else {
@@ -239,7 +356,8 @@ pub fn train(
 ) -> Result<TrainOutcome, TrainError> {
     let device = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let init = QWeights::seeded(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let dim = cfg.observation.dim();
+    let init = QWeights::seeded(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15), dim);
     let online = QNetwork::trainable(&init, &device)?;
     let mut target = QNetwork::frozen(&init, &device)?;
     let mut opt = AdamW::new(
@@ -254,11 +372,14 @@ pub fn train(
         plant.clone(),
         cfg.env,
         cfg.reward,
+        cfg.observation,
         cfg.scaling,
         cfg.randomize,
         cfg.seed.wrapping_add(1),
     );
-    let mut replay = Replay::new(cfg.replay_capacity.max(cfg.batch_size));
+    let validation = checkpoint_plants(plant, cfg);
+    let mut replay = Replay::new(cfg.replay_capacity.max(cfg.batch_size), dim);
+    let mut n_step = NStep::new(cfg.n_step, cfg.gamma);
     let mut epsilon = cfg.epsilon_start;
     let mut log = Vec::with_capacity(cfg.episodes);
     let (mut env_steps, mut grad_steps) = (0u64, 0u64);
@@ -271,15 +392,15 @@ pub fn train(
             let action = if rng.random::<f64>() < epsilon {
                 rng.random_range(0..ACTION_COUNT)
             } else {
-                greedy(&online.q_values(state, &device)?)
+                greedy(&online.q_values(&state, &device)?)
             };
             let step = env.step(Action::from_index(action).unwrap_or(Action::OFF));
-            replay.push(
-                state,
-                action as u32,
-                step.reward as f32,
-                step.state,
+            n_step.push(
+                &mut replay,
+                (state, action as u32, step.reward),
+                &step.state,
                 step.terminal,
+                step.terminal || step.truncated,
             );
             ret += step.reward;
             length += 1;
@@ -304,7 +425,7 @@ pub fn train(
             && ((episode + 1) % cfg.eval_every == 0 || episode + 1 == cfg.episodes)
         {
             let weights = online.weights()?;
-            let score = checkpoint_score(plant, &weights, cfg.scaling)?;
+            let score = checkpoint_score(&validation, &weights, cfg)?;
             if best.as_ref().is_none_or(|(s, _, _)| score < *s) {
                 best = Some((score, episode, weights));
             }
@@ -344,6 +465,17 @@ pub fn train(
     })
 }
 
+/// The plants checkpoints are scored on: the base plant, plus
+/// `checkpoint_plants` drawn from the randomisation with a validation seed.
+fn checkpoint_plants(plant: &PlantParams, cfg: &TrainConfig) -> Vec<PlantParams> {
+    let mut plants = vec![plant.clone()];
+    if let Some(r) = &cfg.randomize {
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x0C4E_C7A0_1D00_0000);
+        plants.extend((0..cfg.checkpoint_plants).map(|_| r.sample(plant, &mut rng)));
+    }
+    plants
+}
+
 fn gradient_step(
     online: &QNetwork,
     target: &QNetwork,
@@ -354,27 +486,38 @@ fn gradient_step(
     device: &Device,
 ) -> Result<f64, candle_core::Error> {
     let b = cfg.batch_size;
-    let mut s = Vec::with_capacity(b * STATE_DIM);
-    let mut s2 = Vec::with_capacity(b * STATE_DIM);
+    let d = replay.dim;
+    let mut s = Vec::with_capacity(b * d);
+    let mut s2 = Vec::with_capacity(b * d);
     let mut a = Vec::with_capacity(b);
     let mut r = Vec::with_capacity(b);
     let mut nd = Vec::with_capacity(b);
     for _ in 0..b {
         let i = rng.random_range(0..replay.len());
-        s.extend_from_slice(&replay.states[i]);
-        s2.extend_from_slice(&replay.next_states[i]);
+        s.extend_from_slice(&replay.states[i * d..(i + 1) * d]);
+        s2.extend_from_slice(&replay.next_states[i * d..(i + 1) * d]);
         a.push(replay.actions[i]);
         r.push(replay.rewards[i]);
-        nd.push(replay.not_done[i]);
+        nd.push(replay.discount[i]);
     }
-    let s = Tensor::from_vec(s, (b, STATE_DIM), device)?;
-    let s2 = Tensor::from_vec(s2, (b, STATE_DIM), device)?;
+    let s = Tensor::from_vec(s, (b, d), device)?;
+    let s2 = Tensor::from_vec(s2, (b, d), device)?;
     let a = Tensor::from_vec(a, (b, 1), device)?;
     let r = Tensor::from_vec(r, b, device)?;
     let nd = Tensor::from_vec(nd, b, device)?;
 
-    let next_max = target.forward(&s2)?.max(D::Minus1)?.detach();
-    let td_target = (r + (next_max * nd)?.affine(cfg.gamma, 0.0)?)?;
+    let next_value = if cfg.double_dqn {
+        // The online network chooses, the target network evaluates (van Hasselt et al. 2016).
+        let choice = online.forward(&s2)?.argmax_keepdim(D::Minus1)?;
+        target
+            .forward(&s2)?
+            .gather(&choice, 1)?
+            .squeeze(1)?
+            .detach()
+    } else {
+        target.forward(&s2)?.max(D::Minus1)?.detach()
+    };
+    let td_target = (r + (next_value * nd)?.affine(cfg.gamma, 0.0)?)?;
     let q = online.forward(&s)?.gather(&a, 1)?.squeeze(1)?;
     let loss = candle_nn::loss::huber(&q, &td_target, cfg.huber_delta)?;
     opt.backward_step(&loss)?;

@@ -32,6 +32,8 @@ pub struct SimTruth {
 pub enum BackendKind {
     Sim,
     Serial,
+    /// A plant in another process, in lockstep over its stdin/stdout (eval only).
+    External,
 }
 
 impl fmt::Display for BackendKind {
@@ -39,6 +41,7 @@ impl fmt::Display for BackendKind {
         f.write_str(match self {
             BackendKind::Sim => "sim",
             BackendKind::Serial => "serial",
+            BackendKind::External => "external",
         })
     }
 }
@@ -66,6 +69,13 @@ pub trait Backend: Send {
 
     /// Simulation ground truth, if this is a simulator.
     fn truth(&self) -> Option<SimTruth> {
+        None
+    }
+
+    /// Why the backend cannot go on at all (an external plant that exited or
+    /// broke the protocol); offline runs end with this error. Hardware never
+    /// reports one: a lost MCU is a fault the supervisor handles.
+    fn failure(&self) -> Option<String> {
         None
     }
 }

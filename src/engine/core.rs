@@ -211,6 +211,7 @@ impl ControlCore {
             self.pending_backend_error = Some(e);
         }
         self.last_action = action;
+        self.observer.applied(action);
         let tick_latency_s = started.elapsed().as_secs_f64();
 
         let row = self.setpoint_c.map(|sp| {

@@ -25,6 +25,7 @@
 
 pub mod backend;
 pub mod core;
+pub mod external_backend;
 pub mod recorder;
 pub mod serial_backend;
 pub mod sim_backend;
@@ -32,6 +33,7 @@ pub mod telemetry;
 
 pub use backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
 pub use core::{ControlCore, CoreConfig, SetpointRejected, Tick};
+pub use external_backend::ExternalBackend;
 pub use sim_backend::SimBackend;
 pub use telemetry::{EngineEvent, EngineState, TelemetrySample};
 

@@ -104,27 +104,23 @@ pub struct EvalRecordings {
     pub tracking: Recording,
 }
 
-/// Run a schedule of setpoints against a fresh simulated plant; returns one row per tick.
-pub fn run_schedule(
-    plant: &PlantParams,
-    seed: u64,
-    controller: Box<dyn Controller>,
-    period_s: f64,
-    steps: &[(f64, f64)],
-    duration_s: f64,
-) -> Vec<RecordingRow> {
-    let backend = Box::new(SimBackend::new(plant.clone(), seed));
-    run_schedule_on(backend, controller, period_s, steps, duration_s)
-}
+/// A plant that broke off a test (an external plant that exited, answered
+/// garbage or fell silent); the test ends with this error.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct PlantFailure(pub String);
 
-/// Run a schedule of setpoints against any backend, in lockstep.
+/// Builds the plant of one test from the test's seed.
+pub type BackendMaker<'a> = dyn Fn(u64) -> Result<Box<dyn Backend>, PlantFailure> + 'a;
+
+/// Run a schedule of setpoints against any backend, in lockstep; one row per tick.
 pub fn run_schedule_on(
     backend: Box<dyn Backend>,
     controller: Box<dyn Controller>,
     period_s: f64,
     steps: &[(f64, f64)],
     duration_s: f64,
-) -> Vec<RecordingRow> {
+) -> Result<Vec<RecordingRow>, PlantFailure> {
     let cfg = CoreConfig {
         period_s,
         ..CoreConfig::default()
@@ -142,35 +138,59 @@ pub fn run_schedule_on(
             }
             next_step += 1;
         }
-        if let Some(row) = core.tick(t_s).row {
+        let tick = core.tick(t_s);
+        if let Some(failure) = core.backend().failure() {
+            return Err(PlantFailure(format!("at t = {t_s} s: {failure}")));
+        }
+        if let Some(row) = tick.row {
             rows.push(row);
         }
     }
-    rows
+    Ok(rows)
 }
 
-/// Run the whole protocol. `make_controller` builds a fresh controller per test.
+/// The controller's error, or the plant's.
+enum SimOrController<E> {
+    Controller(E),
+    Plant(PlantFailure),
+}
+
+impl<E> From<PlantFailure> for SimOrController<E> {
+    fn from(f: PlantFailure) -> Self {
+        SimOrController::Plant(f)
+    }
+}
+
+/// Run the whole protocol on the simulated `plant`. `make_controller` builds a
+/// fresh controller per test.
 pub fn evaluate<E>(
     plant: &PlantParams,
     seed: u64,
     protocol: &Protocol,
-    make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
+    mut make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
 ) -> Result<(EvalReport, EvalRecordings), E> {
-    evaluate_on(
+    let result = evaluate_on(
         plant,
-        &|s| Box::new(SimBackend::new(plant.clone(), s)),
+        &|s| Ok(Box::new(SimBackend::new(plant.clone(), s)) as Box<dyn Backend>),
         seed,
         protocol,
-        make_controller,
-    )
+        || make_controller().map_err(SimOrController::Controller),
+    );
+    match result {
+        Ok(r) => Ok(r),
+        Err(SimOrController::Controller(e)) => Err(e),
+        // The simulator has no failure path (SimBackend::failure is always None).
+        Err(SimOrController::Plant(f)) => unreachable!("the simulated plant failed: {f}"),
+    }
 }
 
-/// [`evaluate`] on plants that `make_backend(seed)` builds (e.g. the
-/// concealed-effect plant of [`crate::synth`]); `plant` names it in the report
-/// and gives the heater power the energy figures use.
-pub fn evaluate_on<E>(
+/// [`evaluate`] on plants that `make_backend(seed)` builds (the
+/// concealed-effect plant of [`crate::synth`], an external process);
+/// `plant` names it in the report and gives the heater power the energy
+/// figures use.
+pub fn evaluate_on<E: From<PlantFailure>>(
     plant: &PlantParams,
-    make_backend: &dyn Fn(u64) -> Box<dyn Backend>,
+    make_backend: &BackendMaker<'_>,
     seed: u64,
     protocol: &Protocol,
     mut make_controller: impl FnMut() -> Result<Box<dyn Controller>, E>,
@@ -184,12 +204,13 @@ pub fn evaluate_on<E>(
         kind = controller.kind().to_string();
         let duration = protocol.settle_s + protocol.window_s;
         let rows = run_schedule_on(
-            make_backend(seed.wrapping_add(i as u64)),
+            make_backend(seed.wrapping_add(i as u64))?,
             controller,
             protocol.period_s,
             &[(0.0, sp)],
             duration,
-        );
+        )
+        .map_err(|f| PlantFailure(format!("steady-state test at {sp} °C: {f}")))?;
         setpoints.push(metrics::setpoint_metrics(
             &rows,
             sp,
@@ -219,12 +240,13 @@ pub fn evaluate_on<E>(
     };
 
     let tracking_rows = run_schedule_on(
-        make_backend(seed.wrapping_add(1000)),
+        make_backend(seed.wrapping_add(1000))?,
         make_controller()?,
         protocol.period_s,
         &protocol.tracking_steps,
         protocol.tracking_duration_s,
-    );
+    )
+    .map_err(|f| PlantFailure(format!("tracking test: {f}")))?;
     let tracking = tracking_metrics(&tracking_rows, protocol, power);
     let report = EvalReport {
         controller: kind,

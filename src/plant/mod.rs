@@ -62,6 +62,8 @@ pub struct Plant {
     pending: VecDeque<(f64, Actuation)>,
     /// The actuation acting on the plant now.
     acting: Actuation,
+    /// Heat no term models (W): zero in simulation, an observer's disturbance estimate.
+    unmodelled_w: f64,
 }
 
 const IDLE: Actuation = Actuation {
@@ -83,6 +85,7 @@ impl Plant {
             rng: ChaCha8Rng::seed_from_u64(seed),
             pending: VecDeque::new(),
             acting: IDLE,
+            unmodelled_w: 0.0,
         }
     }
 
@@ -101,6 +104,22 @@ impl Plant {
 
     pub fn state(&self) -> PlantState {
         self.state
+    }
+
+    /// Replace the continuous state (a state observer's correction); commands
+    /// still in flight through an actuation delay are kept.
+    pub fn set_state(&mut self, state: PlantState) {
+        self.state = state;
+    }
+
+    /// Add a constant heat flow into the spring that no term models (W).
+    pub fn set_unmodelled_heat_w(&mut self, watts: f64) {
+        self.unmodelled_w = watts;
+    }
+
+    /// The command acting on the plant now (after any actuation delay).
+    pub fn acting(&self) -> Actuation {
+        self.acting
     }
 
     /// The spring's true temperature (not what the sensor reports).
@@ -173,6 +192,7 @@ impl Plant {
         let u = PlantInput {
             actuation: self.acting,
             ambient_c: self.ambient_at(self.t_s + dt_s / 2.0),
+            unmodelled_w: self.unmodelled_w,
         };
         self.state = self.model.step(self.state, &u, dt_s);
         self.t_s += dt_s;

@@ -110,6 +110,10 @@ pub struct PlantInput {
     pub actuation: Actuation,
     /// Room temperature now (after any drift).
     pub ambient_c: f64,
+    /// Heat into the spring that no term models (W). Zero in simulation; a
+    /// state observer estimates it as the disturbance that closes the gap
+    /// between its model and the measurements (offset-free control).
+    pub unmodelled_w: f64,
 }
 
 /// Heat flows into the spring at one state, in watts: the terms of its balance.
@@ -119,11 +123,12 @@ pub struct HeatFlows {
     pub convection_w: f64,
     pub radiation_w: f64,
     pub latent_w: f64,
+    pub unmodelled_w: f64,
 }
 
 impl HeatFlows {
     pub fn total_w(&self) -> f64 {
-        self.joule_w + self.convection_w + self.radiation_w + self.latent_w
+        self.joule_w + self.convection_w + self.radiation_w + self.latent_w + self.unmodelled_w
     }
 }
 
@@ -228,6 +233,7 @@ impl ThermalModel {
             convection_w,
             radiation_w,
             latent_w,
+            unmodelled_w: u.unmodelled_w,
         }
     }
 
@@ -321,6 +327,7 @@ mod tests {
         PlantInput {
             actuation: Actuation { duty_pct, fan },
             ambient_c,
+            unmodelled_w: 0.0,
         }
     }
 

@@ -126,6 +126,8 @@ impl Daemon {
     ) -> Result<Daemon, ServeError> {
         config.validate()?;
         let plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
+        // The MPC predicts with the plant file the daemon was given (on hardware: sysid's model).
+        factory.model_plant = plant.clone();
         let store = store::Store::open(&config.data_dir)?;
         let (runs, _) = store.call_sync(store::mark_interrupted)?;
         if runs > 0 {

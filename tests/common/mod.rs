@@ -7,16 +7,11 @@ use smagrip::dqn::network::greedy;
 use smagrip::dqn::onnx::read_weights;
 use smagrip::dqn::train::CandleController;
 
-/// Random network inputs across and beyond the operating range.
-fn random_states(n: usize) -> Vec<[f32; 2]> {
+/// Random network inputs across and beyond the operating range, `dim` values each.
+fn random_states(n: usize, dim: usize) -> Vec<Vec<f32>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
     (0..n)
-        .map(|_| {
-            [
-                rng.random_range(-5.0f32..5.0),
-                rng.random_range(-4.0f32..4.0),
-            ]
-        })
+        .map(|_| (0..dim).map(|_| rng.random_range(-5.0f32..5.0)).collect())
         .collect()
 }
 
@@ -30,17 +25,20 @@ pub fn assert_parity(request: BackendRequest) {
     let backend = init_runtime(&request).expect("inference backend");
     let model = DqnModel::embedded().expect("embedded model");
     let weights = read_weights(crate::EMBEDDED).expect("weights in the shipped model");
-    let candle =
-        CandleController::new(&weights, model.card().state_scaling).expect("candle network");
+    let card = model.card();
+    let candle = CandleController::new(&weights, card.observation, card.state_scaling)
+        .expect("candle network");
     let mut session = model.session().expect("session");
     assert_eq!(session.backend(), backend);
+    assert_eq!(session.dim(), card.observation.dim());
 
-    let states = random_states(2000);
-    let batch = session.q_values_batch(&states).expect("batched inference");
+    let states = random_states(2000, session.dim());
+    let flat: Vec<f32> = states.iter().flatten().copied().collect();
+    let batch = session.q_values_batch(&flat).expect("batched inference");
     let mut worst: f32 = 0.0;
     for (state, onnx_q) in states.iter().zip(&batch) {
-        let single = session.q_values(*state).expect("single inference");
-        let reference = candle.q_values(*state).expect("candle forward");
+        let single = session.q_values(state).expect("single inference");
+        let reference = candle.q_values(state).expect("candle forward");
         let scale = reference.iter().fold(1f32, |m, q| m.max(q.abs()));
         let tol = 1e-5 * scale;
         for i in 0..12 {

@@ -4,7 +4,7 @@
 // daemon has one. The token comes from the page's field or `?token=` (which is
 // then removed from the address bar) and is kept in localStorage.
 
-export type ControllerKind = 'dqn' | 'pid' | 'bangbang';
+export type ControllerKind = 'dqn' | 'pid' | 'bangbang' | 'mpc';
 
 export interface Fault {
   kind: string;

@@ -1,0 +1,340 @@
+//! Model-predictive control over the 12 actions: what a control engineer
+//! would put on this plant instead of a learned policy, and the yardstick
+//! the DQN is measured against.
+//!
+//! Each period the [`PlantObserver`] corrects its model of the spring with the
+//! reading; then every candidate plan is simulated forward on that model —
+//! the plant file's physics with all its effects, the commands still in the
+//! actuation delay line, and the estimated unmodelled heat — and the first
+//! action of the cheapest plan is applied (receding horizon). A plan is a
+//! first action for one period followed by a tail action held to the end of
+//! the horizon: 12 × 12 plans. Their cost is the predicted *reading*'s
+//! squared error over the horizon, a steep extra price on rising above the
+//! setpoint by more than a margin, and a price per action change (the
+//! MOSFET, the fans and the switching figure the paper reports).
+//!
+//! Because the observer's unmodelled-heat state absorbs model error, the
+//! prediction is unbiased at steady state and the plan that minimises it holds
+//! the reading at the setpoint on average — offset-free, with the 10 % duty
+//! grid dithered the way a sigma-delta modulator would.
+
+use super::observer::{ObserverConfig, PlantObserver};
+use super::{Controller, ControllerKind, Observation};
+use crate::actions::{Action, Actuation};
+use crate::plant::{Plant, PlantInput, PlantParams};
+use serde::{Deserialize, Serialize};
+
+/// Tuning of the model-predictive controller (`[mpc]` in the controller config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcConfig {
+    /// How far ahead plans are simulated.
+    pub horizon_s: f64,
+    /// Step of the forward simulation (the model's RK4 sub-steps are no longer
+    /// than this; the plant's fastest time constant still bounds them).
+    pub prediction_step_s: f64,
+    /// Cost of changing the action, in °C²·s of predicted error.
+    pub switch_cost: f64,
+    /// Extra cost weight on predicted error above `setpoint + overshoot_margin_c`.
+    pub overshoot_weight: f64,
+    pub overshoot_margin_c: f64,
+    /// Integral trim of the target: time constant (0 turns it off).
+    pub integral_time_s: f64,
+    /// The trim integrates only while the filtered reading is this close to the setpoint.
+    pub integral_band_c: f64,
+    /// The trim never moves the target further than this.
+    pub integral_limit_c: f64,
+    pub observer: ObserverConfig,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        MpcConfig {
+            horizon_s: 40.0,
+            prediction_step_s: 0.5,
+            switch_cost: 0.5,
+            overshoot_weight: 50.0,
+            overshoot_margin_c: 0.15,
+            integral_time_s: 60.0,
+            integral_band_c: 0.5,
+            integral_limit_c: 0.5,
+            observer: ObserverConfig::default(),
+        }
+    }
+}
+
+impl MpcConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (field, v, lo, hi) in [
+            ("mpc.horizon_s", self.horizon_s, 1.0, 600.0),
+            ("mpc.prediction_step_s", self.prediction_step_s, 0.05, 5.0),
+            ("mpc.switch_cost", self.switch_cost, 0.0, 1e6),
+            ("mpc.overshoot_weight", self.overshoot_weight, 0.0, 1e6),
+            ("mpc.overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
+            ("mpc.integral_time_s", self.integral_time_s, 0.0, 1e5),
+            ("mpc.integral_band_c", self.integral_band_c, 0.0, 20.0),
+            ("mpc.integral_limit_c", self.integral_limit_c, 0.0, 5.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(format!("{field} = {v} (allowed {lo}–{hi})"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The model-predictive controller.
+pub struct Mpc {
+    cfg: MpcConfig,
+    observer: PlantObserver,
+    last: Option<Action>,
+    /// Integral trim added to the setpoint the plans aim at, °C.
+    trim_c: f64,
+    /// The setpoint the trim was learnt at.
+    trim_for_c: Option<f64>,
+}
+
+impl Mpc {
+    /// An MPC on the model `plant` (the plant file the daemon or eval was given).
+    pub fn new(plant: &PlantParams, cfg: MpcConfig) -> Mpc {
+        let mut model = plant.clone();
+        // Predictions need no finer integration than this (the model still
+        // shortens it below its fastest time constant).
+        model.integrator.max_substep_s = model
+            .integrator
+            .max_substep_s
+            .max(cfg.prediction_step_s.min(0.25));
+        Mpc {
+            cfg,
+            observer: PlantObserver::new(model, cfg.observer),
+            last: None,
+            trim_c: 0.0,
+            trim_for_c: None,
+        }
+    }
+
+    /// Update the integral trim from the filtered reading.
+    fn update_trim(&mut self, setpoint_c: f64, dt_s: f64) {
+        if self.trim_for_c != Some(setpoint_c) {
+            self.trim_c = 0.0;
+            self.trim_for_c = Some(setpoint_c);
+        }
+        if self.cfg.integral_time_s <= 0.0 {
+            return;
+        }
+        let e = self.observer.estimate().sensed_c - setpoint_c;
+        if e.abs() <= self.cfg.integral_band_c {
+            let limit = self.cfg.integral_limit_c;
+            self.trim_c = (self.trim_c - e * dt_s / self.cfg.integral_time_s).clamp(-limit, limit);
+        }
+    }
+
+    pub fn observer(&self) -> &PlantObserver {
+        &self.observer
+    }
+
+    /// The duty fraction that holds the model's spring at `setpoint_c`:
+    /// the losses of its heat balance at that temperature (convection to the
+    /// room or to the chamber air at its own steady state, radiation, the
+    /// estimated unmodelled heat) over the heater's power there.
+    fn holding_duty(&self, setpoint_c: f64) -> f64 {
+        let plant = self.observer.predictor();
+        let model = plant.model();
+        let ambient_c = plant.ambient_c();
+        let mut x = plant.state();
+        x.spring_c = setpoint_c;
+        x.sensor_c = setpoint_c;
+        x.fan_speed = 0.0;
+        let input = |duty_pct: f64| PlantInput {
+            actuation: Actuation {
+                duty_pct,
+                fan: false,
+            },
+            ambient_c,
+            unmodelled_w: self.observer.estimate().unmodelled_heat_w,
+        };
+        if let Some(enc) = model.params().effects.enclosure_heating {
+            // h·A from one evaluation 1 K below the spring, then the air's steady state.
+            x.enclosure_c = setpoint_c - 1.0;
+            let ha = -model.heat_flows(&x, &input(0.0)).convection_w;
+            let g = enc.conductance_w_per_k;
+            x.enclosure_c = (ha * setpoint_c + g * ambient_c) / (ha + g).max(1e-9);
+        }
+        let idle = model.heat_flows(&x, &input(0.0));
+        let full = model.heat_flows(&x, &input(100.0));
+        let losses_w = idle.convection_w + idle.radiation_w + idle.unmodelled_w;
+        if full.joule_w <= 0.0 {
+            return 0.0;
+        }
+        (-losses_w / full.joule_w).clamp(0.0, 1.0)
+    }
+
+    /// One period's cost of the predicted reading `y` (error against the
+    /// trimmed target, overshoot against the setpoint itself).
+    fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64) -> f64 {
+        let e = y - (setpoint_c + self.trim_c);
+        let over = y - setpoint_c - self.cfg.overshoot_margin_c;
+        let mut c = e * e * dt_s;
+        if over > 0.0 {
+            c += self.cfg.overshoot_weight * over * over * dt_s;
+        }
+        c
+    }
+
+    /// Cost of holding the holding duty from `plant` for `steps` periods.
+    fn tail_cost(
+        &self,
+        mut plant: Plant,
+        setpoint_c: f64,
+        holding: f64,
+        dt_s: f64,
+        steps: usize,
+        budget: f64,
+    ) -> f64 {
+        let mut cost = 0.0;
+        let mut carry = 0.0;
+        for _ in 0..steps {
+            if cost >= budget {
+                break;
+            }
+            // Error diffusion onto the 10 % grid: the mean duty is the holding duty.
+            let want = holding * 10.0 + carry;
+            let level = want.round().clamp(0.0, 10.0);
+            carry = want - level;
+            plant.step(Action::heat_level(level as u8).actuation(), dt_s);
+            cost += self.stage_cost(plant.sensed_temp_c(), setpoint_c, dt_s);
+        }
+        cost
+    }
+
+    /// The cheapest first action from the observer's current estimate.
+    fn plan(&self, setpoint_c: f64, period_s: f64) -> Action {
+        let holding = self.holding_duty(setpoint_c + self.trim_c);
+        let steps = (self.cfg.horizon_s / period_s).ceil().max(1.0) as usize;
+        let longest = BLOCKS
+            .iter()
+            .copied()
+            .filter(|&m| m <= steps)
+            .max()
+            .unwrap_or(1);
+        // Try the previous action first: its cost is a tight bound that prunes the rest early.
+        let order = self
+            .last
+            .into_iter()
+            .chain(Action::all().filter(|a| Some(*a) != self.last));
+        let mut best = (f64::INFINITY, Action::OFF);
+        for first in order {
+            let mut plant = self.observer.predictor().clone();
+            let mut prefix = if self.last.is_some_and(|l| l != first) {
+                self.cfg.switch_cost
+            } else {
+                0.0
+            };
+            for m in 1..=longest {
+                if prefix >= best.0 {
+                    break;
+                }
+                plant.step(first.actuation(), period_s);
+                prefix += self.stage_cost(plant.sensed_temp_c(), setpoint_c, period_s);
+                if BLOCKS.contains(&m) {
+                    let budget = best.0 - prefix;
+                    let cost = prefix
+                        + self.tail_cost(
+                            plant.clone(),
+                            setpoint_c,
+                            holding,
+                            period_s,
+                            steps - m,
+                            budget,
+                        );
+                    if cost < best.0 {
+                        best = (cost, first);
+                    }
+                }
+            }
+        }
+        best.1
+    }
+}
+
+/// How many periods a plan holds its first action before the holding duty takes over.
+pub const BLOCKS: [usize; 11] = [1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48];
+
+impl Controller for Mpc {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Mpc
+    }
+
+    fn decide(&mut self, obs: &Observation) -> Action {
+        self.observer.update(obs.last_action, obs.dt_s, obs.temp_c);
+        if !self.observer.is_primed() {
+            // No reading yet: nothing to predict from.
+            return Action::OFF;
+        }
+        let period_s = if obs.dt_s > 0.0 { obs.dt_s } else { 0.5 };
+        self.update_trim(obs.setpoint_c, period_s);
+        let action = self.plan(obs.setpoint_c, period_s);
+        self.last = Some(action);
+        action
+    }
+
+    fn reset(&mut self) {
+        self.observer.reset();
+        self.last = None;
+        self.trim_c = 0.0;
+        self.trim_for_c = None;
+    }
+
+    fn take_over(&mut self, obs: &Observation, previous: Action) {
+        // The observer starts from the reading; the predecessor's last action
+        // is what is in flight, and changing it costs like any switch.
+        self.reset();
+        self.observer.update(None, obs.dt_s, obs.temp_c);
+        self.last = Some(previous);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::ObservationBuilder;
+    use crate::plant::effects::{ActuationDelay, SensorLag};
+
+    /// Closed loop on `truth` with an MPC on `model`; returns measured temperatures.
+    fn closed_loop(
+        truth: PlantParams,
+        model: &PlantParams,
+        setpoint_c: f64,
+        seconds: f64,
+    ) -> Vec<f64> {
+        let mut plant = Plant::new(truth, 3);
+        let mut mpc = Mpc::new(model, MpcConfig::default());
+        let mut b = ObservationBuilder::new();
+        let mut temps = Vec::new();
+        for k in 0..(seconds / 0.5) as usize {
+            let y = plant.measure().temp_c;
+            temps.push(y);
+            let a = mpc.decide(&b.observe(k as f64 * 0.5, 0.5, setpoint_c, y));
+            b.applied(a);
+            plant.step(a.actuation(), 0.5);
+        }
+        temps
+    }
+
+    #[test]
+    fn holds_a_lagging_late_spring_without_overshoot_or_offset() {
+        let mut p = PlantParams::nominal();
+        p.effects.sensor_lag = Some(SensorLag { tau_s: 2.5 });
+        p.effects.actuation_delay = Some(ActuationDelay { delay_s: 1.0 });
+        // The real spring loses 10 % more heat than the model says.
+        let mut truth = p.clone();
+        truth.convection.h_natural_w_per_m2_k *= 1.1;
+        truth.convection.h_forced_w_per_m2_k *= 1.1;
+        let temps = closed_loop(truth, &p, 55.0, 300.0);
+        let peak = temps.iter().copied().fold(f64::MIN, f64::max);
+        assert!(peak < 55.6, "overshoot: peak {peak}");
+        let window = &temps[400..];
+        let mean = window.iter().sum::<f64>() / window.len() as f64;
+        assert!((mean - 55.0).abs() < 0.1, "offset: mean {mean}");
+    }
+}
