@@ -10,21 +10,23 @@
 //! |---|---|
 //! | [`actions`] | the paper's 12 discrete actions and the physical actuation behind them |
 //! | [`plant`] | the one physics model: heat balance of composable terms, RK4, sensor, Eq. 3 calibration |
-//! | [`control`] | the controller trait, the observation `[e, ė]`, PID and bang-bang |
-//! | [`controllers`] | the factory that builds any controller kind (baselines, DQN when a model is loaded) |
-//! | [`dqn`] | the paper's DQN: training in the simulator, ONNX export, inference through `ort` |
+//! | [`control`] | the controller trait, the observation, PID, bang-bang, the model observer and the MPC |
+//! | [`controllers`] | the factory that builds any controller kind (baselines, MPC on a plant file, DQN when a model is loaded) |
+//! | [`dqn`] | the paper's DQN and its extended observation: training in the simulator, ONNX export, inference through `ort` |
 //! | [`safety`] | the supervisor: limits, sensor faults, heater runaway, stale data, safe state |
-//! | [`engine`] | the control loop: backends, one synchronous tick, the async task and its channels |
+//! | [`engine`] | the control loop: backends (simulator, MCU, external process), one synchronous tick, the async task and its channels |
 //! | [`recording`] | the canonical CSV every run writes and every tool reads |
 //! | [`eval`] | the paper's evaluation protocol and metrics |
 //! | [`synth`] | recordings from a plant with concealed physics of its own laws (the mismatch tool's proof) |
 //! | [`sysid`] | the mismatch tool: calibrate, locate residuals by regime, name and fit missing physics, report |
+//! | [`adapt`] | the whole loop for one gripper: sysid → improved plant → DQN trained on it → comparison and report |
 //!
 //! The dependency direction is strictly downward in that table: `engine`
 //! knows controllers and backends only through their traits, and nothing
 //! below `engine` knows about tokio.
 
 pub mod actions;
+pub mod adapt;
 pub mod control;
 pub mod controllers;
 pub mod dqn;

@@ -1,11 +1,12 @@
 //! `smagrip bench …`: measurements that need percentiles or a whole process
 //! (criterion covers the micro-benchmarks in `benches/`).
 
-use super::ModelArg;
+use super::{ModelArg, PlantArg};
 use clap::{Args, Subcommand};
 use rand::{Rng, SeedableRng};
-use smagrip::control::{Controller, ObservationBuilder};
+use smagrip::control::{Controller, Mpc, MpcConfig, ObservationBuilder};
 use smagrip::eval::metrics::percentile;
+use smagrip::plant::Plant;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
@@ -23,6 +24,28 @@ pub enum BenchKind {
         #[arg(long, default_value_t = 20_000)]
         iterations: usize,
     },
+    /// Cost of one MPC decision (observer update + the receding-horizon search), in closed
+    /// loop on the `--plant` model through the evaluation's setpoint staircase.
+    Mpc {
+        #[command(flatten)]
+        plant: PlantArg,
+        /// Control periods to time.
+        #[arg(long, default_value_t = 5_000)]
+        iterations: usize,
+    },
+}
+
+fn print_percentiles(what: &str, mut micros: Vec<f64>) {
+    micros.sort_by(f64::total_cmp);
+    let mean = micros.iter().sum::<f64>() / micros.len().max(1) as f64;
+    println!(
+        "{what}: {} decisions, p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs, mean {:.1} µs",
+        micros.len(),
+        percentile(&micros, 50.0),
+        percentile(&micros, 99.0),
+        micros.last().copied().unwrap_or(f64::NAN),
+        mean
+    );
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -43,7 +66,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             for obs in observations.iter().take(200) {
                 controller.decide(obs);
             }
-            let mut micros: Vec<f64> = observations
+            let micros: Vec<f64> = observations
                 .iter()
                 .map(|obs| {
                     let t = Instant::now();
@@ -51,16 +74,26 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                     t.elapsed().as_secs_f64() * 1e6
                 })
                 .collect();
-            micros.sort_by(f64::total_cmp);
-            let mean = micros.iter().sum::<f64>() / micros.len() as f64;
-            println!(
-                "inference backend {backend}: {} decisions, p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs, mean {:.1} µs",
-                micros.len(),
-                percentile(&micros, 50.0),
-                percentile(&micros, 99.0),
-                micros[micros.len() - 1],
-                mean
-            );
+            print_percentiles(&format!("inference backend {backend}"), micros);
+        }
+        BenchKind::Mpc { plant, iterations } => {
+            let params = plant.load()?;
+            let mut mpc = Mpc::new(&params, MpcConfig::default());
+            let mut sim = Plant::new(params.clone(), 1);
+            let mut observer = ObservationBuilder::new();
+            // The staircase of the tracking test, repeated: rises, holds and cooling.
+            let steps = [35.0, 45.0, 40.0, 55.0, 50.0, 65.0, 60.0, 70.0, 45.0];
+            let mut micros = Vec::with_capacity(iterations);
+            for k in 0..iterations.max(1) {
+                let sp = steps[(k / 300) % steps.len()];
+                let obs = observer.observe(k as f64 * 0.5, 0.5, sp, sim.measure().temp_c);
+                let t = Instant::now();
+                let action = std::hint::black_box(mpc.decide(&obs));
+                micros.push(t.elapsed().as_secs_f64() * 1e6);
+                observer.applied(action);
+                sim.step(action.actuation(), 0.5);
+            }
+            print_percentiles(&format!("mpc on plant {}", params.name), micros);
         }
     }
     Ok(())

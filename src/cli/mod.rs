@@ -1,5 +1,6 @@
 //! Command-line interface: one binary, one subcommand per job.
 
+mod adapt;
 mod bench;
 mod calibrate;
 mod eval;
@@ -72,6 +73,9 @@ pub enum Command {
     Sysid(sysid::SysidArgs),
     /// Record a session of a simulated gripper with concealed physics (the proof data for sysid).
     Synth(synth::SynthArgs),
+    /// From a recording to a controller for that gripper: sysid, train the DQN on the improved
+    /// plant, compare old DQN, new DQN, PID and MPC on it, write model + report.
+    Adapt(adapt::AdaptArgs),
 }
 
 /// `--plant FILE`, shared by every subcommand that simulates.
@@ -196,5 +200,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Sysid(a) => sysid::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Adapt(a) => adapt::run(a),
     }
 }

@@ -33,8 +33,9 @@ pub struct TrainArgs {
     /// delay, latent heat, …) at random strengths; implies --randomize.
     #[arg(long)]
     pub randomize_effects: bool,
-    /// What the network sees: `paper` ([e, ė]) or `history` ([e, ė] + setpoint, error
-    /// integral, low-passed duty, last applied actions; docs/training.md).
+    /// What the network sees: `history` (default: [e, ė] + setpoint, error integral,
+    /// low-passed duty, last applied actions) or `paper` ([e, ė]; without --config this
+    /// is the paper's whole set-up, as models/dqn-paper.onnx was trained; docs/training.md).
     #[arg(long, value_enum)]
     pub observation: Option<ObservationChoice>,
     #[command(flatten)]
@@ -54,14 +55,16 @@ pub enum ObservationChoice {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let mut cfg: TrainConfig = match &args.config {
-        Some(path) => {
+    let mut cfg: TrainConfig = match (&args.config, args.observation) {
+        (Some(path), _) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
             toml::from_str(&text)
                 .with_context(|| format!("parsing training config {}", path.display()))?
         }
-        None => TrainConfig::default(),
+        // The paper's whole set-up, not just its observation (reproduces models/dqn-paper.onnx).
+        (None, Some(ObservationChoice::Paper)) => TrainConfig::paper(),
+        (None, _) => TrainConfig::default(),
     };
     if let Some(n) = args.episodes {
         cfg.episodes = n;

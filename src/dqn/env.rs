@@ -6,8 +6,9 @@
 //! as well as to heat, as the tracking task demands), then runs up to
 //! `max_steps` control periods. The agent observes the *measured* temperature
 //! through [`ObservationBuilder`], exactly as in deployment; the reward is
-//! computed on the spring's *true* temperature, the quantity the controller
-//! is meant to hold (sensor noise should not be punished).
+//! computed without noise on the spring's true temperature (the paper's set-up)
+//! or on the thermistor's noise-free reading (`reward.temperature = "reading"`,
+//! what the figures are measured on; sensor noise is never punished).
 //!
 //! With `randomize`, every episode samples its own plant (domain
 //! randomisation, the paper's future work in Section 4.3) — optionally with
@@ -16,7 +17,7 @@
 //! physics it is not told.
 
 use super::observation::{FeatureBuilder, ObservationSpec};
-use super::spec::{GoalMode, RewardConfig, StateScaling};
+use super::spec::{GoalMode, RewardConfig, RewardedTemperature, StateScaling};
 use crate::actions::Action;
 use crate::control::ObservationBuilder;
 use crate::plant::effects::{
@@ -71,6 +72,12 @@ pub struct EffectRandomization {
     pub ambient_drift_c_per_h: [f64; 2],
     pub emissivity: [f64; 2],
     pub resistance_temp_coeff_per_k: [f64; 2],
+    /// When set, effects the *base* plant already has (e.g. those `sysid`
+    /// identified) stay on with their parameters jittered by ±this fraction
+    /// (temperatures by ±this × 10 °C) instead of being drawn from the ranges;
+    /// effects it lacks are drawn as usual, since an identification can miss one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base_jitter_rel: Option<f64>,
 }
 
 impl Default for EffectRandomization {
@@ -89,13 +96,23 @@ impl Default for EffectRandomization {
             ambient_drift_c_per_h: [-4.0, 4.0],
             emissivity: [0.0, 0.95],
             resistance_temp_coeff_per_k: [0.0, 0.004],
+            base_jitter_rel: None,
         }
     }
 }
 
 impl EffectRandomization {
-    /// Switch effects on in `p` with parameters drawn from the ranges.
+    /// Switch effects on in `p` with parameters drawn from the ranges (or,
+    /// with `base_jitter_rel`, jitter the ones `p` has).
     pub fn apply<R: Rng>(&self, p: &mut PlantParams, rng: &mut R) {
+        let base = p.effects;
+        self.draw(p, rng);
+        if let Some(j) = self.base_jitter_rel {
+            jitter_base_effects(&base, &mut p.effects, j, rng);
+        }
+    }
+
+    fn draw<R: Rng>(&self, p: &mut PlantParams, rng: &mut R) {
         let mut u = |r: [f64; 2]| {
             if r[1] > r[0] {
                 rng.random_range(r[0]..=r[1])
@@ -183,6 +200,67 @@ impl Randomization {
             effects.apply(&mut p, rng);
         }
         p
+    }
+}
+
+/// Put the base plant's effects back, each parameter scaled by `1 ± rel`
+/// (temperatures shifted by `± rel · 10 °C`), every draw made whatever is on.
+fn jitter_base_effects<R: Rng>(
+    base: &crate::plant::Effects,
+    out: &mut crate::plant::Effects,
+    rel: f64,
+    rng: &mut R,
+) {
+    let rel = rel.clamp(0.0, 0.9);
+    let mut scale = |v: f64| v * (1.0 + rng.random_range(-rel..=rel));
+    let scaled: [f64; 9] = std::array::from_fn(|_| scale(1.0));
+    let mut shift = |v: f64| v + rng.random_range(-rel..=rel) * 10.0;
+    let shifts: [f64; 2] = std::array::from_fn(|_| shift(0.0));
+    if let Some(e) = base.sensor_lag {
+        out.sensor_lag = Some(SensorLag {
+            tau_s: e.tau_s * scaled[0],
+        });
+    }
+    if let Some(e) = base.actuation_delay {
+        out.actuation_delay = Some(ActuationDelay {
+            delay_s: e.delay_s * scaled[1],
+        });
+    }
+    if let Some(e) = base.latent_heat {
+        out.latent_heat = Some(LatentHeat {
+            enthalpy_j: e.enthalpy_j * scaled[2],
+            heating_start_c: e.heating_start_c + shifts[0],
+            heating_end_c: e.heating_end_c + shifts[0],
+            cooling_start_c: e.cooling_start_c + shifts[1],
+            cooling_end_c: e.cooling_end_c + shifts[1],
+            kinetics_tau_s: e.kinetics_tau_s,
+        });
+    }
+    if let Some(e) = base.enclosure_heating {
+        out.enclosure_heating = Some(EnclosureHeating {
+            heat_capacity_j_per_k: e.heat_capacity_j_per_k * scaled[3],
+            conductance_w_per_k: e.conductance_w_per_k * scaled[4],
+        });
+    }
+    if let Some(e) = base.fan_dynamics {
+        out.fan_dynamics = Some(FanDynamics {
+            tau_s: e.tau_s * scaled[5],
+        });
+    }
+    if let Some(e) = base.ambient_drift {
+        out.ambient_drift = Some(AmbientDrift {
+            rate_c_per_h: e.rate_c_per_h * scaled[6],
+        });
+    }
+    if let Some(e) = base.radiation {
+        out.radiation = Some(Radiation {
+            emissivity: (e.emissivity * scaled[7]).clamp(0.0, 1.0),
+        });
+    }
+    if let Some(e) = base.power_dependence {
+        out.power_dependence = Some(PowerDependence {
+            resistance_temp_coeff_per_k: e.resistance_temp_coeff_per_k * scaled[8],
+        });
     }
 }
 
@@ -304,12 +382,13 @@ impl TrainingEnv {
     pub fn step(&mut self, action: Action) -> Step {
         self.plant.step(action.actuation(), self.cfg.period_s);
         self.observer.applied(action);
-        let r = self.reward.reward(
-            self.plant.true_temp_c(),
-            self.setpoint_c,
-            action,
-            self.previous,
-        );
+        let judged_c = match self.reward.temperature {
+            RewardedTemperature::Spring => self.plant.true_temp_c(),
+            RewardedTemperature::Reading => self.plant.sensed_temp_c(),
+        };
+        let r = self
+            .reward
+            .reward(judged_c, self.setpoint_c, action, self.previous);
         self.previous = Some(action);
         self.steps += 1;
         let terminal = r.in_goal && self.reward.goal_mode == GoalMode::Terminate;
@@ -376,6 +455,28 @@ mod tests {
             assert!(*n > 60, "{k} on in {n}/200 episodes");
         }
         assert_eq!(seen.len(), 8);
+    }
+
+    #[test]
+    fn identified_effects_are_kept_and_jittered() {
+        let mut base = PlantParams::nominal();
+        base.effects.sensor_lag = Some(SensorLag { tau_s: 3.0 });
+        let r = EffectRandomization {
+            base_jitter_rel: Some(0.2),
+            probability: 0.0,
+            ..EffectRandomization::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let taus: Vec<f64> = (0..50)
+            .map(|_| {
+                let mut p = base.clone();
+                r.apply(&mut p, &mut rng);
+                assert!(p.effects.latent_heat.is_none(), "probability 0");
+                p.effects.sensor_lag.map_or(f64::NAN, |l| l.tau_s)
+            })
+            .collect();
+        assert!(taus.iter().all(|t| (2.4..=3.6).contains(t)), "{taus:?}");
+        assert!(taus.iter().any(|t| (t - 3.0).abs() > 0.1));
     }
 
     #[test]

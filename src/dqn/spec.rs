@@ -58,6 +58,21 @@ pub struct RewardConfig {
     pub fan_bonus: f64,
     /// How the goal is rewarded (the paper's termination, or holding).
     pub goal_mode: GoalMode,
+    /// Which temperature the reward judges.
+    pub temperature: RewardedTemperature,
+}
+
+/// The temperature the reward is computed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardedTemperature {
+    /// The spring's true temperature (the quantity the gripper's force follows).
+    #[default]
+    Spring,
+    /// What the thermistor reads, before noise: the quantity every figure and the
+    /// paper's steady-state errors are measured on. Differs from the spring's
+    /// through a sensor's lag and any static error (coupling to the air).
+    Reading,
 }
 
 /// The paper ends an episode on reaching the band; `Hold` keeps it running.
@@ -84,6 +99,7 @@ impl Default for RewardConfig {
             switching_penalty: -2.0,
             fan_bonus: 2.0,
             goal_mode: GoalMode::Hold,
+            temperature: RewardedTemperature::Spring,
         }
     }
 }
@@ -97,7 +113,7 @@ pub struct Reward {
 }
 
 impl RewardConfig {
-    /// R(s_t, a_t) for the spring at `temp_c` (true temperature) after taking `action`.
+    /// R(s_t, a_t) at `temp_c` (the [`RewardedTemperature`]) after taking `action`.
     pub fn reward(
         &self,
         temp_c: f64,
@@ -160,7 +176,11 @@ pub fn definition_fingerprint(
         reward.goal_mode,
         reward.switching_penalty,
         reward.fan_bonus
-    )
+    ) + match reward.temperature {
+        // The paper's (and the first models') wording has no suffix.
+        RewardedTemperature::Spring => "",
+        RewardedTemperature::Reading => ",on=reading",
+    }
 }
 
 #[cfg(test)]

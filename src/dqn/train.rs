@@ -11,7 +11,7 @@
 //! weights are kept — the reward is a proxy, the product needs a low
 //! steady-state error without overshoot.
 
-use super::env::{EnvConfig, Randomization, TrainingEnv};
+use super::env::{EffectRandomization, EnvConfig, Randomization, TrainingEnv};
 use super::network::{QNetwork, QWeights, greedy};
 use super::observation::{FeatureBuilder, ObservationSpec};
 use super::spec::{RewardConfig, StateScaling};
@@ -65,7 +65,36 @@ pub struct TrainConfig {
 }
 
 impl Default for TrainConfig {
+    /// The shipped model's configuration: the history observation, Double
+    /// DQN with 3-step returns, domain randomisation over the plant model's
+    /// parameters *and* its effect terms, checkpoints scored on three extra
+    /// randomised plants with a 0.5 °C overshoot allowance (docs/training.md
+    /// has the measurements behind each choice).
     fn default() -> Self {
+        TrainConfig {
+            episodes: 600,
+            double_dqn: true,
+            n_step: 3,
+            checkpoint_plants: 3,
+            checkpoint_overshoot_allowance_c: 0.5,
+            env: EnvConfig {
+                max_steps: 400,
+                ..EnvConfig::default()
+            },
+            observation: ObservationSpec::history(),
+            randomize: Some(Randomization {
+                effects: Some(EffectRandomization::default()),
+                ..Randomization::default()
+            }),
+            ..TrainConfig::paper()
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The paper's set-up (Section 2.3): `[e, ė]`, one-step DQN on the base
+    /// plant, as the first shipped model (`models/dqn-paper.onnx`) was trained.
+    pub fn paper() -> Self {
         TrainConfig {
             episodes: 500,
             seed: 1,

@@ -1,0 +1,410 @@
+//! `smagrip adapt`: from a recording of the gripper at hand to a controller
+//! trained for it, in one procedure — the path from "sysid found the physics"
+//! to "the gripper is controlled better".
+//!
+//! 1. **Identify**: [`crate::sysid::analyse`] calibrates the model to the
+//!    recording and names the missing physics; its improved plant is the
+//!    model of this gripper.
+//! 2. **Train**: the DQN (the shipped model's configuration: history
+//!    observation, Double DQN, n-step) on that plant, randomised over what the
+//!    identification left uncertain — h, heat capacity and ambient by the fit's
+//!    standard errors (never less than a floor), the identified effects
+//!    jittered by their relative uncertainty, and the effects it did *not*
+//!    name switched on at random, because an identification can miss one.
+//! 3. **Compare**: the protocol of `smagrip eval` on the improved plant for the
+//!    old DQN, the new one (run from the exported ONNX bytes, so the artifact
+//!    itself is what is measured), PID and the MPC on the same plant file.
+//!
+//! [`write_all`] then writes the model, its card, the plant file, sysid's
+//! report and a Markdown report with the before/after table and figures.
+
+use crate::control::{Controller, ControllerKind, ControllerSettings};
+use crate::controllers::{ControllerError, ControllerFactory};
+use crate::dqn::card::ModelCard;
+use crate::dqn::env::{EffectRandomization, Randomization};
+use crate::dqn::inference::{DqnModel, InferenceError};
+use crate::dqn::onnx;
+use crate::dqn::train::{EpisodeLog, TrainConfig, TrainError, TrainOutcome, train};
+use crate::eval::{EvalReport, Protocol, evaluate};
+use crate::plant::PlantParams;
+use crate::recording::{Recording, RecordingRow};
+use crate::sysid::{Analysis, SysidError, SysidOptions, analyse, report};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// What adapt is told.
+#[derive(Debug, Clone)]
+pub struct AdaptOptions {
+    pub sysid: SysidOptions,
+    /// Training configuration; its `randomize` is replaced by the identified uncertainty's.
+    pub train: TrainConfig,
+    /// Seed of the comparison's sensor noise.
+    pub eval_seed: u64,
+    /// Controller tuning for PID and the MPC in the comparison.
+    pub controllers: ControllerSettings,
+}
+
+/// Where adapt is, for a progress display.
+#[derive(Debug, Clone)]
+pub enum Stage<'a> {
+    Identifying,
+    Identified {
+        effects: Vec<String>,
+    },
+    Training {
+        log: &'a EpisodeLog,
+        episodes: usize,
+    },
+    Evaluating {
+        controller: &'a str,
+    },
+}
+
+/// One controller's line of the comparison.
+#[derive(Debug, Clone)]
+pub struct Compared {
+    pub name: String,
+    pub report: EvalReport,
+    pub tracking: Vec<RecordingRow>,
+}
+
+/// Everything adapt produced.
+pub struct Adapted {
+    pub analysis: Analysis,
+    pub plant: PlantParams,
+    pub config: TrainConfig,
+    pub outcome: TrainOutcome,
+    pub card: ModelCard,
+    pub onnx: Vec<u8>,
+    pub compared: Vec<Compared>,
+    pub train_s: f64,
+    pub total_s: f64,
+}
+
+/// Why adapt stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum AdaptError {
+    #[error("identification failed: {0}")]
+    Sysid(#[from] SysidError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error("the adapted model cannot run: {0}")]
+    Inference(#[from] InferenceError),
+    #[error("cannot build a controller for the comparison: {0}")]
+    Controller(#[from] ControllerError),
+    #[error(transparent)]
+    Report(#[from] report::ReportError),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+}
+
+/// `2σ / |value|`, clamped to `[lo, hi]`; `lo` when the value is unknown.
+fn relative_spread(value: Option<f64>, std: Option<f64>, lo: f64, hi: f64) -> f64 {
+    match (value, std) {
+        (Some(v), Some(s)) if v.abs() > 1e-12 && s.is_finite() => (2.0 * s / v.abs()).clamp(lo, hi),
+        _ => lo,
+    }
+}
+
+/// Domain randomisation over what the identification left uncertain (see the module doc).
+pub fn randomization_for(analysis: &Analysis) -> Randomization {
+    let r = &analysis.report;
+    let get = |k: &str| r.nominal.params.get(k).copied();
+    let std = |k: &str| r.nominal.uncertainty.get(k).copied();
+    let h_rel = relative_spread(
+        get("conductance_fan_off_w_per_k"),
+        std("conductance_fan_off_w_per_k"),
+        0.1,
+        0.3,
+    )
+    .max(relative_spread(
+        get("conductance_fan_on_w_per_k"),
+        std("conductance_fan_on_w_per_k"),
+        0.1,
+        0.3,
+    ));
+    let heat_capacity_rel = relative_spread(
+        get("heat_capacity_j_per_k"),
+        std("heat_capacity_j_per_k"),
+        0.1,
+        0.3,
+    );
+    let ambient_c = analysis.improved.plant.environment.ambient_c;
+    let ambient_spread = (2.0 * std("ambient_c").unwrap_or(1.0)).clamp(2.0, 6.0);
+    let noise_c = r.noise_c.max(0.01);
+    let effect_rel = r
+        .findings
+        .iter()
+        .flat_map(|f| {
+            f.params
+                .iter()
+                .map(|(k, v)| relative_spread(Some(*v), f.uncertainty.get(k).copied(), 0.15, 0.5))
+        })
+        .fold(0.15, f64::max);
+    Randomization {
+        h_rel,
+        // Heater power is measured electrically, not fitted (docs/sysid.md).
+        power_rel: 0.1,
+        heat_capacity_rel,
+        ambient_min_c: ambient_c - ambient_spread,
+        ambient_max_c: ambient_c + ambient_spread,
+        noise_std_min_c: 0.5 * noise_c,
+        noise_std_max_c: 2.0 * noise_c,
+        effects: Some(EffectRandomization {
+            base_jitter_rel: Some(effect_rel),
+            ..EffectRandomization::default()
+        }),
+    }
+}
+
+/// Run the whole procedure. `old` is the model in use before (compared, not changed).
+pub fn adapt(
+    recording: &Recording,
+    holdout: Option<&Recording>,
+    base: &PlantParams,
+    old: Option<&DqnModel>,
+    opts: &AdaptOptions,
+    mut progress: impl FnMut(Stage<'_>),
+) -> Result<Adapted, AdaptError> {
+    let started = std::time::Instant::now();
+    progress(Stage::Identifying);
+    let analysis = analyse(recording, holdout, base, &opts.sysid)?;
+    let plant = analysis.improved.plant.clone();
+    progress(Stage::Identified {
+        effects: plant
+            .effects
+            .active()
+            .iter()
+            .map(|k| k.to_string())
+            .collect(),
+    });
+
+    let mut config = opts.train.clone();
+    config.randomize = Some(randomization_for(&analysis));
+    let train_started = std::time::Instant::now();
+    let episodes = config.episodes;
+    let outcome = train(&plant, &config, |log| {
+        progress(Stage::Training { log, episodes })
+    })?;
+    let train_s = train_started.elapsed().as_secs_f64();
+
+    let protocol = Protocol::default();
+    let mut compared = Vec::new();
+    let mut run = |name: &str,
+                   make: &mut dyn FnMut() -> Result<Box<dyn Controller>, AdaptError>|
+     -> Result<(), AdaptError> {
+        progress(Stage::Evaluating { controller: name });
+        let (report, recordings) = evaluate(&plant, opts.eval_seed, &protocol, make)?;
+        compared.push(Compared {
+            name: name.to_owned(),
+            report,
+            tracking: recordings.tracking.rows,
+        });
+        Ok(())
+    };
+    if let Some(old) = old {
+        run("previous DQN", &mut || {
+            Ok(Box::new(old.controller()?) as Box<dyn Controller>)
+        })?;
+    }
+    // The summary the card carries is the new model's on the improved plant; evaluate
+    // the candle network for it first, then the exported bytes through ONNX.
+    let (card_eval, _) = evaluate(&plant, opts.eval_seed, &protocol, || {
+        crate::dqn::train::CandleController::new(
+            &outcome.weights,
+            config.observation,
+            config.scaling,
+        )
+        .map(|c| Box::new(c) as Box<dyn Controller>)
+    })?;
+    let card = ModelCard::new(&config, &plant, &outcome, &card_eval.summary);
+    let doc = format!(
+        "smagrip DQN adapted by `smagrip adapt` (seed {}, {} episodes, observation {})",
+        config.seed,
+        config.episodes,
+        config.observation.name()
+    );
+    let bytes = onnx::export(&outcome.weights, &card.metadata(), &doc);
+    let adapted_model = DqnModel::from_bytes(bytes.clone(), "<adapted dqn.onnx>")?;
+    run("adapted DQN", &mut || {
+        Ok(Box::new(adapted_model.controller()?) as Box<dyn Controller>)
+    })?;
+    let factory = ControllerFactory::new(opts.controllers, None).with_model_plant(plant.clone());
+    for kind in [ControllerKind::Pid, ControllerKind::Mpc] {
+        let name = kind.to_string().to_uppercase();
+        run(&name, &mut || Ok(factory.build(kind)?))?;
+    }
+    Ok(Adapted {
+        analysis,
+        plant,
+        config,
+        outcome,
+        card,
+        onnx: bytes,
+        compared,
+        train_s,
+        total_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), AdaptError> {
+    std::fs::write(path, bytes).map_err(|source| AdaptError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// The before/after table, one line per controller, on the improved plant.
+pub fn comparison_table(compared: &[Compared]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| controller | SSE < 50 °C | SSE 50–70 °C | max overshoot | tracking settled | tracking MAE | switches/min (steady) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for c in compared {
+        let m = &c.report.summary;
+        let t = &c.report.tracking;
+        let _ = writeln!(
+            s,
+            "| {} | {:.3} °C | {:.3} °C | {:.2} °C | {}/{} | {:.2} °C | {:.1} |",
+            c.name,
+            m.sse_below_50_c,
+            m.sse_50_to_70_c,
+            m.max_overshoot_c,
+            t.steps_settled,
+            t.steps,
+            t.mae_c,
+            m.mean_switches_per_min
+        );
+    }
+    s
+}
+
+/// The Markdown report.
+pub fn markdown(a: &Adapted, recording_name: &str) -> String {
+    let r = &a.analysis.report;
+    let mut s = String::new();
+    let _ = writeln!(s, "# Adaptation report\n");
+    let _ = writeln!(
+        s,
+        "Recording `{recording_name}` ({} samples fitted, {} held out). Whole run {:.0} s, of which training {:.0} s.\n",
+        r.samples, r.holdout_samples, a.total_s, a.train_s
+    );
+    let _ = writeln!(s, "## 1. What the identification found\n");
+    if r.findings.is_empty() {
+        let _ = writeln!(
+            s,
+            "No missing physics named: the calibrated nominal model is the plant (held-out RMSE {:.3} °C).\n",
+            r.improved.holdout_rmse_c
+        );
+    } else {
+        for f in &r.findings {
+            let _ = writeln!(s, "- **{}**: {}", f.effect, f.evidence);
+        }
+        let _ = writeln!(
+            s,
+            "\nHeld-out RMSE {:.3} °C (calibrated nominal model) → {:.3} °C (improved). Details: [sysid/report.md](sysid/report.md); the plant file: [improved-plant.toml](improved-plant.toml).\n",
+            r.nominal.holdout_rmse_c, r.improved.holdout_rmse_c
+        );
+    }
+    let _ = writeln!(s, "## 2. Training\n");
+    let rz = a.config.randomize.as_ref();
+    let _ = writeln!(
+        s,
+        "DQN, observation `{}` ({} inputs), {} episodes, seed {}, Double DQN {}, {}-step returns; checkpoint of episode {} kept. Randomised per episode around the improved plant: h ±{:.0} %, heat capacity ±{:.0} %, heater power ±{:.0} %, ambient {:.1}–{:.1} °C, identified effects jittered ±{:.0} %, the others switched on at random. Learning curve: ![learning curve](dqn.learning-curve.svg)\n",
+        a.config.observation.name(),
+        a.config.observation.dim(),
+        a.config.episodes,
+        a.config.seed,
+        if a.config.double_dqn { "on" } else { "off" },
+        a.config.n_step,
+        a.outcome.best_episode,
+        rz.map_or(0.0, |r| r.h_rel * 100.0),
+        rz.map_or(0.0, |r| r.heat_capacity_rel * 100.0),
+        rz.map_or(0.0, |r| r.power_rel * 100.0),
+        rz.map_or(0.0, |r| r.ambient_min_c),
+        rz.map_or(0.0, |r| r.ambient_max_c),
+        rz.and_then(|r| r.effects)
+            .and_then(|e| e.base_jitter_rel)
+            .map_or(0.0, |j| j * 100.0),
+    );
+    let _ = writeln!(
+        s,
+        "## 3. Before and after, on the improved plant\n\nThe protocol of `smagrip eval` (8 setpoints, 300 s settle + 300 s window, the tracking staircase) on `improved-plant.toml`, sensor-noise seed {}.\n",
+        a.compared.first().map_or(1, |c| c.report.seed)
+    );
+    s.push_str(&comparison_table(&a.compared));
+    let _ = writeln!(s);
+    for c in &a.compared {
+        let file = figure_name(&c.name);
+        let _ = writeln!(s, "- {}: ![{} tracking]({file})", c.name, c.name);
+    }
+    let _ = writeln!(
+        s,
+        "\n## Using it\n\n```sh\nsmagrip serve --model {dir}/dqn.onnx --plant {dir}/improved-plant.toml\nsmagrip serve --controller mpc --plant {dir}/improved-plant.toml   # the model-predictive controller on the same model\n```\n\nThese figures are on the *model* of the gripper; measure on the gripper itself before trusting them (a new recording through `smagrip sysid --holdout` tells how well the model predicts it).",
+        dir = "DIR"
+    );
+    s
+}
+
+fn figure_name(controller: &str) -> String {
+    format!(
+        "tracking-{}.svg",
+        controller.to_lowercase().replace(' ', "-")
+    )
+}
+
+/// Write everything into `dir`: `dqn.onnx`, `dqn.card.json`,
+/// `improved-plant.toml`, `sysid/`, `report.md`, figures, the training log.
+pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<(), AdaptError> {
+    std::fs::create_dir_all(dir).map_err(|source| AdaptError::Io {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    write(&dir.join("dqn.onnx"), &a.onnx)?;
+    let card = serde_json::to_string_pretty(&a.card).unwrap_or_default() + "\n";
+    write(&dir.join("dqn.card.json"), card.as_bytes())?;
+    write(
+        &dir.join("improved-plant.toml"),
+        report::plant_file_text(&a.analysis).as_bytes(),
+    )?;
+    report::write_all(&mut a.analysis, &dir.join("sysid"))?;
+    let mut log = String::from(
+        "episode,setpoint_c,episode_return,length,mean_loss,epsilon,final_error_c,eval_score\n",
+    );
+    for e in &a.outcome.log {
+        let _ = writeln!(
+            log,
+            "{},{},{},{},{},{},{},{}",
+            e.episode,
+            e.setpoint_c,
+            e.episode_return,
+            e.length,
+            e.mean_loss,
+            e.epsilon,
+            e.final_error_c,
+            e.eval_score.map_or(String::new(), |v| v.to_string())
+        );
+    }
+    write(&dir.join("dqn.training-log.csv"), log.as_bytes())?;
+    let returns: Vec<f64> = a.outcome.log.iter().map(|e| e.episode_return).collect();
+    crate::plot::learning_curve(&dir.join("dqn.learning-curve.svg"), &returns, 25)?;
+    for c in &a.compared {
+        crate::plot::trajectory(
+            &dir.join(figure_name(&c.name)),
+            &format!("{}: dynamic setpoint tracking (improved plant)", c.name),
+            &c.tracking,
+        )?;
+    }
+    write(
+        &dir.join("report.md"),
+        markdown(a, recording_name).as_bytes(),
+    )?;
+    Ok(())
+}

@@ -1,0 +1,141 @@
+//! `smagrip adapt`: sysid → improved plant → DQN trained on it → comparison → report.
+
+use super::{ControllerArg, PlantArg};
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use smagrip::adapt::{AdaptOptions, Stage, adapt, comparison_table, write_all};
+use smagrip::dqn::train::TrainConfig;
+use smagrip::recording::Recording;
+use smagrip::sysid::SysidOptions;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct AdaptArgs {
+    /// Canonical recording of the gripper at hand (proto/recording.md), e.g. 40 minutes.
+    #[arg(long, value_name = "CSV")]
+    pub recording: PathBuf,
+    /// A second recording to score the identification on; default: the last 30 % is held out.
+    #[arg(long, value_name = "CSV")]
+    pub holdout: Option<PathBuf>,
+    /// Write dqn.onnx, dqn.card.json, improved-plant.toml, report.md, sysid/ and figures here.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// The plant file identification starts from; default: the nominal plant.
+    #[command(flatten)]
+    pub plant: PlantArg,
+    /// Training configuration (TrainConfig TOML, docs/training.md); default: the shipped model's.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Training seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The DQN compared as "before" (`--model`, default the embedded one), PID/MPC tuning.
+    #[command(flatten)]
+    pub controller: ControllerArg,
+}
+
+pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
+    let base = args.plant.load()?;
+    let recording = Recording::read_path(&args.recording)
+        .with_context(|| format!("reading {}", args.recording.display()))?;
+    let holdout = args
+        .holdout
+        .as_ref()
+        .map(|p| Recording::read_path(p).with_context(|| format!("reading {}", p.display())))
+        .transpose()?;
+    let mut train: TrainConfig = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("parsing training config {}", path.display()))?
+        }
+        None => TrainConfig::default(),
+    };
+    if let Some(n) = args.episodes {
+        train.episodes = n;
+    }
+    if let Some(s) = args.seed {
+        train.seed = s;
+    }
+    anyhow::ensure!(train.episodes > 0, "--episodes must be at least 1");
+    let old = args.controller.model.load()?;
+    let settings = args.controller.settings()?;
+    settings.mpc.validate().map_err(anyhow::Error::msg)?;
+    let opts = AdaptOptions {
+        sysid: SysidOptions::default(),
+        train,
+        eval_seed: 1,
+        controllers: settings,
+    };
+
+    // Progress: a bar on a terminal, a line every 10 % of training otherwise.
+    let tty = std::io::stderr().is_terminal();
+    let bar = ProgressBar::new(opts.train.episodes as u64);
+    if tty {
+        bar.set_style(
+            ProgressStyle::with_template(
+                "training {elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = std::time::Instant::now();
+    let mut adapted = adapt(
+        &recording,
+        holdout.as_ref(),
+        &base,
+        Some(&old),
+        &opts,
+        |stage| match stage {
+            Stage::Identifying => eprintln!("[1/3] identifying the plant (sysid) …"),
+            Stage::Identified { effects } => eprintln!(
+                "[1/3] identified in {:.1} s: {}",
+                started.elapsed().as_secs_f64(),
+                if effects.is_empty() {
+                    "no missing physics".to_owned()
+                } else {
+                    effects.join(", ")
+                }
+            ),
+            Stage::Training { log, episodes } => {
+                if log.episode == 0 {
+                    eprintln!(
+                        "[2/3] training the DQN on the improved plant ({episodes} episodes) …"
+                    );
+                }
+                bar.set_message(format!("return {:>8.1}", log.episode_return));
+                bar.inc(1);
+                let done = log.episode + 1;
+                if !tty && (done * 10 / episodes.max(1) != log.episode * 10 / episodes.max(1)) {
+                    eprintln!(
+                        "[2/3] {done}/{episodes} episodes ({:.0} s)",
+                        started.elapsed().as_secs_f64()
+                    );
+                }
+            }
+            Stage::Evaluating { controller } => {
+                bar.finish_and_clear();
+                eprintln!("[3/3] evaluating {controller} on the improved plant …");
+            }
+        },
+    )?;
+    let name = args.recording.display().to_string();
+    write_all(&mut adapted, &args.out, &name)?;
+    println!("{}", comparison_table(&adapted.compared));
+    println!(
+        "written to {} in {:.0} s: load it with `smagrip serve --model {}/dqn.onnx --plant {}/improved-plant.toml`",
+        args.out.display(),
+        adapted.total_s,
+        args.out.display(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! `smagrip adapt` end to end on a short concealed-effect recording: it
+//! identifies, trains, compares and writes a model the daemon's loaders take.
+//! (The acceptance figures on 40-minute recordings are benchmarks, in
+//! docs/results.md, not timed tests.)
+
+mod common_cli;
+
+use common_cli::smagrip;
+
+#[test]
+fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("gripper.csv");
+    let o = smagrip(&[
+        "synth",
+        "--effects",
+        "sensor_lag,actuation_delay",
+        "--seed",
+        "11",
+        "--minutes",
+        "20",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("adapted");
+    let o = smagrip(&[
+        "adapt",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--episodes",
+        "12",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    // Progress is shown while it runs, stage by stage.
+    for stage in ["[1/3] identified", "[2/3] training", "[3/3] evaluating MPC"] {
+        assert!(stderr.contains(stage), "no `{stage}` in {stderr}");
+    }
+    for f in [
+        "dqn.onnx",
+        "dqn.card.json",
+        "improved-plant.toml",
+        "report.md",
+        "sysid/report.md",
+        "dqn.learning-curve.svg",
+        "tracking-adapted-dqn.svg",
+        "tracking-mpc.svg",
+    ] {
+        assert!(out.join(f).exists(), "{f} not written");
+    }
+    let plant = std::fs::read_to_string(out.join("improved-plant.toml")).unwrap();
+    assert!(plant.contains("[effects.sensor_lag]"), "{plant}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for row in ["| previous DQN |", "| adapted DQN |", "| PID |", "| MPC |"] {
+        assert!(report.contains(row), "no {row} in {report}");
+    }
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("dqn.card.json")).unwrap()).unwrap();
+    assert_eq!(card["observation"]["kind"], "history");
+    assert!(
+        card["plant"]["effects"]["sensor_lag"].is_object(),
+        "{}",
+        card["plant"]
+    );
+
+    // What it wrote is what eval and serve load.
+    let o = smagrip(&[
+        "eval",
+        "--model",
+        out.join("dqn.onnx").to_str().unwrap(),
+        "--plant",
+        out.join("improved-plant.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["controller"], "dqn");
+}
