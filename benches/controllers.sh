@@ -9,7 +9,6 @@
 set -euo pipefail
 BIN=${1:-target/release/smagrip}
 ALL=sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
-MODELS=${MODELS:-"dqn-paper:--model models/dqn-paper.onnx dqn:--model models/dqn.onnx"}
 
 row() { # label, plant label, eval args…
   local label=$1 plant=$2; shift 2
@@ -18,18 +17,26 @@ import json, sys
 label, plant, cmd = sys.argv[1], sys.argv[2], sys.argv[3]
 r = json.load(sys.stdin)
 if "rows" in r:  # robustness: means over the corners, worst overshoot
-    print(f"| {label} | {plant} | {r[\"mean_sse_below_50_c\"]:.3f} | {r[\"mean_sse_50_to_70_c\"]:.3f} | {r[\"worst_overshoot_c\"]:.2f} | — | {r[\"mean_tracking_mae_c\"]:.2f} | — | `{cmd}` |")
+    cells = ["{:.3f}".format(r["mean_sse_below_50_c"]), "{:.3f}".format(r["mean_sse_50_to_70_c"]),
+             "{:.2f}".format(r["worst_overshoot_c"]), "—", "{:.2f}".format(r["mean_tracking_mae_c"]), "—"]
 else:
     s, t = r["summary"], r["tracking"]
-    print(f"| {label} | {plant} | {s[\"sse_below_50_c\"]:.3f} | {s[\"sse_50_to_70_c\"]:.3f} | {s[\"max_overshoot_c\"]:.2f} | {t[\"steps_settled\"]}/{t[\"steps\"]} | {t[\"mae_c\"]:.2f} | {s[\"mean_switches_per_min\"]:.0f} | `{cmd}` |")
+    cells = ["{:.3f}".format(s["sse_below_50_c"]), "{:.3f}".format(s["sse_50_to_70_c"]),
+             "{:.2f}".format(s["max_overshoot_c"]), "{}/{}".format(t["steps_settled"], t["steps"]),
+             "{:.2f}".format(t["mae_c"]), "{:.0f}".format(s["mean_switches_per_min"])]
+print("| " + " | ".join([label, plant] + cells + ["`smagrip " + cmd + "`"]) + " |")
 ' "$label" "$plant" "eval $*"
 }
 
 echo "| controller | plant | SSE < 50 °C | SSE 50–70 °C | max overshoot | tracking settled | tracking MAE | switches/min (steady) | command |"
 echo "|---|---|---|---|---|---|---|---|---|"
-controllers=()
-for m in $MODELS; do controllers+=("${m%%:*}|--controller dqn ${m#*:}"); done
-controllers+=("MPC|--controller mpc" "PID|--controller pid" "bang-bang|--controller bangbang")
+controllers=(
+  "paper DQN (models/dqn-paper.onnx)|--controller dqn --model models/dqn-paper.onnx"
+  "DQN, history (models/dqn.onnx, default)|--controller dqn"
+  "MPC (nominal plant file)|--controller mpc"
+  "PID|--controller pid"
+  "bang-bang|--controller bangbang"
+)
 for c in "${controllers[@]}"; do
   label=${c%%|*}; args=${c#*|}
   # shellcheck disable=SC2086

@@ -32,6 +32,26 @@ use crate::sysid::{Analysis, SysidError, SysidOptions, analyse, report};
 use std::fmt::Write as _;
 use std::path::Path;
 
+/// The training adapt runs unless told otherwise: the shipped model's
+/// configuration on 600 episodes of 200 s instead of 1000 of 300 s, so that
+/// the whole procedure fits in ten minutes on two cores (docs/benchmarks.md).
+pub fn default_training() -> TrainConfig {
+    let shipped = TrainConfig::default();
+    TrainConfig {
+        episodes: 600,
+        env: crate::dqn::env::EnvConfig {
+            max_steps: 400,
+            ..shipped.env
+        },
+        ..shipped
+    }
+}
+
+/// The longest RK4 sub-step training integrates the identified plant with
+/// (sysid fits with the same; the model still shortens it below 0.4 × its
+/// fastest time constant). Evaluation keeps the plant file's own bound.
+pub const TRAINING_SUBSTEP_S: f64 = 0.25;
+
 /// What adapt is told.
 #[derive(Debug, Clone)]
 pub struct AdaptOptions {
@@ -186,9 +206,14 @@ pub fn adapt(
 
     let mut config = opts.train.clone();
     config.randomize = Some(randomization_for(&analysis));
+    let mut training_plant = plant.clone();
+    training_plant.integrator.max_substep_s = training_plant
+        .integrator
+        .max_substep_s
+        .max(TRAINING_SUBSTEP_S);
     let train_started = std::time::Instant::now();
     let episodes = config.episodes;
-    let outcome = train(&plant, &config, |log| {
+    let outcome = train(&training_plant, &config, |log| {
         progress(Stage::Training { log, episodes })
     })?;
     let train_s = train_started.elapsed().as_secs_f64();

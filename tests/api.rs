@@ -42,7 +42,7 @@ async fn setpoint_moves_the_spring_and_every_read_endpoint_answers() {
     assert_eq!(status["state"], "regulating");
 
     // Live controller switch, each kind.
-    for kind in ["pid", "bangbang", "dqn"] {
+    for kind in ["pid", "bangbang", "mpc", "dqn"] {
         let (code, body) = put(&s, "/api/v1/controller", &format!(r#"{{"kind":"{kind}"}}"#)).await;
         assert_eq!(
             (code, body["controller"].as_str()),

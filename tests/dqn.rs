@@ -16,6 +16,28 @@ fn shipped_model_card_matches_the_current_definitions() {
             .unwrap(),
     )
     .unwrap();
+    let paper = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/dqn-paper.onnx"
+    ))
+    .unwrap();
+    let paper_meta = read_metadata(&paper).unwrap();
+    let paper_card: ModelCard = serde_json::from_str(
+        &paper_meta
+            .iter()
+            .find(|(k, _)| k == "smagrip.card")
+            .unwrap()
+            .1,
+    )
+    .unwrap();
+    assert_eq!(
+        paper_card.observation,
+        smagrip::dqn::observation::ObservationSpec::Paper
+    );
+    assert!(
+        paper_card.matches_current_definitions(),
+        "models/dqn-paper.onnx: retrain it"
+    );
     let meta = read_metadata(EMBEDDED_MODEL).unwrap();
     let embedded: ModelCard =
         serde_json::from_str(&meta.iter().find(|(k, _)| k == "smagrip.card").unwrap().1).unwrap();
@@ -36,6 +58,11 @@ fn shipped_model_card_matches_the_current_definitions() {
     assert_eq!(embedded.state_scaling, StateScaling::default());
     assert_eq!(embedded.reward.goal_mode, RewardConfig::default().goal_mode);
     assert_eq!(embedded.actions.len(), 12);
+    assert_eq!(
+        embedded.observation.name(),
+        "history",
+        "the shipped default"
+    );
     for key in [
         "smagrip.plant",
         "smagrip.reward",
@@ -43,6 +70,7 @@ fn shipped_model_card_matches_the_current_definitions() {
         "smagrip.state_scaling",
         "smagrip.seed",
         "smagrip.eval_summary",
+        "smagrip.observation",
     ] {
         assert!(meta.iter().any(|(k, _)| k == key), "metadata {key} missing");
     }
@@ -141,4 +169,48 @@ fn shipped_dqn_meets_the_acceptance_in_the_nominal_sim() {
     assert!(s["sse_50_to_70_c"].as_f64().unwrap() <= 0.3, "{s}");
     assert!(s["max_overshoot_c"].as_f64().unwrap() <= 1.0, "{s}");
     assert!(s["mean_switches_per_min"].is_number());
+}
+
+#[test]
+fn a_model_whose_observation_this_build_does_not_know_is_refused_by_name() {
+    use smagrip::dqn::onnx::{export, read_weights};
+    let dir = tempfile::tempdir().unwrap();
+    let weights = read_weights(EMBEDDED_MODEL).unwrap();
+    let mut meta = read_metadata(EMBEDDED_MODEL).unwrap();
+    for (k, v) in meta.iter_mut() {
+        if k == "smagrip.card" {
+            let mut card: serde_json::Value = serde_json::from_str(v).unwrap();
+            card["observation"] = serde_json::json!({"kind": "kalman", "states": 4});
+            *v = card.to_string();
+        }
+    }
+    let path = dir.path().join("future.onnx");
+    std::fs::write(&path, export(&weights, &meta, "from a newer smagrip")).unwrap();
+    let o = smagrip(&["eval", "--model", path.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("observation `kalman`") && err.contains("paper, history"),
+        "{err}"
+    );
+
+    // A card whose observation does not match the network's input width is refused too.
+    let mut meta = read_metadata(EMBEDDED_MODEL).unwrap();
+    for (k, v) in meta.iter_mut() {
+        if k == "smagrip.card" {
+            let mut card: serde_json::Value = serde_json::from_str(v).unwrap();
+            card["observation"] = if card["observation"]["kind"] == "history" {
+                serde_json::json!({"kind": "paper"})
+            } else {
+                serde_json::to_value(smagrip::dqn::observation::ObservationSpec::history()).unwrap()
+            };
+            *v = card.to_string();
+        }
+    }
+    let path = dir.path().join("mismatch.onnx");
+    std::fs::write(&path, export(&weights, &meta, "inconsistent")).unwrap();
+    let o = smagrip(&["eval", "--model", path.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("input has"), "{err}");
 }

@@ -25,7 +25,8 @@ pub struct AdaptArgs {
     /// The plant file identification starts from; default: the nominal plant.
     #[command(flatten)]
     pub plant: PlantArg,
-    /// Training configuration (TrainConfig TOML, docs/training.md); default: the shipped model's.
+    /// Training configuration (TrainConfig TOML, docs/training.md); default: the shipped model's
+    /// on 600 episodes of 200 s (so the whole run fits in ten minutes).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     #[arg(long)]
@@ -54,7 +55,7 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
             toml::from_str(&text)
                 .with_context(|| format!("parsing training config {}", path.display()))?
         }
-        None => TrainConfig::default(),
+        None => smagrip::adapt::default_training(),
     };
     if let Some(n) = args.episodes {
         train.episodes = n;

@@ -59,6 +59,8 @@ const ENCLOSURE: usize = 2;
 const FAN: usize = 3;
 const PHASE: usize = 4;
 const HEAT: usize = 5;
+// Small dense matrices; the filter's algebra reads best with explicit
+// indices (hence `needless_range_loop` allowed on its three functions).
 type Mat = [[f64; N]; N];
 
 /// What the observer believes now.
@@ -184,6 +186,7 @@ impl PlantObserver {
         self.correct(measured_c);
     }
 
+    #[allow(clippy::needless_range_loop)]
     fn initialise(&mut self, measured_c: f64) {
         self.plant = Plant::new(self.params.clone(), 0);
         self.plant.set_temperature(measured_c);
@@ -209,6 +212,7 @@ impl PlantObserver {
         to_vec(&plant.state(), heat_w)
     }
 
+    #[allow(clippy::needless_range_loop)]
     fn predict(&mut self, actuation: Actuation, dt_s: f64) {
         let x = to_vec(&self.plant.state(), self.heat_w);
         // Jacobian by forward differences of the model's own step.
@@ -262,6 +266,7 @@ impl PlantObserver {
         self.plant.step(actuation, dt_s);
     }
 
+    #[allow(clippy::needless_range_loop)]
     fn correct(&mut self, measured_c: f64) {
         let m = self.measured;
         let mut x = to_vec(&self.plant.state(), self.heat_w);

@@ -343,7 +343,7 @@ impl DqnSession {
         &mut self,
         flat: &[f32],
     ) -> Result<Vec<[f32; ACTION_COUNT]>, InferenceError> {
-        if self.dim == 0 || flat.len() % self.dim != 0 {
+        if self.dim == 0 || !flat.len().is_multiple_of(self.dim) {
             return Err(InferenceError::BadModel(format!(
                 "{} input values are not whole states of {}",
                 flat.len(),

@@ -49,6 +49,15 @@ pub struct HistorySpec {
     pub integral_scale_c: f64,
     /// Time constant of the low-passed applied duty.
     pub duty_tau_s: f64,
+    /// Start the error integral afresh when the setpoint changes (training
+    /// episodes hold one setpoint, so an integral carried over from another
+    /// setpoint is a state the policy has never seen).
+    #[serde(default = "yes")]
+    pub integral_resets_on_setpoint_change: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for HistorySpec {
@@ -59,6 +68,7 @@ impl Default for HistorySpec {
             integral_clip_c: 2.0,
             integral_scale_c: 0.2,
             duty_tau_s: 30.0,
+            integral_resets_on_setpoint_change: true,
         }
     }
 }
@@ -129,8 +139,17 @@ impl ObservationSpec {
         match self {
             ObservationSpec::Paper => paper,
             ObservationSpec::History(h) => format!(
-                "{paper};history=[(sp-{SETPOINT_CENTRE_C})/{SETPOINT_HALF_RANGE_C},lp{}(clip(e,{}))/{},lp{}(duty),a[t-1..t-{}]:duty|fan=-1]",
-                h.integral_tau_s, h.integral_clip_c, h.integral_scale_c, h.duty_tau_s, h.actions
+                "{paper};history=[(sp-{SETPOINT_CENTRE_C})/{SETPOINT_HALF_RANGE_C},lp{}(clip(e,{}))/{}{},lp{}(duty),a[t-1..t-{}]:duty|fan=-1]",
+                h.integral_tau_s,
+                h.integral_clip_c,
+                h.integral_scale_c,
+                if h.integral_resets_on_setpoint_change {
+                    "|reset@sp"
+                } else {
+                    ""
+                },
+                h.duty_tau_s,
+                h.actions
             ),
         }
     }
@@ -161,6 +180,7 @@ pub struct FeatureBuilder {
     integral_c: f64,
     duty: f64,
     primed: bool,
+    setpoint_c: Option<f64>,
 }
 
 impl FeatureBuilder {
@@ -172,6 +192,7 @@ impl FeatureBuilder {
             integral_c: 0.0,
             duty: 0.0,
             primed: false,
+            setpoint_c: None,
         }
     }
 
@@ -189,6 +210,7 @@ impl FeatureBuilder {
         self.integral_c = 0.0;
         self.duty = 0.0;
         self.primed = false;
+        self.setpoint_c = None;
     }
 
     /// Start as if `previous` had been applied for a long time (bumpless take-over).
@@ -244,6 +266,12 @@ impl FeatureBuilder {
                 self.primed = true;
             }
         }
+        if h.integral_resets_on_setpoint_change
+            && self.setpoint_c.is_some_and(|sp| sp != obs.setpoint_c)
+        {
+            self.integral_c = 0.0;
+        }
+        self.setpoint_c = Some(obs.setpoint_c);
         if e.is_finite() {
             let k = 1.0 - (-dt / h.integral_tau_s).exp();
             let input = e.clamp(-h.integral_clip_c, h.integral_clip_c);
@@ -295,6 +323,10 @@ mod tests {
         assert!(third[4] < 1.0 && third[4] > 0.9, "duty low-pass decays");
         // The error integral grows towards the (clipped) error.
         assert!(third[3] > second[3] && second[3] > 0.0);
+        // A new setpoint starts the integral afresh; the actions stay.
+        let moved = b.features(&ob.observe(1.0, 0.5, 60.0, 41.0));
+        assert!(moved[3] < second[3], "{} vs {}", moved[3], second[3]);
+        assert_eq!(moved[5], -1.0);
         b.reset();
         ob.reset();
         let again = b.features(&ob.observe(1.5, 0.5, 52.5, 41.0));

@@ -67,19 +67,25 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     /// The shipped model's configuration: the history observation, Double
     /// DQN with 3-step returns, domain randomisation over the plant model's
-    /// parameters *and* its effect terms, checkpoints scored on three extra
-    /// randomised plants with a 0.5 °C overshoot allowance (docs/training.md
-    /// has the measurements behind each choice).
+    /// parameters *and* its effect terms, 1000 episodes of 300 s, the
+    /// overshoot penalty from 0.5 °C and the goal band ±0.3 °C, checkpoints
+    /// scored on three extra randomised plants with a 0.5 °C overshoot
+    /// allowance (docs/training.md has the measurements behind each choice).
     fn default() -> Self {
         TrainConfig {
-            episodes: 600,
+            episodes: 1000,
             double_dqn: true,
             n_step: 3,
             checkpoint_plants: 3,
             checkpoint_overshoot_allowance_c: 0.5,
             env: EnvConfig {
-                max_steps: 400,
+                max_steps: 600,
                 ..EnvConfig::default()
+            },
+            reward: RewardConfig {
+                overshoot_margin_c: 0.5,
+                goal_band_c: 0.3,
+                ..RewardConfig::default()
             },
             observation: ObservationSpec::history(),
             randomize: Some(Randomization {
