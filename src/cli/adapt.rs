@@ -1,12 +1,10 @@
 //! `smagrip adapt`: sysid → improved plant → DQN trained on it → comparison → report.
 
 use super::{ControllerArg, PlantArg};
-use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use smagrip::adapt::{AdaptOptions, Stage, adapt, comparison_table, write_all};
 use smagrip::dqn::train::TrainConfig;
-use smagrip::recording::Recording;
 use smagrip::sysid::SysidOptions;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -41,20 +39,9 @@ pub struct AdaptArgs {
 
 pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
-    let recording = Recording::read_path(&args.recording)
-        .with_context(|| format!("reading {}", args.recording.display()))?;
-    let holdout = args
-        .holdout
-        .as_ref()
-        .map(|p| Recording::read_path(p).with_context(|| format!("reading {}", p.display())))
-        .transpose()?;
+    let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
     let mut train: TrainConfig = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("parsing training config {}", path.display()))?
-        }
+        Some(path) => super::read_train_config(path)?,
         None => smagrip::adapt::default_training(),
     };
     if let Some(n) = args.episodes {

@@ -172,6 +172,30 @@ impl ControllerArg {
     }
 }
 
+/// Read `--recording` and the optional `--holdout` (sysid, adapt).
+pub fn read_recordings(
+    recording: &std::path::Path,
+    holdout: Option<&std::path::Path>,
+) -> anyhow::Result<(
+    smagrip::recording::Recording,
+    Option<smagrip::recording::Recording>,
+)> {
+    use smagrip::recording::Recording;
+    let read = |p: &std::path::Path| {
+        Recording::read_path(p).with_context(|| format!("reading {}", p.display()))
+    };
+    Ok((read(recording)?, holdout.map(read).transpose()?))
+}
+
+/// A training configuration file (`TrainConfig` fields as TOML; docs/training.md).
+pub fn read_train_config(
+    path: &std::path::Path,
+) -> anyhow::Result<smagrip::dqn::train::TrainConfig> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing training config {}", path.display()))
+}
+
 pub fn init_logging(args: &LogArgs) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_new(&args.log).unwrap_or_else(|_| EnvFilter::new("info"));

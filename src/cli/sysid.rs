@@ -1,10 +1,8 @@
 //! `smagrip sysid`: locate and name the physics a recording shows and the model lacks.
 
 use super::PlantArg;
-use anyhow::Context;
 use clap::Args;
 use smagrip::plant::EffectKind;
-use smagrip::recording::Recording;
 use smagrip::sysid::{SysidOptions, analyse, report};
 use std::path::PathBuf;
 
@@ -31,13 +29,7 @@ pub struct SysidArgs {
 
 pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
-    let recording = Recording::read_path(&args.recording)
-        .with_context(|| format!("reading {}", args.recording.display()))?;
-    let holdout = args
-        .holdout
-        .as_ref()
-        .map(|p| Recording::read_path(p).with_context(|| format!("reading {}", p.display())))
-        .transpose()?;
+    let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
     let mut opts = SysidOptions::default();
     if let Some(list) = &args.candidates {
         opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;

@@ -56,12 +56,7 @@ pub enum ObservationChoice {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut cfg: TrainConfig = match (&args.config, args.observation) {
-        (Some(path), _) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("parsing training config {}", path.display()))?
-        }
+        (Some(path), _) => super::read_train_config(path)?,
         // The paper's whole set-up, not just its observation (reproduces models/dqn-paper.onnx).
         (None, Some(ObservationChoice::Paper)) => TrainConfig::paper(),
         (None, _) => TrainConfig::default(),

@@ -22,7 +22,7 @@ pub fn config(data_dir: &Path, speed: f64) -> ServeConfig {
 
 pub async fn start(config: ServeConfig) -> TestServer {
     init_runtime(&BackendRequest::Tract).expect("tract backend");
-    let model = DqnModel::embedded().expect("embedded model");
+    let model = DqnModel::load_or_embedded(config.model.as_deref()).expect("DQN model");
     let factory = ControllerFactory::new(config.controllers, Some(model));
     let daemon = Daemon::start(config, factory).await.expect("daemon starts");
     let base = format!("http://{}", daemon.addr);
