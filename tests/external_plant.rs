@@ -116,42 +116,25 @@ fn the_model_based_controller_predicts_with_the_plant_file_it_is_given() {
     assert!(s["sse_50_to_70_c"].as_f64().unwrap() < 0.3, "{s}");
 }
 
+/// Run eval with PID on `plant`; it must fail; its stderr.
+fn failing_eval(plant: &str) -> String {
+    let o = smagrip(&["eval", "--controller", "pid", "--external-plant", plant]);
+    assert!(!o.status.success(), "eval on `{plant}` succeeded");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 #[test]
 fn a_plant_that_breaks_the_protocol_ends_the_run_naming_the_line() {
-    let o = smagrip(&[
-        "eval",
-        "--controller",
-        "pid",
-        "--external-plant",
-        &plant_cmd("garbage"),
-    ]);
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = failing_eval(&plant_cmd("garbage"));
     assert!(
         err.contains("line 6") && err.contains("overheated!") && err.contains("35 °C"),
         "{err}"
     );
-
-    let o = smagrip(&[
-        "eval",
-        "--controller",
-        "pid",
-        "--external-plant",
-        &plant_cmd("exit"),
-    ]);
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = failing_eval(&plant_cmd("exit"));
     assert!(
         err.contains("ended after line 5") || err.contains("cannot send"),
         "{err}"
     );
-
-    let o = smagrip(&[
-        "eval",
-        "--external-plant",
-        "exec /nonexistent/plant-binary",
-        "--controller",
-        "pid",
-    ]);
-    assert!(!o.status.success());
+    let err = failing_eval("exec /nonexistent/plant-binary");
+    assert!(err.contains("external plant"), "{err}");
 }
