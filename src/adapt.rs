@@ -400,24 +400,11 @@ pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<()
         report::plant_file_text(&a.analysis).as_bytes(),
     )?;
     report::write_all(&mut a.analysis, &dir.join("sysid"))?;
-    let mut log = String::from(
-        "episode,setpoint_c,episode_return,length,mean_loss,epsilon,final_error_c,eval_score\n",
-    );
-    for e in &a.outcome.log {
-        let _ = writeln!(
-            log,
-            "{},{},{},{},{},{},{},{}",
-            e.episode,
-            e.setpoint_c,
-            e.episode_return,
-            e.length,
-            e.mean_loss,
-            e.epsilon,
-            e.final_error_c,
-            e.eval_score.map_or(String::new(), |v| v.to_string())
-        );
-    }
-    write(&dir.join("dqn.training-log.csv"), log.as_bytes())?;
+    let log_path = dir.join("dqn.training-log.csv");
+    crate::dqn::train::write_log(&log_path, &a.outcome.log).map_err(|source| AdaptError::Io {
+        path: log_path.display().to_string(),
+        source,
+    })?;
     let returns: Vec<f64> = a.outcome.log.iter().map(|e| e.episode_return).collect();
     crate::plot::learning_curve(&dir.join("dqn.learning-curve.svg"), &returns, 25)?;
     for c in &a.compared {

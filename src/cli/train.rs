@@ -136,11 +136,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         path("card.json"),
         serde_json::to_string_pretty(&card)? + "\n",
     )?;
-    let mut log = csv::Writer::from_path(path("training-log.csv"))?;
-    for e in &outcome.log {
-        log.serialize(e)?;
-    }
-    log.flush()?;
+    smagrip::dqn::train::write_log(&path("training-log.csv"), &outcome.log)
+        .with_context(|| format!("writing {}", path("training-log.csv").display()))?;
     let returns: Vec<f64> = outcome.log.iter().map(|e| e.episode_return).collect();
     smagrip::plot::learning_curve(&path("learning-curve.svg"), &returns, 25)?;
     smagrip::plot::trajectory(

@@ -144,6 +144,15 @@ pub struct EpisodeLog {
     pub eval_score: Option<f64>,
 }
 
+/// Write the per-episode log as CSV (`NAME.training-log.csv`).
+pub fn write_log(path: &std::path::Path, log: &[EpisodeLog]) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    for entry in log {
+        w.serialize(entry)?;
+    }
+    w.flush()
+}
+
 /// What training produced.
 #[derive(Debug, Clone)]
 pub struct TrainOutcome {
