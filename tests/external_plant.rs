@@ -16,6 +16,22 @@ fn plant_cmd(mode: &str) -> String {
     }
 }
 
+/// `eval --controller KIND --external-plant PLANT --json EXTRA…`, which must succeed.
+fn eval_external(kind: &str, plant: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "eval",
+        "--controller",
+        kind,
+        "--external-plant",
+        plant,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let o = smagrip(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
 fn json_keys(v: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
     if let Some(map) = v.as_object() {
         for (k, child) in map {
@@ -31,17 +47,7 @@ fn an_external_python_plant_is_evaluated_like_a_built_in_one() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
     let cmd = plant_cmd("");
-    let o = smagrip(&[
-        "eval",
-        "--controller",
-        "pid",
-        "--external-plant",
-        &cmd,
-        "--json",
-        "--record-dir",
-        rec.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = eval_external("pid", &cmd, &["--record-dir", rec.to_str().unwrap()]);
     let external: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let builtin = smagrip(&["eval", "--controller", "pid", "--json"]);
     let builtin: serde_json::Value = serde_json::from_slice(&builtin.stdout).unwrap();
@@ -75,45 +81,42 @@ fn an_external_python_plant_is_evaluated_like_a_built_in_one() {
     assert!(rec.join("tracking.csv").exists());
 
     // Deterministic for a seed: the seed reaches the plant through SMAGRIP_SEED.
-    let again = smagrip(&[
-        "eval",
-        "--controller",
-        "pid",
-        "--external-plant",
-        &cmd,
-        "--json",
-    ]);
+    let again = eval_external("pid", &cmd, &[]);
     assert_eq!(again.stdout, o.stdout);
-    let other = smagrip(&[
-        "eval",
-        "--controller",
-        "pid",
-        "--external-plant",
-        &cmd,
-        "--json",
-        "--seed",
-        "9",
-    ]);
+    let other = eval_external("pid", &cmd, &["--seed", "9"]);
     assert_ne!(other.stdout, o.stdout);
 }
 
 #[test]
 fn the_model_based_controller_predicts_with_the_plant_file_it_is_given() {
-    // The MPC on the foreign plant with the nominal model (it has no sensor lag
-    // and other numbers): it still holds, through its disturbance estimate.
-    let o = smagrip(&[
-        "eval",
-        "--controller",
-        "mpc",
-        "--external-plant",
-        &plant_cmd(""),
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(r["controller"], "mpc");
-    let s = &r["summary"];
-    assert!(s["sse_50_to_70_c"].as_f64().unwrap() < 0.3, "{s}");
+    // The Python spring's thermistor lags 1.5 s. With the nominal plant file (no
+    // lag) the MPC holds it through its disturbance estimate but brakes late;
+    // told about the lag with `--plant`, it brakes in time.
+    let dir = tempfile::tempdir().unwrap();
+    let lagged = dir.path().join("lagged.toml");
+    let plant = smagrip(&["plant"]);
+    assert!(plant.status.success());
+    let mut text = String::from_utf8_lossy(&plant.stdout).into_owned();
+    text.push_str("\n[effects.sensor_lag]\ntau_s = 1.5\n");
+    std::fs::write(&lagged, text).unwrap();
+    let summary = |extra: &[&str]| {
+        let o = eval_external("mpc", &plant_cmd(""), extra);
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["controller"], "mpc");
+        r["summary"].clone()
+    };
+    let nominal = summary(&[]);
+    let told = summary(&["--plant", lagged.to_str().unwrap()]);
+    for s in [&nominal, &told] {
+        assert!(s["sse_below_50_c"].as_f64().unwrap() < 0.05, "{s}");
+        assert!(s["sse_50_to_70_c"].as_f64().unwrap() < 0.05, "{s}");
+    }
+    let over = |s: &serde_json::Value| s["max_overshoot_c"].as_f64().unwrap();
+    assert!(over(&told) < 0.5, "{told}");
+    assert!(
+        over(&told) < over(&nominal),
+        "lag-aware {told} vs nominal {nominal}"
+    );
 }
 
 /// Run eval with PID on `plant`; it must fail; its stderr.

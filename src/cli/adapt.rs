@@ -1,10 +1,9 @@
 //! `smagrip adapt`: sysid → improved plant → DQN trained on it → comparison → report.
 
-use super::{ControllerArg, PlantArg};
+use super::{ControllerArg, PlantArg, TrainingArg};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use smagrip::adapt::{AdaptOptions, Stage, adapt, comparison_table, write_all};
-use smagrip::dqn::train::TrainConfig;
 use smagrip::sysid::SysidOptions;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -23,15 +22,10 @@ pub struct AdaptArgs {
     /// The plant file identification starts from; default: the nominal plant.
     #[command(flatten)]
     pub plant: PlantArg,
-    /// Training configuration (TrainConfig TOML, docs/training.md); default: the shipped model's
-    /// on 600 episodes of 200 s (so the whole run fits in ten minutes).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    #[arg(long)]
-    pub episodes: Option<usize>,
-    /// Training seed.
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// Training; without --config the shipped model's configuration on 600 episodes of 200 s
+    /// (so the whole run fits in ten minutes).
+    #[command(flatten)]
+    pub training: TrainingArg,
     /// The DQN compared as "before" (`--model`, default the embedded one), PID/MPC tuning.
     #[command(flatten)]
     pub controller: ControllerArg,
@@ -40,17 +34,7 @@ pub struct AdaptArgs {
 pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
     let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
-    let mut train: TrainConfig = match &args.config {
-        Some(path) => super::read_train_config(path)?,
-        None => smagrip::adapt::default_training(),
-    };
-    if let Some(n) = args.episodes {
-        train.episodes = n;
-    }
-    if let Some(s) = args.seed {
-        train.seed = s;
-    }
-    anyhow::ensure!(train.episodes > 0, "--episodes must be at least 1");
+    let train = args.training.resolve(smagrip::adapt::default_training)?;
     let old = args.controller.model.load()?;
     let settings = args.controller.settings()?;
     settings.mpc.validate().map_err(anyhow::Error::msg)?;

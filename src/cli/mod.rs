@@ -187,13 +187,44 @@ pub fn read_recordings(
     Ok((read(recording)?, holdout.map(read).transpose()?))
 }
 
-/// A training configuration file (`TrainConfig` fields as TOML; docs/training.md).
-pub fn read_train_config(
-    path: &std::path::Path,
-) -> anyhow::Result<smagrip::dqn::train::TrainConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    toml::from_str(&text).with_context(|| format!("parsing training config {}", path.display()))
+/// `--config FILE --episodes N --seed S`, shared by every subcommand that trains.
+#[derive(Args, Debug, Clone)]
+pub struct TrainingArg {
+    /// Hyperparameters as TOML (the `TrainConfig` fields; docs/training.md); fields left out
+    /// take the shipped model's values. Flags override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Training seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl TrainingArg {
+    /// The file's configuration (else `default()`), with the flags applied.
+    pub fn resolve(
+        &self,
+        default: impl FnOnce() -> smagrip::dqn::train::TrainConfig,
+    ) -> anyhow::Result<smagrip::dqn::train::TrainConfig> {
+        let mut cfg = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str(&text)
+                    .with_context(|| format!("parsing training config {}", path.display()))?
+            }
+            None => default(),
+        };
+        if let Some(n) = self.episodes {
+            cfg.episodes = n;
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        anyhow::ensure!(cfg.episodes > 0, "--episodes must be at least 1");
+        Ok(cfg)
+    }
 }
 
 pub fn init_logging(args: &LogArgs) {

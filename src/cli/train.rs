@@ -1,6 +1,6 @@
 //! `smagrip train`: the paper's DQN training in the simulator, then ONNX export.
 
-use super::PlantArg;
+use super::{PlantArg, TrainingArg};
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -16,13 +16,8 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Hyperparameters as TOML (the `TrainConfig` fields; docs/training.md). Flags override it.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    #[arg(long)]
-    pub episodes: Option<usize>,
-    #[arg(long)]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub training: TrainingArg,
     /// `hold` (default: reward every step in the band) or `terminate` (the paper: end the episode on reaching it).
     #[arg(long, value_enum)]
     pub goal_mode: Option<GoalMode>,
@@ -55,18 +50,11 @@ pub enum ObservationChoice {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let mut cfg: TrainConfig = match (&args.config, args.observation) {
-        (Some(path), _) => super::read_train_config(path)?,
+    let mut cfg = args.training.resolve(|| match args.observation {
         // The paper's whole set-up, not just its observation (reproduces models/dqn-paper.onnx).
-        (None, Some(ObservationChoice::Paper)) => TrainConfig::paper(),
-        (None, _) => TrainConfig::default(),
-    };
-    if let Some(n) = args.episodes {
-        cfg.episodes = n;
-    }
-    if let Some(s) = args.seed {
-        cfg.seed = s;
-    }
+        Some(ObservationChoice::Paper) => TrainConfig::paper(),
+        _ => TrainConfig::default(),
+    })?;
     if let Some(m) = args.goal_mode {
         cfg.reward.goal_mode = m;
     }
@@ -89,7 +77,6 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     cfg.observation
         .validate()
         .map_err(|e| anyhow::anyhow!("invalid training config: {e}"))?;
-    anyhow::ensure!(cfg.episodes > 0, "--episodes must be at least 1");
     let plant = args.plant.load()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -129,10 +129,6 @@ impl Mpc {
         }
     }
 
-    pub fn observer(&self) -> &PlantObserver {
-        &self.observer
-    }
-
     /// The duty fraction that holds the model's spring at `setpoint_c`:
     /// the losses of its heat balance at that temperature (convection to the
     /// room or to the chamber air at its own steady state, radiation, the
@@ -285,11 +281,11 @@ impl Controller for Mpc {
         self.trim_for_c = None;
     }
 
-    fn take_over(&mut self, obs: &Observation, previous: Action) {
-        // The observer starts from the reading; the predecessor's last action
-        // is what is in flight, and changing it costs like any switch.
+    fn take_over(&mut self, _obs: &Observation, previous: Action) {
+        // The observer starts from this tick's reading (in `decide`); the
+        // predecessor's last action is what is in flight, and changing it
+        // costs like any switch.
         self.reset();
-        self.observer.update(None, obs.dt_s, obs.temp_c);
         self.last = Some(previous);
     }
 }

@@ -70,8 +70,6 @@ pub struct Estimate {
     /// What the thermistor element reads (before noise).
     pub sensed_c: f64,
     pub unmodelled_heat_w: f64,
-    /// Standard deviation of the spring temperature estimate.
-    pub spring_std_c: f64,
 }
 
 /// Extended Kalman filter over the shared plant model.
@@ -144,10 +142,6 @@ impl PlantObserver {
             r_c2: r * r,
             primed: false,
         }
-    }
-
-    pub fn params(&self) -> &PlantParams {
-        &self.params
     }
 
     /// Forget everything; the next measurement initialises the estimate.
@@ -305,7 +299,6 @@ impl PlantObserver {
             spring_c: self.plant.true_temp_c(),
             sensed_c: self.plant.sensed_temp_c(),
             unmodelled_heat_w: self.heat_w,
-            spring_std_c: self.p[SPRING][SPRING].max(0.0).sqrt(),
         }
     }
 

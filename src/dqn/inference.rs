@@ -13,7 +13,7 @@
 
 use super::card::{CARD_KEY, ModelCard};
 use super::network::greedy;
-use super::observation::{FeatureBuilder, ObservationSpec};
+use super::observation::{self, FeatureBuilder, ObservationSpec};
 use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_input_width, read_metadata};
 use crate::actions::{ACTION_COUNT, Action};
 use crate::control::{Controller, ControllerKind, Observation};
@@ -199,9 +199,6 @@ pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, Infere
     Ok(runtime.backend)
 }
 
-/// The `kind`s of [`ObservationSpec`] this build can build inputs for.
-pub const KNOWN_OBSERVATIONS: [&str; 2] = ["paper", "history"];
-
 /// A loaded, validated DQN model: its bytes and card.
 #[derive(Debug, Clone)]
 pub struct DqnModel {
@@ -243,12 +240,12 @@ impl DqnModel {
         let raw: serde_json::Value = serde_json::from_str(card_json)
             .map_err(|e| bad(format!("unreadable model card: {e}")))?;
         if let Some(kind) = raw.pointer("/observation/kind").and_then(|k| k.as_str())
-            && !KNOWN_OBSERVATIONS.contains(&kind)
+            && !observation::KINDS.contains(&kind)
         {
             return Err(bad(format!(
                 "it was trained on observation `{kind}`, which this build of smagrip does not know \
                  (it knows {}); use a smagrip that does, or a model trained for one of these",
-                KNOWN_OBSERVATIONS.join(", ")
+                observation::KINDS.join(", ")
             )));
         }
         let card: ModelCard =

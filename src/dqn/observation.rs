@@ -84,6 +84,9 @@ impl Default for ObservationSpec {
 const SETPOINT_CENTRE_C: f64 = 52.5;
 const SETPOINT_HALF_RANGE_C: f64 = 17.5;
 
+/// The `kind`s this build can build inputs for (what [`ObservationSpec::name`] returns).
+pub const KINDS: [&str; 2] = ["paper", "history"];
+
 impl ObservationSpec {
     /// The default extended observation.
     pub fn history() -> ObservationSpec {
@@ -101,8 +104,8 @@ impl ObservationSpec {
     /// Short name (`paper`, `history`), as in `--observation` and the API.
     pub fn name(&self) -> &'static str {
         match self {
-            ObservationSpec::Paper => "paper",
-            ObservationSpec::History(_) => "history",
+            ObservationSpec::Paper => KINDS[0],
+            ObservationSpec::History(_) => KINDS[1],
         }
     }
 
