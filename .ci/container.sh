@@ -84,7 +84,9 @@ python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ig
 missing=()
 for c in podman:podman runc:runc debootstrap:debootstrap promtool:prometheus prometheus:prometheus \
   netavark:netavark iptables:iptables curl:curl flock:util-linux; do
-  command -v "${c%%:*}" >/dev/null 2>&1 || [ -x "/usr/lib/podman/${c%%:*}" ] || missing+=("${c#*:}")
+  # type -P, not command -v: the podman() wrapper above is a function, which command -v
+  # reports as present on a machine without podman.
+  type -P "${c%%:*}" >/dev/null 2>&1 || [ -x "/usr/lib/podman/${c%%:*}" ] || missing+=("${c#*:}")
 done
 if [ "${#missing[@]}" -gt 0 ]; then
   apt-get update -qq
