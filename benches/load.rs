@@ -53,6 +53,9 @@ async fn run(clients: usize, seconds: f64, speed: f64) {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(10),
+        // Room for every client of the benchmark (the defaults cap WebSockets at 32).
+        max_websocket_clients: clients.max(1),
+        max_connections: clients + 64,
         ..ServeConfig::default()
     };
     let factory = ControllerFactory::new(

@@ -15,7 +15,11 @@
 //!   or an open heater circuit;
 //! - **uncommanded heating**: the heater has been off, yet the temperature
 //!   climbs by more than `uncommanded_rise_c` in a window — a shorted MOSFET;
-//! - the latest sample is older than `stale_after_s`, or the backend failed.
+//! - the latest sample is older than `stale_after_s`, or the backend failed;
+//! - **the MCU's own word**: a fault the MCU reports (fault frame or flag:
+//!   its dead-man, its over-temperature cutoff), an MCU restart, and the
+//!   actuation the MCU says it applies disagreeing with what was commanded
+//!   at two checks in a row (i.e. for more than one period).
 //!
 //! A latched fault forces the safe state, heater off and fan on
 //! ([`Action::SAFE`]), until [`Supervisor::clear`]; if the condition persists
@@ -93,10 +97,26 @@ pub enum FaultKind {
     UncommandedHeating,
     StaleSample,
     Backend,
+    /// The MCU reported a fault of its own.
+    McuFault,
+    /// The MCU restarted while connected.
+    McuReset,
+    /// The MCU applies something other than what was commanded.
+    ActuationMismatch,
+}
+
+/// What the device itself says about its safety, beyond the reading. The
+/// supervisor latches a fault of its own kind for each.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeviceReport {
+    /// The MCU latched a fault of its own (a fault frame, or a fault flag rising in a sample): its reason.
+    Fault(String),
+    /// The MCU restarted while connected (an unexpected hello, or its clock went backwards).
+    Reset(String),
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 8] = [
+    pub const ALL: [FaultKind; 11] = [
         FaultKind::OverTemperature,
         FaultKind::SensorInvalid,
         FaultKind::SensorOutOfRange,
@@ -105,6 +125,9 @@ impl FaultKind {
         FaultKind::UncommandedHeating,
         FaultKind::StaleSample,
         FaultKind::Backend,
+        FaultKind::McuFault,
+        FaultKind::McuReset,
+        FaultKind::ActuationMismatch,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -117,6 +140,9 @@ impl FaultKind {
             FaultKind::UncommandedHeating => "uncommanded_heating",
             FaultKind::StaleSample => "stale_sample",
             FaultKind::Backend => "backend",
+            FaultKind::McuFault => "mcu_fault",
+            FaultKind::McuReset => "mcu_reset",
+            FaultKind::ActuationMismatch => "actuation_mismatch",
         }
     }
 }
@@ -149,6 +175,10 @@ pub struct SupervisorInput<'a> {
     pub setpoint_c: Option<f64>,
     /// Set when the backend reported an error this tick.
     pub backend_error: Option<&'a str>,
+    /// What the device says it applies (framed MCU protocol), with the sample.
+    pub device_applied: Option<Actuation>,
+    /// What the device reported since the last tick.
+    pub device_reports: &'a [DeviceReport],
 }
 
 /// A rolling window: start time, temperature at the start, duty integral.
@@ -197,7 +227,12 @@ pub struct Supervisor {
     runaway: Option<Window>,
     heater_off_since_s: Option<f64>,
     uncommanded: Option<Window>,
+    /// Consecutive checks at which the device's applied actuation differed from the command.
+    mismatched_checks: u32,
 }
+
+/// Duty difference below which commanded and applied count as the same (the wire carries 0.1 %).
+const DUTY_TOLERANCE_PCT: f64 = 0.5;
 
 impl Supervisor {
     pub fn new(cfg: SafetyConfig) -> Supervisor {
@@ -208,6 +243,7 @@ impl Supervisor {
             runaway: None,
             heater_off_since_s: None,
             uncommanded: None,
+            mismatched_checks: 0,
         }
     }
 
@@ -230,6 +266,7 @@ impl Supervisor {
         self.runaway = None;
         self.uncommanded = None;
         self.heater_off_since_s = None;
+        self.mismatched_checks = 0;
         std::mem::take(&mut self.faults)
     }
 
@@ -256,6 +293,38 @@ impl Supervisor {
         let c = self.cfg;
         if let Some(err) = input.backend_error {
             found.push((FaultKind::Backend, err.to_owned()));
+        }
+        for report in input.device_reports {
+            found.push(match report {
+                DeviceReport::Fault(why) => {
+                    (FaultKind::McuFault, format!("the MCU reports: {why}"))
+                }
+                DeviceReport::Reset(why) => (FaultKind::McuReset, why.clone()),
+            });
+        }
+        // Only a fresh sample tells what is applied now.
+        let fresh = input.temp_c.is_some() && input.sample_age_s <= c.stale_after_s;
+        match input.device_applied.filter(|_| fresh) {
+            Some(applied)
+                if (applied.duty_pct - input.applied.duty_pct).abs() > DUTY_TOLERANCE_PCT
+                    || applied.fan != input.applied.fan =>
+            {
+                self.mismatched_checks += 1;
+                if self.mismatched_checks >= 2 {
+                    found.push((
+                        FaultKind::ActuationMismatch,
+                        format!(
+                            "commanded {:.1} % duty, fan {}; the MCU applies {:.1} % duty, fan {} (for more than one period)",
+                            input.applied.duty_pct,
+                            on_off(input.applied.fan),
+                            applied.duty_pct,
+                            on_off(applied.fan)
+                        ),
+                    ));
+                }
+            }
+            Some(_) => self.mismatched_checks = 0,
+            None => {}
         }
         match input.temp_c {
             None => found.push((FaultKind::StaleSample, "no sample from the backend".into())),
@@ -395,6 +464,10 @@ impl Supervisor {
     }
 }
 
+fn on_off(on: bool) -> &'static str {
+    if on { "on" } else { "off" }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -417,6 +490,8 @@ mod tests {
             },
             setpoint_c,
             backend_error: None,
+            device_applied: None,
+            device_reports: &[],
         }
     }
 
@@ -552,6 +627,66 @@ mod tests {
         i.backend_error = Some("serial port vanished");
         assert_eq!(kinds(&s.check(&i)), vec![FaultKind::Backend]);
         assert_safe_state(&s, FaultKind::Backend);
+    }
+
+    #[test]
+    fn the_mcus_faults_and_resets_latch_their_own_kinds() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let reports = [
+            DeviceReport::Fault("firmware over-temperature cutoff".into()),
+            DeviceReport::Reset("the MCU restarted".into()),
+        ];
+        let mut i = input(0.0, 40.0, 0.0, None);
+        i.device_reports = &reports;
+        assert_eq!(
+            kinds(&s.check(&i)),
+            vec![FaultKind::McuFault, FaultKind::McuReset]
+        );
+        assert!(s.faults()[0].detail.contains("over-temperature cutoff"));
+        assert_safe_state(&s, FaultKind::McuReset);
+    }
+
+    #[test]
+    fn an_mcu_that_applies_something_else_for_more_than_a_period_faults() {
+        let mut s = Supervisor::new(SafetyConfig::default());
+        let heat = |t: f64, applied: Actuation| {
+            let mut i = input(t, 40.0 + t * 0.1, 60.0, Some(50.0));
+            i.device_applied = Some(applied);
+            i
+        };
+        let same = Actuation {
+            duty_pct: 60.0,
+            fan: false,
+        };
+        let other = Actuation {
+            duty_pct: 0.0,
+            fan: true,
+        };
+        // One period behind (a command in flight) is normal.
+        for k in 0..20 {
+            let applied = if k % 3 == 0 { other } else { same };
+            assert!(
+                s.check(&heat(k as f64 * DT, applied)).is_empty(),
+                "tick {k}"
+            );
+        }
+        assert!(s.check(&heat(10.0, other)).is_empty());
+        let latched = s.check(&heat(10.5, other));
+        assert_eq!(kinds(&latched), vec![FaultKind::ActuationMismatch]);
+        assert!(
+            latched[0]
+                .detail
+                .contains("the MCU applies 0.0 % duty, fan on"),
+            "{}",
+            latched[0].detail
+        );
+        // A stale sample says nothing about what is applied now.
+        let mut s = Supervisor::new(SafetyConfig::default());
+        for k in 0..4 {
+            let mut i = heat(k as f64 * DT, other);
+            i.sample_age_s = 5.0;
+            assert!(!kinds(&s.check(&i)).contains(&FaultKind::ActuationMismatch));
+        }
     }
 
     #[test]

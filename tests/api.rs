@@ -81,6 +81,7 @@ async fn setpoint_moves_the_spring_and_every_read_endpoint_answers() {
     let cleared = s
         .http
         .post(s.url("/api/v1/faults/clear"))
+        .header("content-type", "application/json")
         .send()
         .await
         .unwrap();
@@ -94,6 +95,7 @@ async fn setpoint_moves_the_spring_and_every_read_endpoint_answers() {
     let r = s
         .http
         .delete(s.url("/api/v1/setpoint"))
+        .header("content-type", "application/json")
         .send()
         .await
         .unwrap();
@@ -356,6 +358,7 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
     let cancelled: Value = s
         .http
         .delete(s.url(&format!("/api/v1/grasp-jobs/{}", second["id"])))
+        .header("content-type", "application/json")
         .send()
         .await
         .unwrap()

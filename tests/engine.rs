@@ -214,7 +214,7 @@ fn over_temperature_forces_the_safe_state_until_cleared_and_cooled() {
         "the fan cooled it to {}",
         tick.sample.temp_c
     );
-    assert_eq!(c.clear_faults().len(), 1);
+    assert_eq!(c.clear_faults().unwrap().len(), 1);
     let after = c.tick(60.0);
     assert_eq!(after.sample.state, EngineState::Regulating);
     assert!(after.new_faults.is_empty());

@@ -80,6 +80,21 @@ fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     c
 }
 
+/// `POST /api/v1/faults/clear`, retried (bounded) while the link is not yet
+/// healthy (409: connected, but no fresh sample yet); asserts it succeeds.
+async fn clear_when_healthy(s: &common_server::TestServer) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let r = s.post_json("/api/v1/faults/clear", None).await;
+        if r.0 == 200 {
+            return r.1;
+        }
+        assert_eq!(r.0, 409, "{}", r.1);
+        assert!(Instant::now() < deadline, "clear still refused: {}", r.1);
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 async fn metric(s: &common_server::TestServer, name: &str) -> f64 {
     let text = s
         .http
@@ -169,13 +184,9 @@ async fn reconnects_after_the_mcu_vanishes_holding_the_safe_state_meanwhile() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert!(metric(&s, "smagrip_serial_reconnects_total").await >= 1.0);
-    let r = s
-        .http
-        .post(s.url("/api/v1/faults/clear"))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    // Still latched after the reconnect; cleared once a fresh sample has arrived.
+    assert_eq!(s.get_json("/api/v1/status").await["state"], "fault");
+    clear_when_healthy(&s).await;
     s.wait_status("regulating again", |v| v["state"] == "regulating")
         .await;
     s.daemon.stop().await;
@@ -307,5 +318,111 @@ async fn the_papers_minimal_text_protocol_still_regulates() {
         v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 35.0).abs() < 0.7)
     })
     .await;
+    s.daemon.stop().await;
+}
+
+fn fault_of(st: &serde_json::Value, kind: &str) -> Option<String> {
+    st["faults"]
+        .as_array()?
+        .iter()
+        .find(|f| f["kind"] == kind)
+        .and_then(|f| f["detail"].as_str().map(str::to_owned))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mcus_own_cutoff_is_a_fault_with_its_reason_not_a_runaway_guess() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    s.set_setpoint(45.0).await;
+    s.wait_status("heating", |v| {
+        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
+    })
+    .await;
+    // The firmware's over-temperature cutoff trips below the host's limit.
+    emu.control("cutoff 28");
+    let st = s
+        .wait_status("the MCU's fault", |v| fault_of(v, "mcu_fault").is_some())
+        .await;
+    let detail = fault_of(&st, "mcu_fault").unwrap();
+    assert!(detail.contains("over-temperature cutoff"), "{st}");
+    assert_eq!(st["action"], 11, "safe state: {st}");
+    assert!(fault_of(&st, "heater_runaway").is_none(), "{st}");
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_mcu_restart_latches_and_holds_across_reconnects_until_a_clear_while_the_link_is_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    s.set_setpoint(40.0).await;
+    s.wait_status("regulating", |v| v["state"] == "regulating")
+        .await;
+    emu.control("reset");
+    let st = s
+        .wait_status("the restart is a fault", |v| {
+            fault_of(v, "mcu_reset").is_some()
+        })
+        .await;
+    assert_eq!(st["action"], 11, "{st}");
+
+    // The link goes down: a clear now is refused, not banked for the reconnect.
+    emu.control("mute on");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while metric(&s, "smagrip_serial_connected").await != 0.0 {
+        assert!(Instant::now() < deadline, "the link did not go down");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let (status, body) = s.post_json("/api/v1/faults/clear", None).await;
+    assert_eq!(status, 409, "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("link is down"),
+        "{body}"
+    );
+
+    // Back within a second: still latched, heater off, until a clear with the link up.
+    emu.control("mute off");
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while metric(&s, "smagrip_serial_connected").await != 1.0 {
+        assert!(Instant::now() < deadline, "the daemon did not reconnect");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(
+        (st["state"].as_str(), st["action"].as_u64()),
+        (Some("fault"), Some(11)),
+        "{st}"
+    );
+    clear_when_healthy(&s).await;
+    s.wait_status("regulating again", |v| v["state"] == "regulating")
+        .await;
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_mcu_that_stops_applying_commands_is_an_actuation_mismatch() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    s.set_setpoint(45.0).await;
+    s.wait_status("heating", |v| {
+        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
+    })
+    .await;
+    // The firmware keeps acknowledging commands but its PWM no longer follows them.
+    emu.control("freeze on");
+    s.set_setpoint(30.0).await;
+    let st = s
+        .wait_status("a mismatch", |v| {
+            fault_of(v, "actuation_mismatch").is_some()
+        })
+        .await;
+    let detail = fault_of(&st, "actuation_mismatch").unwrap();
+    assert!(detail.contains("the MCU applies"), "{detail}");
     s.daemon.stop().await;
 }

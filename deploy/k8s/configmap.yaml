@@ -18,6 +18,10 @@ data:
     serial_protocol = "framed"
     grasp_verdicts = "observer"      # on hardware only an observer can judge a grasp
     controller = "dqn"
+    # Host names the dashboard is reached by besides IP addresses and localhost (an Ingress
+    # host, the Service's DNS name); anything else is refused as a possible DNS rebinding
+    # (docs/api.md, Security). Probes and /metrics answer under any name.
+    allowed_hosts = []
     # SCHED_FIFO needs CAP_SYS_NICE or RLIMIT_RTPRIO, neither of which a non-root pod gets
     # (docs/deploy.md); the loop then runs under the normal scheduler and says so in its log.
     realtime_priority = 10

@@ -149,3 +149,47 @@ tests:
             exp_annotations:
               summary: "lab:8080: MCU link down"
               description: "The serial link to the gripper's MCU has been down for 10 s (USB unplugged, board reset or powered off). The daemon latched a backend fault and reopens the link with backoff; after it is back, POST /api/v1/faults/clear resumes regulation."
+
+  # The store fails for more than 30 s; a single failed write that recovers does not fire.
+  - name: SmagripStoreFailing
+    interval: 5s
+    input_series:
+      - series: 'smagrip_store_healthy{job="smagrip", instance="full:8080"}'
+        values: '1x4 0x12'
+      - series: 'smagrip_store_healthy{job="smagrip", instance="blip:8080"}'
+        values: '1x4 0 1x11'
+    alert_rule_test:
+      - eval_time: 40s
+        alertname: SmagripStoreFailing
+        exp_alerts: []
+      - eval_time: 60s
+        alertname: SmagripStoreFailing
+        exp_alerts:
+          - exp_labels: {severity: critical, job: smagrip, instance: "full:8080"}
+            exp_annotations:
+              summary: "full:8080: database writes failing"
+              description: "The daemon's SQLite database has refused writes for 30 s (disk full, I/O error, store_max_bytes reached). Regulation goes on; recordings are retried for about an hour, then dropped (smagrip_samples_dropped_total). GET /readyz names the error; free space in data_dir."
+
+  # Dropped rows fire at once; counters that do not move do not.
+  - name: SmagripRecordingRowsDropped
+    interval: 1m
+    input_series:
+      - series: 'smagrip_samples_dropped_total{job="smagrip", instance="lossy:8080"}'
+        values: '0 0 0 40 40'
+      - series: 'smagrip_recording_rows_dropped_total{job="smagrip", instance="lossy:8080"}'
+        values: '0 0 0 0 0'
+      - series: 'smagrip_samples_dropped_total{job="smagrip", instance="fine:8080"}'
+        values: '0 0 0 0 0'
+      - series: 'smagrip_recording_rows_dropped_total{job="smagrip", instance="fine:8080"}'
+        values: '0 0 0 0 0'
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: SmagripRecordingRowsDropped
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: SmagripRecordingRowsDropped
+        exp_alerts:
+          - exp_labels: {severity: warning, job: smagrip, instance: "lossy:8080"}
+            exp_annotations:
+              summary: "lossy:8080: 40 recording rows lost in 10 minutes"
+              description: "Rows of a run's recording were dropped: smagrip_samples_dropped_total counts rows the database could not store, smagrip_recording_rows_dropped_total rows the control loop could not hand to the recorder. The run's CSV has gaps."

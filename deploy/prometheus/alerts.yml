@@ -76,3 +76,23 @@ groups:
         annotations:
           summary: "{{ $labels.instance }}: MCU link down"
           description: "The serial link to the gripper's MCU has been down for 10 s (USB unplugged, board reset or powered off). The daemon latched a backend fault and reopens the link with backoff; after it is back, POST /api/v1/faults/clear resumes regulation."
+
+      # The database refuses writes (disk full, I/O error): recordings are being kept in memory
+      # for a while, then dropped. The control loop is unaffected.
+      - alert: SmagripStoreFailing
+        expr: smagrip_store_healthy == 0
+        for: 30s
+        labels:
+          severity: critical
+        annotations:
+          summary: "{{ $labels.instance }}: database writes failing"
+          description: "The daemon's SQLite database has refused writes for 30 s (disk full, I/O error, store_max_bytes reached). Regulation goes on; recordings are retried for about an hour, then dropped (smagrip_samples_dropped_total). GET /readyz names the error; free space in data_dir."
+
+      # Recording rows lost: the database could not take them, or the recorder's queue was full.
+      - alert: SmagripRecordingRowsDropped
+        expr: increase(smagrip_samples_dropped_total[10m]) + increase(smagrip_recording_rows_dropped_total[10m]) > 0
+        labels:
+          severity: warning
+        annotations:
+          summary: "{{ $labels.instance }}: {{ $value | printf \"%.0f\" }} recording rows lost in 10 minutes"
+          description: "Rows of a run's recording were dropped: smagrip_samples_dropped_total counts rows the database could not store, smagrip_recording_rows_dropped_total rows the control loop could not hand to the recorder. The run's CSV has gaps."

@@ -39,9 +39,17 @@ pub struct ServeArgs {
     pub plant: Option<PathBuf>,
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Allowed CORS origin (repeatable; `*` for any).
+    /// Allowed CORS origin (repeatable; `*` for any); pages from it may also change things.
     #[arg(long = "cors-origin")]
     pub cors_origins: Vec<String>,
+    /// A Host name the daemon answers to besides IP addresses and localhost (repeatable, or
+    /// comma-separated in SMAGRIP_ALLOWED_HOSTS; `*` for any). docs/api.md, Security.
+    #[arg(
+        long = "allowed-host",
+        env = "SMAGRIP_ALLOWED_HOSTS",
+        value_delimiter = ','
+    )]
+    pub allowed_hosts: Vec<String>,
     /// Serve the dashboard from DIR (e.g. web/dist) instead of the embedded copy (docs/dashboard.md).
     #[arg(long, value_name = "DIR", env = "SMAGRIP_WEB_DIR")]
     pub web_dir: Option<PathBuf>,
@@ -97,6 +105,9 @@ impl ServeArgs {
         }
         if !self.cors_origins.is_empty() {
             c.cors_origins = self.cors_origins.clone();
+        }
+        if !self.allowed_hosts.is_empty() {
+            c.allowed_hosts = self.allowed_hosts.clone();
         }
         Ok(c)
     }

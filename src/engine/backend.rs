@@ -17,7 +17,12 @@ pub struct Sample {
     pub adc_counts: Option<u32>,
     /// Seconds since the sample was taken.
     pub age_s: f64,
+    /// The actuation the device says is in force, when it reports one (the
+    /// framed MCU protocol does; the simulator and the minimal protocol do not).
+    pub applied: Option<Actuation>,
 }
+
+pub use crate::safety::DeviceReport;
 
 /// Ground truth only a simulator has; goes into recordings as extra columns.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,6 +71,19 @@ pub trait Backend: Send {
 
     /// Apply an actuation from now until the next call.
     fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError>;
+
+    /// What the device reported since the last call (drained). Hardware only.
+    fn device_reports(&mut self) -> Vec<DeviceReport> {
+        Vec::new()
+    }
+
+    /// Why latched faults must not be cleared now (the link is down, the
+    /// latest sample is missing, stale or invalid, the device still reports a
+    /// fault), if so. A clear is only accepted while the backend is healthy,
+    /// so a fault can never be cleared "in advance" of a reconnect.
+    fn clear_blocker(&self) -> Option<String> {
+        None
+    }
 
     /// Simulation ground truth, if this is a simulator.
     fn truth(&self) -> Option<SimTruth> {

@@ -40,6 +40,13 @@ pub struct SetpointRejected {
     pub max_c: f64,
 }
 
+/// Faults stay latched: the backend cannot confirm the plant is safe to drive.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("faults stay latched: {reason}; clear them once the backend is healthy")]
+pub struct ClearRefused {
+    pub reason: String,
+}
+
 /// The outcome of one tick.
 #[derive(Debug, Clone)]
 pub struct Tick {
@@ -145,10 +152,16 @@ impl ControlCore {
         self.handover = true;
     }
 
-    /// Clear latched faults; regulation restarts fresh.
-    pub fn clear_faults(&mut self) -> Vec<Fault> {
+    /// Clear latched faults; regulation restarts fresh. Refused (nothing is
+    /// cleared) while the backend is unhealthy — the MCU link down, no valid
+    /// sample, the MCU still in its own fault — so a fault can never be
+    /// cleared ahead of a reconnect.
+    pub fn clear_faults(&mut self) -> Result<Vec<Fault>, ClearRefused> {
+        if let Some(reason) = self.backend.clear_blocker() {
+            return Err(ClearRefused { reason });
+        }
         self.fresh_start = true;
-        self.supervisor.clear()
+        Ok(self.supervisor.clear())
     }
 
     /// Leave the plant safe: heater off, fan on (shutdown, loop exit).
@@ -173,6 +186,7 @@ impl ControlCore {
         let backend_error = poll_error.or_else(|| self.pending_backend_error.take());
         let error_text = backend_error.as_ref().map(|e| e.to_string());
         let temp_c = sample.map(|s| s.temp_c);
+        let device_reports = self.backend.device_reports();
         let new_faults = self.supervisor.check(&SupervisorInput {
             t_s,
             temp_c,
@@ -180,6 +194,8 @@ impl ControlCore {
             applied: self.last_action.actuation(),
             setpoint_c: self.setpoint_c,
             backend_error: error_text.as_deref(),
+            device_applied: sample.and_then(|s| s.applied),
+            device_reports: &device_reports,
         });
         let temp = temp_c.unwrap_or(f64::NAN);
 

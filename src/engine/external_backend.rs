@@ -191,6 +191,7 @@ impl Backend for ExternalBackend {
                 temp_c,
                 adc_counts: None,
                 age_s: 0.0,
+                applied: None,
             });
         }
         Ok(self.latest)

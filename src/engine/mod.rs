@@ -32,7 +32,7 @@ pub mod sim_backend;
 pub mod telemetry;
 
 pub use backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
-pub use core::{ControlCore, CoreConfig, SetpointRejected, Tick};
+pub use core::{ClearRefused, ControlCore, CoreConfig, SetpointRejected, Tick};
 pub use external_backend::ExternalBackend;
 pub use sim_backend::SimBackend;
 pub use telemetry::{EngineEvent, EngineState, TelemetrySample};
@@ -111,7 +111,7 @@ pub enum EngineCommand {
         reply: oneshot::Sender<()>,
     },
     ClearFaults {
-        reply: oneshot::Sender<Vec<Fault>>,
+        reply: oneshot::Sender<Result<Vec<Fault>, ClearRefused>>,
     },
     Shutdown,
 }
@@ -125,6 +125,8 @@ pub enum EngineError {
     Busy,
     #[error(transparent)]
     Setpoint(#[from] SetpointRejected),
+    #[error(transparent)]
+    ClearRefused(#[from] ClearRefused),
 }
 
 /// Loop timing counters, shared lock-free with whoever exports them.
@@ -211,8 +213,9 @@ impl EngineHandle {
 
     /// Clear latched faults; returns what was cleared.
     pub async fn clear_faults(&self) -> Result<Vec<Fault>, EngineError> {
-        self.request(|reply| EngineCommand::ClearFaults { reply })
-            .await
+        Ok(self
+            .request(|reply| EngineCommand::ClearFaults { reply })
+            .await??)
     }
 
     /// Ask the loop to stop (it leaves the plant in the safe state).
@@ -376,12 +379,14 @@ fn apply(
             let _ = reply.send(());
         }
         EngineCommand::ClearFaults { reply } => {
-            let cleared = core.clear_faults();
-            publish(EngineEvent::FaultsCleared {
-                t_s,
-                cleared: cleared.len(),
-            });
-            let _ = reply.send(cleared);
+            let result = core.clear_faults();
+            if let Ok(cleared) = &result {
+                publish(EngineEvent::FaultsCleared {
+                    t_s,
+                    cleared: cleared.len(),
+                });
+            }
+            let _ = reply.send(result);
         }
         EngineCommand::Shutdown => return std::ops::ControlFlow::Break(()),
     }

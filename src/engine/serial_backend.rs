@@ -9,8 +9,18 @@
 //! non-blocking. While the link is down `poll` reports the backend
 //! disconnected, the supervisor latches a fault and the loop commands the
 //! safe state (which the MCU's dead-man enforces anyway once commands stop).
+//!
+//! What the MCU says counts: its fault frames and rising fault flags, and a
+//! restart while connected (a new hello after samples were flowing, or its
+//! clock going backwards), reach the supervisor as [`DeviceReport`]s; every
+//! sample carries the actuation the MCU applies, which the supervisor checks
+//! against the command. Faults can only be cleared while the link is up with
+//! a fresh, valid sample and no MCU fault flag ([`Backend::clear_blocker`]).
+//!
+//! Both wire protocols run through one exchange loop ([`exchange`]); a
+//! [`Dialect`] says how bytes become readings and actuations become bytes.
 
-use super::backend::{Backend, BackendError, BackendKind, Sample};
+use super::backend::{Backend, BackendError, BackendKind, DeviceReport, Sample};
 use crate::actions::Actuation;
 use crate::mcu::frame::{Decoder, FrameError, encode_message};
 use crate::mcu::{PROTOCOL_VERSION, fault_flags, link, pb};
@@ -100,7 +110,14 @@ struct Reading {
     temp_c: f64,
     adc: u32,
     at: Instant,
+    /// What the MCU applies (framed protocol only).
+    applied: Option<Actuation>,
+    /// The MCU's fault flags in force.
+    flags: u32,
 }
+
+/// Reports kept for the control loop at most (it drains them every tick).
+const MAX_PENDING_REPORTS: usize = 16;
 
 /// State shared by the control loop and the I/O task.
 #[derive(Debug, Default)]
@@ -109,10 +126,23 @@ pub struct LinkShared {
     connected: AtomicBool,
     status: Mutex<String>,
     hello: Mutex<Option<Result<McuInfo, LinkError>>>,
+    reports: Mutex<Vec<DeviceReport>>,
     pub counters: SerialCounters,
 }
 
 impl LinkShared {
+    fn report(&self, r: DeviceReport) {
+        tracing::warn!("MCU: {r:?}");
+        let mut q = self.reports.lock().unwrap_or_else(|p| p.into_inner());
+        if q.len() < MAX_PENDING_REPORTS {
+            q.push(r);
+        }
+    }
+
+    fn set_latest(&self, r: Option<Reading>) {
+        *self.latest.lock().unwrap_or_else(|p| p.into_inner()) = r;
+    }
+
     pub fn connected(&self) -> bool {
         self.connected.load(Ordering::Relaxed)
     }
@@ -129,16 +159,13 @@ impl LinkShared {
     }
 }
 
+/// The control loop's end of the link. Dropping it closes the `desired`
+/// channel: the I/O task writes the last actuation it was given (the safe
+/// state, when the engine stops) and ends; nothing is aborted.
 pub struct SerialBackend {
     shared: Arc<LinkShared>,
     desired: watch::Sender<Actuation>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-impl Drop for SerialBackend {
-    fn drop(&mut self) {
-        self.task.abort();
-    }
+    stale_after: Duration,
 }
 
 impl SerialBackend {
@@ -147,11 +174,12 @@ impl SerialBackend {
         let shared = Arc::new(LinkShared::default());
         shared.set_status("connecting".into());
         let (desired, rx) = watch::channel(Actuation::SAFE);
-        let task = runtime.spawn(io_task(cfg, shared.clone(), rx));
+        let stale_after = cfg.sample_timeout;
+        runtime.spawn(io_task(cfg, shared.clone(), rx));
         SerialBackend {
             shared,
             desired,
-            task,
+            stale_after,
         }
     }
 
@@ -222,6 +250,7 @@ impl Backend for SerialBackend {
             temp_c: r.temp_c,
             adc_counts: Some(r.adc),
             age_s: r.at.elapsed().as_secs_f64(),
+            applied: r.applied,
         }))
     }
 
@@ -229,6 +258,60 @@ impl Backend for SerialBackend {
         self.desired.send_replace(actuation);
         Ok(())
     }
+
+    fn device_reports(&mut self) -> Vec<DeviceReport> {
+        std::mem::take(
+            &mut *self
+                .shared
+                .reports
+                .lock()
+                .unwrap_or_else(|p| p.into_inner()),
+        )
+    }
+
+    fn clear_blocker(&self) -> Option<String> {
+        if !self.shared.connected() {
+            return Some(format!("the MCU link is down ({})", self.shared.status()));
+        }
+        let latest = *self.shared.latest.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(r) = latest else {
+            return Some("no sample from the MCU since it connected".into());
+        };
+        let age = r.at.elapsed();
+        if age > self.stale_after {
+            return Some(format!(
+                "the MCU's latest sample is {:.1} s old",
+                age.as_secs_f64()
+            ));
+        }
+        if !r.temp_c.is_finite() {
+            return Some("the thermistor reading is invalid (open or shorted)".into());
+        }
+        if r.flags != 0 {
+            return Some(format!("the MCU still reports {}", describe_flags(r.flags)));
+        }
+        None
+    }
+}
+
+/// `fault_flags` as words.
+pub fn describe_flags(flags: u32) -> String {
+    let names = [
+        (fault_flags::DEADMAN, "its dead-man timer expired"),
+        (fault_flags::OVER_TEMPERATURE, "its over-temperature cutoff"),
+        (fault_flags::SENSOR_OPEN, "thermistor open"),
+        (fault_flags::SENSOR_SHORT, "thermistor shorted"),
+    ];
+    let mut words: Vec<String> = names
+        .iter()
+        .filter(|(bit, _)| flags & bit != 0)
+        .map(|(_, n)| (*n).to_owned())
+        .collect();
+    let known = names.iter().fold(0, |acc, (bit, _)| acc | bit);
+    if flags & !known != 0 {
+        words.push(format!("unknown flags {:#x}", flags & !known));
+    }
+    words.join(", ")
 }
 
 async fn io_task(
@@ -240,6 +323,10 @@ async fn io_task(
     let mut backoff = Duration::from_millis(100);
     let mut first = true;
     loop {
+        // The control loop is gone (the engine stopped): nothing left to drive.
+        if desired.has_changed().is_err() {
+            return;
+        }
         let port = tokio_serial::SerialStream::open(&tokio_serial::new(path.clone(), cfg.baud));
         let mut port = match port {
             Ok(p) => p,
@@ -254,49 +341,77 @@ async fn io_task(
             shared.counters.reconnects.fetch_add(1, Ordering::Relaxed);
         }
         first = false;
-        let reason = match cfg.protocol {
-            SerialProtocol::Framed => run_link(&cfg, &shared, &mut port, &mut desired, &path).await,
-            SerialProtocol::Minimal => run_minimal(&cfg, &shared, &mut port, &mut desired).await,
+        let end = match cfg.protocol {
+            SerialProtocol::Framed => match handshake(&shared, &mut port, &path).await {
+                Ok(decoder) => {
+                    let mut d = Framed::new(decoder);
+                    exchange(&cfg, &shared, &mut port, &mut desired, &mut d).await
+                }
+                Err(reason) => LinkEnd::Failed(reason),
+            },
+            SerialProtocol::Minimal => {
+                *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
+                    protocol_version: 0,
+                    firmware_version: "minimal text protocol".into(),
+                }));
+                shared.connected.store(true, Ordering::Relaxed);
+                shared.set_status("connected (minimal protocol)".into());
+                let mut d = Minimal::default();
+                exchange(&cfg, &shared, &mut port, &mut desired, &mut d).await
+            }
         };
         shared.connected.store(false, Ordering::Relaxed);
-        *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = None;
-        tracing::warn!(path, "MCU link down: {reason}");
-        shared.set_status(reason);
+        shared.set_latest(None);
+        match end {
+            LinkEnd::BackendDropped => {
+                shared.set_status("stopped".into());
+                return;
+            }
+            LinkEnd::Failed(reason) => {
+                tracing::warn!(path, "MCU link down: {reason}");
+                shared.set_status(reason);
+            }
+        }
         tokio::time::sleep(backoff).await;
         backoff = (backoff * 2).min(Duration::from_secs(2));
     }
 }
 
-/// One connection: handshake, then exchange until the link fails; returns why.
-async fn run_link(
-    cfg: &SerialConfig,
+/// Why one connection ended.
+enum LinkEnd {
+    /// The control loop dropped the backend; the last actuation was written.
+    BackendDropped,
+    Failed(String),
+}
+
+/// Framed protocol: Hello every 300 ms until McuHello, at most 1 s; returns the
+/// decoder (which may hold the start of the next frame) or why it failed.
+async fn handshake(
     shared: &LinkShared,
     port: &mut tokio_serial::SerialStream,
-    desired: &mut watch::Receiver<Actuation>,
     path: &str,
-) -> String {
+) -> Result<Decoder, String> {
     let mut decoder = Decoder::new();
     let mut buf = [0u8; 512];
-    // Handshake: Hello every 300 ms until McuHello, at most 1 s.
     let deadline = Instant::now() + Duration::from_secs(1);
     let info = 'hello: loop {
         if Instant::now() >= deadline {
             shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
-            return format!("no McuHello from {path}");
+            return Err(format!("no McuHello from {path}"));
         }
         if port
             .write_all(&encode_message(&link::hello(PROTOCOL_VERSION)))
             .await
             .is_err()
         {
-            return "write failed during the handshake".into();
+            return Err("write failed during the handshake".into());
         }
         let wait_until = Instant::now() + Duration::from_millis(300);
         while Instant::now() < wait_until {
             let n = match tokio::time::timeout(wait_until - Instant::now(), port.read(&mut buf))
                 .await
             {
-                Ok(Ok(0)) | Ok(Err(_)) => return "device closed during the handshake".into(),
+                Ok(Ok(0)) | Ok(Err(_)) => return Err("device closed during the handshake".into()),
                 Ok(Ok(n)) => n,
                 Err(_) => break,
             };
@@ -317,7 +432,7 @@ async fn run_link(
             host: PROTOCOL_VERSION,
         };
         *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Err(e.clone()));
-        return e.to_string();
+        return Err(e.to_string());
     }
     tracing::info!(path, firmware = info.firmware_version, "MCU connected");
     *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
@@ -326,131 +441,220 @@ async fn run_link(
     }));
     shared.connected.store(true, Ordering::Relaxed);
     shared.set_status("connected".into());
+    Ok(decoder)
+}
 
-    let mut seq: u32 = 0;
+/// How one wire protocol reads and writes; the loop around it is [`exchange`].
+trait Dialect {
+    /// Bytes from the MCU; returns whether a sample arrived.
+    fn receive(&mut self, bytes: &[u8], shared: &LinkShared) -> bool;
+    /// The bytes that command `actuation`.
+    fn command(&mut self, actuation: Actuation, deadman_ms: u32) -> Vec<u8>;
+    /// What the MCU's samples are called, for the silence error.
+    const SAMPLE: &'static str;
+}
+
+/// Exchange until the link fails or the backend is dropped: write a command
+/// whenever the actuation changes and at least every `keepalive`, read
+/// whatever arrives, give up after `sample_timeout` without a sample.
+async fn exchange<D: Dialect>(
+    cfg: &SerialConfig,
+    shared: &LinkShared,
+    port: &mut tokio_serial::SerialStream,
+    desired: &mut watch::Receiver<Actuation>,
+    dialect: &mut D,
+) -> LinkEnd {
     let mut keepalive = tokio::time::interval(cfg.keepalive);
     let mut last_sample = Instant::now();
+    let mut buf = [0u8; 512];
     loop {
         let mut send = false;
+        let mut closing = false;
         tokio::select! {
             // A new actuation, or the keepalive that re-arms the MCU's dead-man.
             changed = desired.changed() => {
-                if changed.is_err() {
-                    return "backend dropped".into();
-                }
+                // Closed: the engine dropped the backend; write its last word (the safe state) first.
+                closing = changed.is_err();
                 send = true;
             }
             _ = keepalive.tick() => {
                 if last_sample.elapsed() > cfg.sample_timeout {
                     shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
-                    return format!("no sample for {:.1} s", last_sample.elapsed().as_secs_f64());
+                    return LinkEnd::Failed(format!("no {} for {:.1} s", D::SAMPLE, last_sample.elapsed().as_secs_f64()));
                 }
                 send = true;
             }
             read = port.read(&mut buf) => {
                 let n = match read {
-                    Ok(0) => return "device closed".into(),
+                    Ok(0) => return LinkEnd::Failed("device closed".into()),
                     Ok(n) => n,
-                    Err(e) => return format!("read failed: {e}"),
+                    Err(e) => return LinkEnd::Failed(format!("read failed: {e}")),
                 };
-                let mut frames = Vec::new();
-                decoder.feed(&buf[..n], |r| frames.push(r));
-                for f in frames {
-                    match decode(shared, f).and_then(|m| m.body) {
-                        Some(pb::mcu_frame::Body::Sample(s)) => {
-                            last_sample = Instant::now();
-                            let sensor = fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT;
-                            let temp_c = if s.fault_flags & sensor != 0 { f64::NAN } else { f64::from(s.temp_centi_c) / 100.0 };
-                            *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(Reading { temp_c, adc: s.adc_raw, at: last_sample });
-                        }
-                        Some(pb::mcu_frame::Body::Fault(f)) => tracing::warn!(flags = f.fault_flags, "MCU fault: {}", f.detail),
-                        Some(pb::mcu_frame::Body::Hello(_)) => tracing::info!(path, "MCU hello (after a reset, or a repeated handshake answer)"),
-                        _ => {}
-                    }
+                if dialect.receive(&buf[..n], shared) {
+                    last_sample = Instant::now();
                 }
             }
         }
         if send {
-            seq = seq.wrapping_add(1);
             let a = *desired.borrow_and_update();
-            if port
-                .write_all(&encode_message(&link::command(seq, a, cfg.deadman_ms)))
-                .await
-                .is_err()
-            {
-                return "write failed".into();
+            let bytes = dialect.command(a, cfg.deadman_ms);
+            let written = port.write_all(&bytes).await.and(port.flush().await);
+            if closing {
+                return LinkEnd::BackendDropped;
+            }
+            if written.is_err() {
+                return LinkEnd::Failed("write failed".into());
             }
         }
     }
 }
 
+/// proto/mcu.proto over COBS + CRC-16 frames.
+struct Framed {
+    decoder: Decoder,
+    seq: u32,
+    /// A sample has arrived on this connection (a hello after that is a restart).
+    sampling: bool,
+    last_mcu_time_ms: Option<u32>,
+    last_flags: u32,
+}
+
+impl Framed {
+    fn new(decoder: Decoder) -> Framed {
+        Framed {
+            decoder,
+            seq: 0,
+            sampling: false,
+            last_mcu_time_ms: None,
+            last_flags: 0,
+        }
+    }
+}
+
+impl Dialect for Framed {
+    const SAMPLE: &'static str = "sample";
+
+    fn receive(&mut self, bytes: &[u8], shared: &LinkShared) -> bool {
+        let mut frames = Vec::new();
+        self.decoder.feed(bytes, |r| frames.push(r));
+        let mut sampled = false;
+        for f in frames {
+            match decode(shared, f).and_then(|m| m.body) {
+                Some(pb::mcu_frame::Body::Sample(s)) => {
+                    sampled = true;
+                    let now = Instant::now();
+                    // The MCU's clock only wraps after 49 days: going back otherwise is a restart.
+                    if let Some(prev) = self.last_mcu_time_ms
+                        && s.mcu_time_ms < prev
+                        && !(prev > u32::MAX - 60_000 && s.mcu_time_ms < 60_000)
+                    {
+                        shared.report(DeviceReport::Reset(format!(
+                            "the MCU restarted: its clock went from {prev} ms back to {} ms",
+                            s.mcu_time_ms
+                        )));
+                    }
+                    self.last_mcu_time_ms = Some(s.mcu_time_ms);
+                    self.sampling = true;
+                    let rising = s.fault_flags & !self.last_flags;
+                    // Sensor flags read as an invalid temperature (the supervisor's own fault).
+                    let own = rising & (fault_flags::DEADMAN | fault_flags::OVER_TEMPERATURE);
+                    if own != 0 {
+                        shared.report(DeviceReport::Fault(describe_flags(own)));
+                    }
+                    self.last_flags = s.fault_flags;
+                    let sensor = fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT;
+                    let temp_c = if s.fault_flags & sensor != 0 {
+                        f64::NAN
+                    } else {
+                        f64::from(s.temp_centi_c) / 100.0
+                    };
+                    shared.set_latest(Some(Reading {
+                        temp_c,
+                        adc: s.adc_raw,
+                        at: now,
+                        applied: Some(Actuation {
+                            duty_pct: f64::from(s.duty_permille) / 10.0,
+                            fan: s.fan,
+                        }),
+                        flags: s.fault_flags,
+                    }));
+                }
+                Some(pb::mcu_frame::Body::Fault(f)) => {
+                    let flags = describe_flags(f.fault_flags);
+                    shared.report(DeviceReport::Fault(if f.detail.is_empty() {
+                        flags
+                    } else {
+                        format!("{} ({flags})", f.detail)
+                    }));
+                }
+                Some(pb::mcu_frame::Body::Hello(h)) if self.sampling => {
+                    shared.report(DeviceReport::Reset(format!(
+                        "the MCU restarted (a new hello, firmware {}, while samples were flowing)",
+                        h.firmware_version
+                    )));
+                    // Samples from the restarted MCU start its clock again.
+                    self.last_mcu_time_ms = None;
+                    self.sampling = false;
+                }
+                // A repeated answer to our own handshake.
+                Some(pb::mcu_frame::Body::Hello(_)) => {}
+                _ => {}
+            }
+        }
+        sampled
+    }
+
+    fn command(&mut self, actuation: Actuation, deadman_ms: u32) -> Vec<u8> {
+        self.seq = self.seq.wrapping_add(1);
+        encode_message(&link::command(self.seq, actuation, deadman_ms))
+    }
+}
+
 /// The paper's line protocol: one action index per line out, one temperature per line back.
-async fn run_minimal(
-    cfg: &SerialConfig,
-    shared: &LinkShared,
-    port: &mut tokio_serial::SerialStream,
-    desired: &mut watch::Receiver<Actuation>,
-) -> String {
-    *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
-        protocol_version: 0,
-        firmware_version: "minimal text protocol".into(),
-    }));
-    shared.connected.store(true, Ordering::Relaxed);
-    shared.set_status("connected (minimal protocol)".into());
-    let mut keepalive = tokio::time::interval(cfg.keepalive);
-    let mut last_sample = Instant::now();
-    let mut line = Vec::new();
-    let mut buf = [0u8; 256];
-    loop {
-        let mut send = false;
-        tokio::select! {
-            changed = desired.changed() => {
-                if changed.is_err() {
-                    return "backend dropped".into();
+#[derive(Default)]
+struct Minimal {
+    line: Vec<u8>,
+}
+
+impl Dialect for Minimal {
+    const SAMPLE: &'static str = "temperature line";
+
+    fn receive(&mut self, bytes: &[u8], shared: &LinkShared) -> bool {
+        let mut sampled = false;
+        for &b in bytes {
+            if b != b'\n' {
+                if self.line.len() < 64 {
+                    self.line.push(b);
                 }
-                send = true;
+                continue;
             }
-            _ = keepalive.tick() => {
-                if last_sample.elapsed() > cfg.sample_timeout {
-                    shared.counters.timeouts.fetch_add(1, Ordering::Relaxed);
-                    return format!("no temperature line for {:.1} s", last_sample.elapsed().as_secs_f64());
+            let text = String::from_utf8_lossy(&self.line).trim().to_owned();
+            self.line.clear();
+            match text.parse::<f64>() {
+                Ok(temp_c) => {
+                    shared.counters.frames_ok.fetch_add(1, Ordering::Relaxed);
+                    sampled = true;
+                    shared.set_latest(Some(Reading {
+                        temp_c,
+                        adc: 0,
+                        at: Instant::now(),
+                        applied: None,
+                        flags: 0,
+                    }));
                 }
-                send = true;
-            }
-            read = port.read(&mut buf) => {
-                let n = match read {
-                    Ok(0) => return "device closed".into(),
-                    Ok(n) => n,
-                    Err(e) => return format!("read failed: {e}"),
-                };
-                for &b in &buf[..n] {
-                    if b != b'\n' {
-                        if line.len() < 64 {
-                            line.push(b);
-                        }
-                        continue;
-                    }
-                    let text = String::from_utf8_lossy(&line).trim().to_owned();
-                    line.clear();
-                    match text.parse::<f64>() {
-                        Ok(temp_c) => {
-                            shared.counters.frames_ok.fetch_add(1, Ordering::Relaxed);
-                            last_sample = Instant::now();
-                            *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(Reading { temp_c, adc: 0, at: last_sample });
-                        }
-                        Err(_) => {
-                            shared.counters.decode_errors.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
+                Err(_) => {
+                    shared
+                        .counters
+                        .decode_errors
+                        .fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
-        if send {
-            let a = *desired.borrow_and_update();
-            if port.write_all(minimal_line(a).as_bytes()).await.is_err() {
-                return "write failed".into();
-            }
-        }
+        sampled
+    }
+
+    fn command(&mut self, actuation: Actuation, _deadman_ms: u32) -> Vec<u8> {
+        minimal_line(actuation).into_bytes()
     }
 }
 

@@ -84,6 +84,7 @@ impl<P: SimulatedPlant> Backend for SimBackend<P> {
             temp_c: r.temp_c,
             adc_counts: Some(r.adc_counts),
             age_s: 0.0,
+            applied: None,
         }))
     }
 

@@ -3,8 +3,11 @@
 //!
 //! - [`model`]: jaw force from the SMA spring's temperature, the force an
 //!   object needs, the crush limit of fragile objects, and a small catalog like
-//!   the paper's Table 3.
+//!   the paper's Table 3;
+//! - [`procedure`]: the procedure itself, driving the control engine (the
+//!   daemon's job runner queues and records it).
 
 pub mod model;
+pub mod procedure;
 
 pub use model::{GraspModel, GraspObject, ObjectSpec, Verdict, catalog};

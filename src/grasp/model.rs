@@ -91,9 +91,22 @@ pub fn catalog() -> Vec<GraspObject> {
     ]
 }
 
+/// Longest object name a job may carry (names are stored and listed with every job).
+pub const MAX_NAME_CHARS: usize = 64;
+
 impl ObjectSpec {
     /// The object this spec names, or an error naming the unknown catalog entry.
     pub fn resolve(&self) -> Result<GraspObject, String> {
+        let name = match self {
+            ObjectSpec::Custom(o) => &o.name,
+            ObjectSpec::Catalog { name } => name,
+        };
+        let chars = name.chars().count();
+        if chars == 0 || chars > MAX_NAME_CHARS || name.chars().any(char::is_control) {
+            return Err(format!(
+                "the object's name must be 1–{MAX_NAME_CHARS} characters without control characters (got {chars})"
+            ));
+        }
         match self {
             ObjectSpec::Custom(o) => {
                 if !(o.mass_g.is_finite() && o.mass_g > 0.0 && o.mass_g <= 1000.0) {

@@ -8,7 +8,10 @@
 //! over-temperature cutoff and the reset behaviour are implemented as the
 //! specification demands. A control socket switches fault injection at run
 //! time (one command per line): `drop P`, `corrupt P` (per outgoing byte),
-//! `mute on|off` (stop answering), `sensor ok|open|short`, `reset`.
+//! `mute on|off` (stop answering), `sensor ok|open|short`, `reset`,
+//! `cutoff C` (move the firmware's over-temperature cutoff to C °C),
+//! `freeze on|off` (the firmware acknowledges commands but stops applying
+//! them, as a hung PWM timer would).
 
 use super::frame::{Decoder, encode_message};
 use super::link::command_actuation;
@@ -72,6 +75,8 @@ struct Injection {
     mute: bool,
     sensor: SensorFault,
     reset: bool,
+    cutoff_c: Option<f64>,
+    freeze: bool,
 }
 
 struct Firmware {
@@ -120,6 +125,8 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
         mute: false,
         sensor: SensorFault::None,
         reset: false,
+        cutoff_c: None,
+        freeze: false,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xE3);
     let mut fw = Firmware::new(&cfg);
@@ -188,7 +195,11 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                 decoder.feed(&buf[..n], |r| frames.push(r));
                 for payload in frames.into_iter().flatten() {
                     if let Ok(frame) = pb::HostFrame::decode(payload.as_slice()) {
-                        handle(&cfg, &mut fw, frame, &mut out);
+                        let before = fw.applied;
+                        handle(&cfg, cutoff_c(&cfg, &inj), &mut fw, frame, &mut out);
+                        if inj.freeze {
+                            fw.applied = before;
+                        }
                     }
                 }
             }
@@ -238,7 +249,7 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
             fw.flags &= !(fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT);
         }
         if temp_c.is_finite()
-            && temp_c > cfg.cutoff_c
+            && temp_c > cutoff_c(&cfg, &inj)
             && fw.flags & fault_flags::OVER_TEMPERATURE == 0
         {
             fw.flags |= fault_flags::OVER_TEMPERATURE;
@@ -321,7 +332,18 @@ fn fault(flags: u32, detail: &str) -> pb::McuFrame {
     }
 }
 
-fn handle(cfg: &EmulatorConfig, fw: &mut Firmware, frame: pb::HostFrame, out: &mut Vec<u8>) {
+/// The over-temperature cutoff in force (the configured one unless injected).
+fn cutoff_c(cfg: &EmulatorConfig, inj: &Injection) -> f64 {
+    inj.cutoff_c.unwrap_or(cfg.cutoff_c)
+}
+
+fn handle(
+    cfg: &EmulatorConfig,
+    cutoff_c: f64,
+    fw: &mut Firmware,
+    frame: pb::HostFrame,
+    out: &mut Vec<u8>,
+) {
     match frame.body {
         Some(pb::host_frame::Body::Hello(_)) => send(out, &mcu_hello(cfg)),
         Some(pb::host_frame::Body::Ping(p)) => send(
@@ -343,7 +365,7 @@ fn handle(cfg: &EmulatorConfig, fw: &mut Firmware, frame: pb::HostFrame, out: &m
             fw.command_seq = cmd.seq;
             fw.flags &= !fault_flags::DEADMAN;
             if fw.flags & fault_flags::OVER_TEMPERATURE != 0 {
-                let cool = fw.plant.true_temp_c() < cfg.cutoff_c - 10.0;
+                let cool = fw.plant.true_temp_c() < cutoff_c - 10.0;
                 if cool && actuation.duty_pct == 0.0 {
                     fw.flags &= !fault_flags::OVER_TEMPERATURE;
                 } else {
@@ -370,6 +392,8 @@ fn apply_control(line: &str, inj: &mut Injection) {
         ("sensor", "short") => inj.sensor = SensorFault::Short,
         ("sensor", _) => inj.sensor = SensorFault::None,
         ("reset", _) => inj.reset = true,
+        ("cutoff", c) => inj.cutoff_c = c.parse().ok(),
+        ("freeze", v) => inj.freeze = v == "on",
         _ => tracing::warn!(line, "unknown emulator control command"),
     }
     tracing::info!(line, "fault injection changed");

@@ -1,8 +1,8 @@
 //! The REST handlers under `/api/v1`, plus health, readiness and metrics.
 
 use super::AppState;
-use super::error::{ApiError, ApiJson, ErrorBody};
-use super::jobs::{GraspJob, GraspJobSpec, JobError, validate};
+use super::error::{ApiError, ApiJson, ApiPath, ApiQuery, ErrorBody};
+use super::jobs::{GraspJob, GraspJobSpec, JobError, Page, validate};
 use super::store::{self, RunInfo};
 use super::telemetry::HistoryQuery;
 use crate::control::ControllerKind;
@@ -10,7 +10,7 @@ use crate::engine::{EngineState, TelemetrySample};
 use crate::recording::{ExtraColumns, RecordingWriter};
 use crate::safety::Fault;
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
@@ -175,7 +175,8 @@ pub struct ClearedResponse {
     pub cleared: Vec<Fault>,
 }
 
-#[utoipa::path(post, path = "/api/v1/faults/clear", tag = "control", responses((status = 200, body = ClearedResponse)))]
+#[utoipa::path(post, path = "/api/v1/faults/clear", tag = "control",
+    responses((status = 200, body = ClearedResponse), (status = 409, body = ErrorBody, description = "the backend is not healthy (MCU link down, no valid sample): faults stay latched")))]
 pub async fn clear_faults(State(s): Shared) -> Result<Json<ClearedResponse>, ApiError> {
     Ok(Json(ClearedResponse {
         cleared: s.engine.clear_faults().await?,
@@ -183,7 +184,7 @@ pub async fn clear_faults(State(s): Shared) -> Result<Json<ClearedResponse>, Api
 }
 
 #[utoipa::path(post, path = "/api/v1/grasp-jobs", tag = "grasp", request_body = GraspJobSpec,
-    responses((status = 202, body = GraspJob), (status = 422, body = ErrorBody)))]
+    responses((status = 202, body = GraspJob), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody, description = "max_queued_jobs jobs are already waiting")))]
 pub async fn create_job(
     State(s): Shared,
     ApiJson(spec): ApiJson<GraspJobSpec>,
@@ -201,14 +202,50 @@ pub async fn grasp_objects() -> Json<Vec<crate::grasp::GraspObject>> {
     Json(crate::grasp::catalog())
 }
 
-#[utoipa::path(get, path = "/api/v1/grasp-jobs", tag = "grasp", responses((status = 200, body = Vec<GraspJob>)))]
-pub async fn list_jobs(State(s): Shared) -> Json<Vec<GraspJob>> {
-    Json(s.jobs.list())
+/// `?limit=&before=` on the job and run lists.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PageQuery {
+    /// How many, newest first: 1–1000, default 100.
+    pub limit: Option<usize>,
+    /// Only ids below this one (the last id of the previous page).
+    pub before: Option<i64>,
+}
+
+impl PageQuery {
+    fn page(self) -> Result<Page, ApiError> {
+        let limit = self.limit.unwrap_or(100);
+        if !(1..=1000).contains(&limit) {
+            return Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_query",
+                format!("limit {limit} is outside 1–1000"),
+            )
+            .field("limit"));
+        }
+        Ok(Page {
+            limit,
+            before: self.before,
+        })
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/grasp-jobs", tag = "grasp", params(PageQuery),
+    responses((status = 200, body = Vec<GraspJob>, description = "newest first")))]
+pub async fn list_jobs(
+    State(s): Shared,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Json<Vec<GraspJob>>, ApiError> {
+    Ok(Json(s.jobs.list(q.page()?)))
 }
 
 #[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
     responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody)))]
-pub async fn get_job(State(s): Shared, Path(id): Path<i64>) -> Result<Json<GraspJob>, ApiError> {
+pub async fn get_job(
+    State(s): Shared,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<GraspJob>, ApiError> {
     s.jobs
         .get(id)
         .map(Json)
@@ -217,7 +254,10 @@ pub async fn get_job(State(s): Shared, Path(id): Path<i64>) -> Result<Json<Grasp
 
 #[utoipa::path(delete, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
     responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
-pub async fn cancel_job(State(s): Shared, Path(id): Path<i64>) -> Result<Json<GraspJob>, ApiError> {
+pub async fn cancel_job(
+    State(s): Shared,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<GraspJob>, ApiError> {
     s.jobs.cancel(id).await.map(Json).map_err(job_error)
 }
 
@@ -232,7 +272,7 @@ pub struct VerdictRequest {
     responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn post_verdict(
     State(s): Shared,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
     ApiJson(req): ApiJson<VerdictRequest>,
 ) -> Result<StatusCode, ApiError> {
     if s.verdicts_simulated {
@@ -248,14 +288,22 @@ fn job_error(e: JobError) -> ApiError {
     match e {
         JobError::NotFound(_) => ApiError::not_found(e.to_string()),
         JobError::Finished(..) | JobError::NoVerdictPending(_) => ApiError::conflict(e.to_string()),
+        JobError::QueueFull(_) => {
+            ApiError::new(StatusCode::TOO_MANY_REQUESTS, "queue_full", e.to_string())
+        }
         JobError::Store(_) => ApiError::internal(e.to_string()),
     }
 }
 
-#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", responses((status = 200, body = Vec<RunInfo>)))]
-pub async fn list_runs(State(s): Shared) -> Result<Json<Vec<RunInfo>>, ApiError> {
+#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", params(PageQuery),
+    responses((status = 200, body = Vec<RunInfo>, description = "newest first")))]
+pub async fn list_runs(
+    State(s): Shared,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Json<Vec<RunInfo>>, ApiError> {
+    let page = q.page()?;
     s.store
-        .call(|c| store::list_runs(c, 1000))
+        .call(move |c| store::list_runs(c, page.limit as i64, page.before))
         .await
         .map(Json)
         .map_err(|e| ApiError::internal(e.to_string()))
@@ -263,7 +311,10 @@ pub async fn list_runs(State(s): Shared) -> Result<Json<Vec<RunInfo>>, ApiError>
 
 #[utoipa::path(get, path = "/api/v1/runs/{id}/recording.csv", tag = "runs", params(("id" = i64, Path)),
     responses((status = 200, content_type = "text/csv", body = String, description = "the canonical recording (proto/recording.md)"), (status = 404, body = ErrorBody)))]
-pub async fn run_recording(State(s): Shared, Path(id): Path<i64>) -> Result<Response, ApiError> {
+pub async fn run_recording(
+    State(s): Shared,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Response, ApiError> {
     let rows = s
         .store
         .call(move |c| store::run_rows(c, id))
@@ -290,7 +341,7 @@ pub async fn run_recording(State(s): Shared, Path(id): Path<i64>) -> Result<Resp
     responses((status = 200, body = Vec<TelemetrySample>), (status = 422, body = ErrorBody)))]
 pub async fn telemetry_history(
     State(s): Shared,
-    Query(q): Query<HistoryQuery>,
+    ApiQuery(q): ApiQuery<HistoryQuery>,
 ) -> Result<Json<Vec<TelemetrySample>>, ApiError> {
     let seconds = q.seconds.unwrap_or(300.0);
     if !(seconds.is_finite() && seconds >= 0.0) {
@@ -307,6 +358,7 @@ pub async fn telemetry_history(
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct Health {
+    /// `ok` (healthz); `ready`, `not_ready`, or `degraded` (the loop is fine but the database refuses writes).
     pub status: String,
     /// Why the daemon is not ready (empty when ready).
     pub reasons: Vec<String>,
@@ -344,16 +396,24 @@ pub async fn readyz(State(s): Shared) -> Response {
     if s.engine.is_stopped() {
         reasons.push("control loop stopped".into());
     }
+    let loop_ok = reasons.is_empty();
+    let store = s.store.health().current();
+    if let Some(e) = &store.failing {
+        reasons.push(format!(
+            "database writes failing since {}: {e} (recordings are kept in memory for a while, then dropped)",
+            store.failing_since.as_deref().unwrap_or("?")
+        ));
+    }
     let status = if reasons.is_empty() {
         StatusCode::OK
     } else {
         StatusCode::SERVICE_UNAVAILABLE
     };
     let body = Health {
-        status: if reasons.is_empty() {
-            "ready"
-        } else {
-            "not_ready"
+        status: match (reasons.is_empty(), loop_ok) {
+            (true, _) => "ready",
+            (false, true) => "degraded",
+            (false, false) => "not_ready",
         }
         .into(),
         reasons,
@@ -365,6 +425,13 @@ pub async fn metrics(State(s): Shared) -> Response {
     if let Some(link) = &s.serial {
         s.metrics.sync_serial(link);
     }
+    s.metrics.sync_rows_dropped(
+        s.engine
+            .stats()
+            .rows_dropped
+            .load(std::sync::atomic::Ordering::Relaxed),
+    );
+    s.metrics.sync_store(&s.store.health().current());
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         s.metrics.encode(),

@@ -32,7 +32,22 @@ pub struct ServeConfig {
     /// Bearer token for mutating endpoints and the WebSocket; required off loopback.
     pub token: Option<String>,
     /// Allowed CORS origins; empty = no CORS headers, `["*"]` = any origin.
+    /// Pages from these origins (besides the daemon's own) may also change
+    /// things and open the WebSocket (docs/api.md, Security).
     pub cors_origins: Vec<String>,
+    /// Host names the daemon answers to, besides IP addresses and loopback
+    /// names (`localhost`, `*.localhost`), e.g. `["gripper-lab.local"]`; `["*"]`
+    /// = any (turns off the DNS-rebinding defence).
+    pub allowed_hosts: Vec<String>,
+    /// Most simultaneous HTTP connections; when full, the connection that has
+    /// waited longest without a request in progress is closed for the new one.
+    pub max_connections: usize,
+    /// A request's headers must arrive within this time of its first byte (slowloris).
+    pub header_timeout_s: f64,
+    /// A keep-alive connection with no request in progress is closed after this time.
+    pub idle_timeout_s: f64,
+    /// Most simultaneous telemetry WebSocket clients (503 beyond).
+    pub max_websocket_clients: usize,
     pub backend: BackendChoice,
     /// Serial device of the MCU (serial backend), e.g. /dev/ttyACM0.
     pub serial_port: Option<PathBuf>,
@@ -63,6 +78,11 @@ pub struct ServeConfig {
     pub grasp_verdict_timeout_s: f64,
     /// How long a grasp attempt waits for the spring to reach its temperature.
     pub grasp_settle_timeout_s: f64,
+    /// Most grasp jobs waiting to run (429 beyond).
+    pub max_queued_jobs: usize,
+    /// Cap on the database file (SQLite `max_page_count`); beyond it writes fail
+    /// like a full disk: loudly (`/readyz`, metrics, an event). `None`: no cap.
+    pub store_max_bytes: Option<u64>,
     /// SCHED_FIFO priority of the control thread (0: normal scheduler).
     pub realtime_priority: i32,
     /// Serve the dashboard from this directory (e.g. web/dist) instead of the
@@ -79,6 +99,11 @@ impl Default for ServeConfig {
             data_dir: PathBuf::from("data"),
             token: None,
             cors_origins: Vec::new(),
+            allowed_hosts: Vec::new(),
+            max_connections: 256,
+            header_timeout_s: 10.0,
+            idle_timeout_s: 60.0,
+            max_websocket_clients: 32,
             backend: BackendChoice::Sim,
             serial_port: None,
             serial_baud: 115_200,
@@ -98,6 +123,8 @@ impl Default for ServeConfig {
             grasp_verdicts: VerdictChoice::Model,
             grasp_verdict_timeout_s: 120.0,
             grasp_settle_timeout_s: 180.0,
+            max_queued_jobs: 100,
+            store_max_bytes: None,
             realtime_priority: 10,
             web_dir: None,
             safety: SafetyConfig::default(),
@@ -121,7 +148,7 @@ pub enum ConfigError {
 
 impl ServeConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if !self.listen.ip().is_loopback() && self.token.as_deref().is_none_or(str::is_empty) {
+        if !self.listen.ip().is_loopback() && self.token.is_none() {
             return Err(ConfigError::NoTokenOffLoopback(self.listen));
         }
         if self.backend == BackendChoice::Serial && self.speed != 1.0 {
@@ -171,6 +198,57 @@ impl ServeConfig {
         if let Some(dir) = self.web_dir.as_deref().filter(|d| !d.is_dir()) {
             return invalid("web_dir", format!("{} is not a directory", dir.display()));
         }
+        if let Some(t) = &self.token {
+            if t.trim().is_empty() {
+                return invalid(
+                    "token",
+                    "is blank: set a real token (e.g. `openssl rand -hex 32`) or leave it unset"
+                        .into(),
+                );
+            }
+            if t.trim() != t {
+                return invalid(
+                    "token",
+                    "has leading or trailing whitespace (a stray newline from a secret file?)"
+                        .into(),
+                );
+            }
+        }
+        for (field, v) in [
+            ("max_connections", self.max_connections),
+            ("max_websocket_clients", self.max_websocket_clients),
+            ("max_queued_jobs", self.max_queued_jobs),
+        ] {
+            if v == 0 {
+                return invalid(field, "must be at least 1".into());
+            }
+        }
+        if self.max_websocket_clients >= self.max_connections {
+            return invalid(
+                "max_websocket_clients",
+                format!(
+                    "{} leaves no connection for the API under max_connections {}",
+                    self.max_websocket_clients, self.max_connections
+                ),
+            );
+        }
+        for (field, v) in [
+            ("header_timeout_s", self.header_timeout_s),
+            ("idle_timeout_s", self.idle_timeout_s),
+            ("request_timeout_s", self.request_timeout_s),
+        ] {
+            if !(v.is_finite() && (0.1..=3600.0).contains(&v)) {
+                return invalid(field, format!("{v} is outside 0.1–3600 s"));
+            }
+        }
+        if let Some(b) = self.store_max_bytes
+            && b < 64 * 1024
+        {
+            return invalid(
+                "store_max_bytes",
+                format!("{b} is below 64 KiB: the daemon could not record a single run"),
+            );
+        }
         if self.body_limit_bytes < 256 {
             return invalid(
                 "body_limit_bytes",
@@ -196,6 +274,13 @@ mod tests {
         ));
         c.token = Some("s3cret".into());
         c.validate().unwrap();
+        for blank in ["", "  ", "\n"] {
+            c.token = Some(blank.into());
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("token") && e.contains("blank"), "{e}");
+        }
+        c.token = Some("s3cret\n".into());
+        assert!(c.validate().unwrap_err().to_string().contains("whitespace"));
     }
 
     #[test]

@@ -1,20 +1,24 @@
-//! Grasp jobs: the paper's procedure (Fig. 11) as a queued job.
+//! Grasp jobs: the paper's procedure ([`crate::grasp::procedure`]) as a queued,
+//! persisted job.
 //!
-//! One job runs at a time, in FIFO order. A job heats the springs to
-//! `start_c`, waits for the temperature to settle, holds for `hold_s`, and asks
-//! for a verdict: in simulation from the grasp model ([`crate::grasp`]) every
-//! tick of the hold, on hardware from an observer
-//! (`POST /api/v1/grasp-jobs/{id}/verdict`) within a timeout. Not held → the
-//! setpoint rises by `step_c` and the attempt repeats, up to `max_c`. A held
+//! One job runs at a time, in FIFO order; the procedure heats, holds and asks
+//! for verdicts — on hardware from an observer
+//! (`POST /api/v1/grasp-jobs/{id}/verdict`) — and this module records each
+//! attempt it reports, owns cancellation and the queue. A held
 //! object stays held at its grasp temperature; a failed, cancelled or faulted
 //! job returns the gripper to idle. Every state change is persisted and
-//! announced on the event stream. Jobs left queued or running by a previous
-//! process are marked `interrupted` at start — the daemon never starts heating
+//! announced on the event stream. At most `max_queued` jobs wait (429
+//! beyond). When the daemon stops, the runner records its running and queued
+//! jobs as `interrupted` itself; jobs a crashed process left unfinished are
+//! marked `interrupted` at the next start — the daemon never starts heating
 //! on its own after a restart.
 
+use super::shutdown::Shutdown;
 use super::store::{self, Store};
-use crate::engine::{EngineEvent, EngineHandle, EngineState};
-use crate::grasp::{GraspModel, GraspObject, ObjectSpec, Verdict};
+use crate::engine::EngineHandle;
+pub use crate::grasp::procedure::VerdictSource;
+use crate::grasp::procedure::{Outcome, Procedure, Progress};
+use crate::grasp::{GraspObject, ObjectSpec, Verdict};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::{Arc, Mutex};
@@ -110,7 +114,15 @@ pub struct GraspJob {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerEvent {
-    Job { job: GraspJob },
+    Job {
+        job: Box<GraspJob>,
+    },
+    /// The database started refusing writes (`ok: false`, with the error) or accepts them again.
+    Store {
+        ok: bool,
+        error: Option<String>,
+        since: Option<String>,
+    },
 }
 
 /// Validate a spec against the allowed setpoint range.
@@ -151,13 +163,6 @@ pub fn validate(
     Ok(object)
 }
 
-/// How verdicts are reached.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum VerdictSource {
-    Simulated(GraspModel),
-    Observer { timeout_s: f64 },
-}
-
 #[derive(Default)]
 struct Inner {
     jobs: BTreeMap<i64, GraspJob>,
@@ -174,6 +179,14 @@ pub struct Jobs {
     store: Store,
     events: broadcast::Sender<ServerEvent>,
     on_finished: Arc<dyn Fn(JobState) + Send + Sync>,
+    max_queued: usize,
+}
+
+/// A page of `GET /grasp-jobs` or `GET /runs`: newest first, `limit` items with ids below `before`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Page {
+    pub limit: usize,
+    pub before: Option<i64>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -184,6 +197,10 @@ pub enum JobError {
     Finished(i64, &'static str),
     #[error("grasp job {0} is not waiting for a verdict")]
     NoVerdictPending(i64),
+    #[error(
+        "{0} grasp jobs are already queued (max_queued_jobs); wait for some to finish or cancel them"
+    )]
+    QueueFull(usize),
     #[error("storage: {0}")]
     Store(String),
 }
@@ -198,6 +215,7 @@ impl Jobs {
         store: Store,
         events: broadcast::Sender<ServerEvent>,
         on_finished: Arc<dyn Fn(JobState) + Send + Sync>,
+        max_queued: usize,
     ) -> Result<Jobs, store::StoreError> {
         let records = store.call_sync(store::list_jobs)?;
         let mut inner = Inner::default();
@@ -223,11 +241,23 @@ impl Jobs {
             store,
             events,
             on_finished,
+            max_queued,
         })
     }
 
-    pub fn list(&self) -> Vec<GraspJob> {
-        lock(&self.inner).jobs.values().cloned().collect()
+    /// Newest first, as `GET /runs`.
+    pub fn list(&self, page: Page) -> Vec<GraspJob> {
+        let inner = lock(&self.inner);
+        let upper = page
+            .before
+            .map_or(std::ops::Bound::Unbounded, std::ops::Bound::Excluded);
+        inner
+            .jobs
+            .range((std::ops::Bound::Unbounded, upper))
+            .rev()
+            .take(page.limit)
+            .map(|(_, j)| j.clone())
+            .collect()
     }
 
     pub fn get(&self, id: i64) -> Option<GraspJob> {
@@ -247,10 +277,12 @@ impl Jobs {
         let json = serde_json::to_string(job).map_err(|e| JobError::Store(e.to_string()))?;
         let (id, state) = (job.id, job.state.as_str());
         self.store
-            .call(move |c| store::update_job(c, id, state, &json))
+            .write("job", move |c| store::update_job(c, id, state, &json))
             .await
             .map_err(|e| JobError::Store(e.to_string()))?;
-        let _ = self.events.send(ServerEvent::Job { job: job.clone() });
+        let _ = self.events.send(ServerEvent::Job {
+            job: Box::new(job.clone()),
+        });
         if job.state.is_final() {
             (self.on_finished)(job.state);
         }
@@ -263,6 +295,10 @@ impl Jobs {
         spec: GraspJobSpec,
         object: GraspObject,
     ) -> Result<GraspJob, JobError> {
+        // Checked again under the lock below, so concurrent submissions cannot overshoot.
+        if lock(&self.inner).queue.len() >= self.max_queued {
+            return Err(JobError::QueueFull(self.max_queued));
+        }
         let mut job = GraspJob {
             id: 0,
             state: JobState::Queued,
@@ -278,16 +314,31 @@ impl Jobs {
         let json = serde_json::to_string(&job).map_err(|e| JobError::Store(e.to_string()))?;
         let id = self
             .store
-            .call(move |c| store::insert_job(c, "queued", &json))
+            .write("job", move |c| store::insert_job(c, "queued", &json))
             .await
             .map_err(|e| JobError::Store(e.to_string()))?;
         job.id = id;
-        self.persist(&job).await?;
-        {
+        let full = {
             let mut inner = lock(&self.inner);
-            inner.jobs.insert(id, job.clone());
-            inner.queue.push_back(id);
+            let full = inner.queue.len() >= self.max_queued;
+            if !full {
+                inner.jobs.insert(id, job.clone());
+                inner.queue.push_back(id);
+            }
+            full
+        };
+        if full {
+            job.state = JobState::Cancelled;
+            job.error = Some("the queue filled up while this job was being stored".into());
+            job.finished_at = Some(store::now_rfc3339());
+            let json = serde_json::to_string(&job).map_err(|e| JobError::Store(e.to_string()))?;
+            let _ = self
+                .store
+                .write("job", move |c| store::update_job(c, id, "cancelled", &json))
+                .await;
+            return Err(JobError::QueueFull(self.max_queued));
         }
+        self.persist(&job).await?;
         self.notify.notify_one();
         Ok(job)
     }
@@ -346,12 +397,25 @@ impl Jobs {
         Some(job.clone())
     }
 
-    /// The runner: forever, one job at a time.
-    pub async fn run(self, engine: EngineHandle, source: VerdictSource, settle_timeout_s: f64) {
+    /// The runner: one job at a time until `shutdown`, then every unfinished
+    /// job is recorded as interrupted through the normal persistence path.
+    pub async fn run(
+        self,
+        engine: EngineHandle,
+        source: VerdictSource,
+        settle_timeout_s: f64,
+        mut shutdown: Shutdown,
+    ) {
         loop {
+            if shutdown.is_shutdown() {
+                break;
+            }
             let next = lock(&self.inner).queue.pop_front();
             let Some(id) = next else {
-                self.notify.notified().await;
+                tokio::select! {
+                    _ = self.notify.notified() => {}
+                    _ = shutdown.recv() => {}
+                }
                 continue;
             };
             let (cancel_tx, cancel_rx) = watch::channel(false);
@@ -362,15 +426,29 @@ impl Jobs {
             if let Err(e) = self.persist(&job).await {
                 tracing::error!("grasp job {id}: {e}");
             }
-            let outcome = self
-                .execute(&job, &engine, source, settle_timeout_s, cancel_rx)
-                .await;
+            let procedure = Procedure {
+                start_c: job.spec.start_c,
+                step_c: job.spec.step_c,
+                hold_s: job.spec.hold_s,
+                max_c: job.spec.max_c,
+                settle_timeout_s,
+            };
+            let mut progress = JobProgress { jobs: &self, id };
+            let outcome = tokio::select! {
+                o = procedure.run(&job.object, &engine, source, &mut progress, cancel_rx) => Some(o),
+                _ = shutdown.recv() => None,
+            };
             lock(&self.inner).cancel = None;
             lock(&self.inner).verdicts.remove(&id);
             let (state, final_temp, error) = match outcome {
-                Outcome::Held(t) => (JobState::Succeeded, Some(t), None),
-                Outcome::Failed(why) => (JobState::Failed, None, Some(why)),
-                Outcome::Cancelled => (JobState::Cancelled, None, None),
+                Some(Outcome::Held(t)) => (JobState::Succeeded, Some(t), None),
+                Some(Outcome::Failed(why)) => (JobState::Failed, None, Some(why)),
+                Some(Outcome::Cancelled) => (JobState::Cancelled, None, None),
+                None => (
+                    JobState::Interrupted,
+                    None,
+                    Some("the daemon stopped while this job was running".into()),
+                ),
             };
             if state != JobState::Succeeded
                 && let Err(e) = engine.set_setpoint(None).await
@@ -387,173 +465,69 @@ impl Jobs {
                 tracing::error!("grasp job {id}: {e}");
             }
         }
-    }
-
-    async fn execute(
-        &self,
-        job: &GraspJob,
-        engine: &EngineHandle,
-        source: VerdictSource,
-        settle_timeout_s: f64,
-        mut cancel: watch::Receiver<bool>,
-    ) -> Outcome {
-        let mut events = engine.subscribe();
-        let spec = &job.spec;
-        let mut temp = spec.start_c;
-        while temp <= spec.max_c + 1e-9 {
-            let attempt = self.update(job.id, |j| {
-                j.attempts.push(Attempt {
-                    temp_c: temp,
-                    verdict: None,
-                    mean_temp_c: None,
-                    note: None,
-                })
-            });
-            if let Some(j) = attempt {
-                let _ = self.persist(&j).await;
-            }
-            if let Err(e) = engine.set_setpoint(Some(temp)).await {
-                return Outcome::Failed(format!("setpoint {temp} °C refused: {e}"));
-            }
-            // Settle: five consecutive samples within ±0.5 °C, in engine time.
-            let mut start_t = None;
-            let mut inside = 0;
-            loop {
-                let s = match next_sample(&mut events, &mut cancel).await {
-                    Ok(s) => s,
-                    Err(outcome) => return outcome,
-                };
-                let t0 = *start_t.get_or_insert(s.t_s);
-                inside = if (s.temp_c - temp).abs() <= 0.5 {
-                    inside + 1
-                } else {
-                    0
-                };
-                if inside >= 5 {
-                    break;
-                }
-                if s.t_s - t0 > settle_timeout_s {
-                    return Outcome::Failed(format!(
-                        "the spring did not reach {temp} °C within {settle_timeout_s} s"
-                    ));
-                }
-            }
-            // Hold.
-            let object = &job.object;
-            let mut hold_start = None;
-            let (mut sum, mut n) = (0.0, 0usize);
-            let mut verdict = None;
-            loop {
-                let s = match next_sample(&mut events, &mut cancel).await {
-                    Ok(s) => s,
-                    Err(outcome) => return outcome,
-                };
-                let t0 = *hold_start.get_or_insert(s.t_s);
-                sum += s.temp_c;
-                n += 1;
-                if let VerdictSource::Simulated(model) = source {
-                    match model.verdict(object, s.temp_c) {
-                        Verdict::Held => {}
-                        other => {
-                            verdict = Some(other);
-                            break;
-                        }
-                    }
-                }
-                if s.t_s - t0 >= spec.hold_s {
-                    break;
-                }
-            }
-            let verdict = match (verdict, source) {
-                (Some(v), _) => Some(v),
-                (None, VerdictSource::Simulated(_)) => Some(Verdict::Held),
-                (None, VerdictSource::Observer { timeout_s }) => {
-                    let (tx, rx) = oneshot::channel();
-                    lock(&self.inner).verdicts.insert(job.id, tx);
-                    if let Some(j) = self.update(job.id, |j| j.awaiting_verdict = true) {
-                        let _ = self.persist(&j).await;
-                    }
-                    let verdict = tokio::select! {
-                        _ = cancel.changed() => return Outcome::Cancelled,
-                        r = tokio::time::timeout(std::time::Duration::from_secs_f64(timeout_s), rx) => match r {
-                            Ok(Ok(true)) => Some(Verdict::Held),
-                            Ok(Ok(false)) => Some(Verdict::Slipped),
-                            _ => None,
-                        },
-                    };
-                    self.update(job.id, |j| j.awaiting_verdict = false);
-                    verdict
-                }
-            };
-            let mean = (n > 0).then(|| sum / n as f64);
-            if let Some(j) = self.update(job.id, |j| {
-                if let Some(a) = j.attempts.last_mut() {
-                    a.verdict = verdict;
-                    a.mean_temp_c = mean;
-                    if verdict.is_none() {
-                        a.note = Some("no verdict before the timeout".into());
-                    }
-                }
-            }) {
-                let _ = self.persist(&j).await;
-            }
-            match verdict {
-                Some(Verdict::Held) => return Outcome::Held(temp),
-                Some(Verdict::Crushed) => {
-                    return Outcome::Failed(format!("{} crushed at {temp} °C", object.name));
-                }
-                Some(Verdict::Slipped) => temp += spec.step_c,
-                None => {
-                    return Outcome::Failed(
-                        "no verdict from the observer before the timeout".into(),
-                    );
-                }
-            }
-        }
-        Outcome::Failed(format!("not held up to max_c {} °C", spec.max_c))
-    }
-}
-
-/// The next telemetry sample of a healthy loop, or why the job must end.
-async fn next_sample(
-    events: &mut broadcast::Receiver<EngineEvent>,
-    cancel: &mut watch::Receiver<bool>,
-) -> Result<crate::engine::TelemetrySample, Outcome> {
-    loop {
-        let event = tokio::select! {
-            _ = cancel.changed() => return Err(Outcome::Cancelled),
-            e = events.recv() => e,
-        };
-        match event {
-            Ok(EngineEvent::Sample(s)) if s.state == EngineState::Fault => {
-                return Err(Outcome::Failed(format!(
-                    "fault: {}",
-                    describe_faults(&s.faults)
-                )));
-            }
-            Ok(EngineEvent::Sample(s)) => return Ok(s),
-            Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => continue,
-            Err(broadcast::error::RecvError::Closed) => {
-                return Err(Outcome::Failed("control engine stopped".into()));
+        // Stopping: what is still queued will not run in this process.
+        let queued: Vec<i64> = lock(&self.inner).queue.drain(..).collect();
+        for id in queued {
+            if let Some(job) = self.update(id, |j| {
+                j.state = JobState::Interrupted;
+                j.error = Some("the daemon stopped before this job ran".into());
+                j.finished_at = Some(store::now_rfc3339());
+            }) && let Err(e) = self.persist(&job).await
+            {
+                tracing::error!("grasp job {id}: {e}");
             }
         }
     }
 }
 
-enum Outcome {
-    Held(f64),
-    Failed(String),
-    Cancelled,
+/// Records what the procedure reports on its job: persisted and announced.
+struct JobProgress<'a> {
+    jobs: &'a Jobs,
+    id: i64,
 }
 
-fn describe_faults(faults: &[crate::safety::Fault]) -> String {
-    let v: Vec<String> = faults
-        .iter()
-        .map(|f| format!("{} ({})", f.kind, f.detail))
-        .collect();
-    if v.is_empty() {
-        "latched fault".into()
-    } else {
-        v.join("; ")
+impl JobProgress<'_> {
+    async fn change(&self, f: impl FnOnce(&mut GraspJob)) {
+        if let Some(j) = self.jobs.update(self.id, f)
+            && let Err(e) = self.jobs.persist(&j).await
+        {
+            tracing::error!("grasp job {}: {e}", self.id);
+        }
+    }
+}
+
+impl Progress for JobProgress<'_> {
+    async fn attempt_started(&mut self, temp_c: f64) {
+        self.change(|j| {
+            j.attempts.push(Attempt {
+                temp_c,
+                verdict: None,
+                mean_temp_c: None,
+                note: None,
+            })
+        })
+        .await;
+    }
+
+    async fn awaiting_verdict(&mut self) -> oneshot::Receiver<bool> {
+        let (tx, rx) = oneshot::channel();
+        lock(&self.jobs.inner).verdicts.insert(self.id, tx);
+        self.change(|j| j.awaiting_verdict = true).await;
+        rx
+    }
+
+    async fn attempt_finished(&mut self, verdict: Option<Verdict>, mean_temp_c: Option<f64>) {
+        lock(&self.jobs.inner).verdicts.remove(&self.id);
+        self.change(|j| {
+            j.awaiting_verdict = false;
+            if let Some(a) = j.attempts.last_mut() {
+                a.verdict = verdict;
+                a.mean_temp_c = mean_temp_c;
+                if verdict.is_none() {
+                    a.note = Some("no verdict before the timeout".into());
+                }
+            }
+        })
+        .await;
     }
 }

@@ -45,6 +45,12 @@ pub struct Metrics {
     pub serial_timeouts: IntCounter,
     pub serial_reconnects: IntCounter,
     pub serial_connected: IntGauge,
+    pub http_connections: IntGauge,
+    pub http_connections_closed: IntCounterVec,
+    pub store_errors: IntCounterVec,
+    pub samples_dropped: IntCounter,
+    pub recording_rows_dropped: IntCounter,
+    pub store_healthy: IntGauge,
     /// Counter values already exported, to add only the difference at each scrape.
     serial_seen: std::sync::Arc<std::sync::Mutex<[u64; 7]>>,
 }
@@ -135,6 +141,26 @@ impl Metrics {
             serial_timeouts: c("smagrip_serial_timeouts_total", "MCU handshakes or sample streams that timed out."),
             serial_reconnects: c("smagrip_serial_reconnects_total", "Times the serial link was reopened."),
             serial_connected: reg(&r, IntGauge::new("smagrip_serial_connected", "1 while the MCU link is up (serial backend).").expect("valid metric")),
+            http_connections: reg(&r, IntGauge::new("smagrip_http_connections", "Open HTTP connections (WebSockets included).").expect("valid metric")),
+            http_connections_closed: reg(
+                &r,
+                IntCounterVec::new(
+                    Opts::new("smagrip_http_connections_closed_total", "Connections the daemon closed itself, by reason (evicted for a new one, header_timeout, idle_timeout, refused when every slot was busy)."),
+                    &["reason"],
+                )
+                .expect("valid metric"),
+            ),
+            store_errors: reg(
+                &r,
+                IntCounterVec::new(
+                    Opts::new("smagrip_store_errors_total", "Failed database writes, by what was being written (samples, run, job, event)."),
+                    &["op"],
+                )
+                .expect("valid metric"),
+            ),
+            samples_dropped: c("smagrip_samples_dropped_total", "Recording rows that reached the recorder but could not be stored (database error, e.g. disk full)."),
+            recording_rows_dropped: c("smagrip_recording_rows_dropped_total", "Recording rows the control loop dropped because the recorder's queue was full."),
+            store_healthy: reg(&r, IntGauge::new("smagrip_store_healthy", "1 while the last database write succeeded, 0 after a failed one.").expect("valid metric")),
             serial_seen: Default::default(),
             registry: r,
         }
@@ -155,6 +181,14 @@ impl Metrics {
         for r in SERIAL_RESULTS {
             self.serial_frames.with_label_values(&[r]);
         }
+        for r in crate::server::listener::CloseReason::ALL {
+            self.http_connections_closed
+                .with_label_values(&[r.as_str()]);
+        }
+        for op in crate::server::store::WRITE_OPS {
+            self.store_errors.with_label_values(&[op]);
+        }
+        self.store_healthy.set(1);
         self
     }
 
@@ -182,6 +216,22 @@ impl Metrics {
             .inc_by(now[6].saturating_sub(seen[6]));
         *seen = now;
         self.serial_connected.set(i64::from(link.connected()));
+    }
+
+    /// Bring the store's error counts and health up to date (called at each scrape).
+    pub fn sync_store(&self, status: &crate::server::store::StoreStatus) {
+        for (op, n) in crate::server::store::WRITE_OPS.iter().zip(status.errors) {
+            let c = self.store_errors.with_label_values(&[op]);
+            c.inc_by(n.saturating_sub(c.get()));
+        }
+        self.store_healthy.set(i64::from(status.failing.is_none()));
+    }
+
+    /// Bring the engine's dropped-row count up to date (called at each scrape).
+    pub fn sync_rows_dropped(&self, engine_total: u64) {
+        let seen = self.recording_rows_dropped.get();
+        self.recording_rows_dropped
+            .inc_by(engine_total.saturating_sub(seen));
     }
 
     pub fn set_info(&self, controller: &str, inference_backend: &str, backend: &str) {

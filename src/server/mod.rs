@@ -1,7 +1,9 @@
 //! `smagrip serve`: the long-running daemon around the control engine.
 //!
 //! ```text
-//!   HTTP/WS clients ──▶ axum (tower: body limit, timeout, trace, CORS, auth)
+//!   HTTP/WS clients ──▶ listener (connection cap, header/idle timeouts)
+//!                          ▼
+//!                       axum (tower: trace, CORS, Host/Origin guard, auth, body limit, timeout)
 //!                          │ commands (bounded mpsc, try_send)     ▲ latest (watch), events (broadcast)
 //!                          ▼                                       │
 //!                    control engine thread ───────────────────────┘
@@ -13,15 +15,25 @@
 //! Everything slow — the database, sockets, JSON — lives on the main tokio
 //! runtime; the control loop has its own thread and only ever does
 //! non-blocking channel operations (see [`crate::engine`]).
+//!
+//! Layout: [`api`] (handlers), [`guard`] (Host/Origin/content-type: what a web
+//! page may do), [`auth`] (the token), [`listener`] (connection hygiene),
+//! [`error`] (every rejection as JSON), [`jobs`] (the grasp-job queue and
+//! runner), [`recorder`] and [`store`] (SQLite, the data-dir lock),
+//! [`telemetry`] (history, WebSocket), [`metrics`], [`shutdown`] (cooperative
+//! stop), [`web`] (the dashboard), [`openapi`], [`config`].
 
 pub mod api;
 pub mod auth;
 pub mod config;
 pub mod error;
+pub mod guard;
 pub mod jobs;
+pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod recorder;
+pub mod shutdown;
 pub mod store;
 pub mod telemetry;
 pub mod web;
@@ -43,7 +55,6 @@ use std::time::{Duration, Instant};
 use tokio::net::TcpListener;
 use tokio::sync::broadcast;
 use tower_http::cors::{AllowOrigin, CorsLayer};
-use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
 /// Shared by every handler.
@@ -67,6 +78,8 @@ pub struct AppState {
     /// Turns true when the daemon stops; long-lived handlers (WebSocket
     /// clients) close on it instead of holding the shutdown up.
     pub stopping: tokio::sync::watch::Receiver<bool>,
+    /// WebSocket clients admitted (at most `max_websocket_clients`).
+    pub ws_clients: std::sync::atomic::AtomicUsize,
 }
 
 /// A daemon that failed to start.
@@ -78,6 +91,8 @@ pub enum ServeError {
     Plant(#[from] crate::plant::PlantFileError),
     #[error(transparent)]
     Store(#[from] store::StoreError),
+    #[error(transparent)]
+    Lock(#[from] store::LockError),
     #[error("cannot listen on {addr}: {source}")]
     Bind {
         addr: String,
@@ -105,15 +120,30 @@ impl TickObserver for TickMetrics {
     }
 }
 
+struct ConnMetrics(metrics::Metrics);
+
+impl listener::ConnObserver for ConnMetrics {
+    fn open(&self, connections: usize) {
+        self.0.http_connections.set(connections as i64);
+    }
+    fn closed(&self, reason: listener::CloseReason) {
+        self.0
+            .http_connections_closed
+            .with_label_values(&[reason.as_str()])
+            .inc();
+    }
+}
+
 /// A running daemon: its address, state, and how to stop it.
 pub struct Daemon {
     pub addr: std::net::SocketAddr,
     pub state: Arc<AppState>,
-    shutdown: tokio::sync::watch::Sender<bool>,
+    shutdown: shutdown::Coordinator,
     server: tokio::task::JoinHandle<Result<(), std::io::Error>>,
     engine: Engine,
     recorder: tokio::task::JoinHandle<()>,
-    background: Vec<tokio::task::JoinHandle<()>>,
+    /// Held until the daemon has stopped: no other daemon may use the data dir meanwhile.
+    lock: store::DataDirLock,
 }
 
 impl Daemon {
@@ -128,7 +158,17 @@ impl Daemon {
         let plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
         // The MPC predicts with the plant file the daemon was given (on hardware: sysid's model).
         factory.model_plant = plant.clone();
-        let store = store::Store::open(&config.data_dir)?;
+        // Before the database is touched: a second daemon must not mark this one's runs interrupted.
+        let lock = store::DataDirLock::acquire(
+            &config.data_dir,
+            &format!(
+                "pid {}, listening on {}, started {}",
+                std::process::id(),
+                config.listen,
+                store::now_rfc3339()
+            ),
+        )?;
+        let store = store::Store::open(&config.data_dir, config.store_max_bytes)?;
         let (runs, _) = store.call_sync(store::mark_interrupted)?;
         if runs > 0 {
             tracing::warn!(
@@ -231,6 +271,7 @@ impl Daemon {
                 backend: backend_kind.to_string(),
                 plant: plant.name.clone(),
             },
+            metrics.samples_dropped.clone(),
         ));
 
         let (server_events, _) = broadcast::channel(256);
@@ -239,10 +280,12 @@ impl Daemon {
             store.clone(),
             server_events.clone(),
             Arc::new(move |s: JobState| grasp_metrics.with_label_values(&[s.as_str()]).inc()),
+            config.max_queued_jobs,
         )?;
-        let (shutdown, shutdown_rx) = tokio::sync::watch::channel(false);
+        let shutdown = shutdown::Coordinator::default();
         let state = Arc::new(AppState {
-            stopping: shutdown_rx.clone(),
+            stopping: shutdown.signal(),
+            ws_clients: std::sync::atomic::AtomicUsize::new(0),
             history: telemetry::History::new(config.telemetry_history_s),
             engine: engine.handle.clone(),
             factory,
@@ -258,35 +301,49 @@ impl Daemon {
             verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
             config: config.clone(),
         });
-        let background = vec![
-            tokio::spawn(telemetry::follow_engine(state.clone())),
-            tokio::spawn(telemetry::feed_websockets(state.clone())),
-            tokio::spawn(jobs.run(
-                engine.handle.clone(),
-                match config.grasp_verdicts {
-                    VerdictChoice::Model => VerdictSource::Simulated(GraspModel::default()),
-                    VerdictChoice::Observer => VerdictSource::Observer {
-                        timeout_s: config.grasp_verdict_timeout_s,
-                    },
+        tokio::spawn(telemetry::follow_engine(
+            state.clone(),
+            shutdown.subscribe(),
+        ));
+        tokio::spawn(telemetry::feed_websockets(
+            state.clone(),
+            shutdown.subscribe(),
+        ));
+        tokio::spawn(jobs.run(
+            engine.handle.clone(),
+            match config.grasp_verdicts {
+                VerdictChoice::Model => VerdictSource::Simulated(GraspModel::default()),
+                VerdictChoice::Observer => VerdictSource::Observer {
+                    timeout_s: config.grasp_verdict_timeout_s,
                 },
-                config.grasp_settle_timeout_s,
-            )),
-        ];
+            },
+            config.grasp_settle_timeout_s,
+            shutdown.subscribe(),
+        ));
 
-        let listener =
-            TcpListener::bind(config.listen)
-                .await
-                .map_err(|source| ServeError::Bind {
-                    addr: config.listen.to_string(),
-                    source,
-                })?;
-        let addr = listener.local_addr().map_err(ServeError::Server)?;
-        let app = router(state.clone());
-        let mut shutdown_rx = shutdown_rx;
+        let tcp = TcpListener::bind(config.listen)
+            .await
+            .map_err(|source| ServeError::Bind {
+                addr: config.listen.to_string(),
+                source,
+            })?;
+        let addr = tcp.local_addr().map_err(ServeError::Server)?;
+        let listener = listener::Listener::new(
+            tcp,
+            listener::Limits {
+                max_connections: config.max_connections,
+                header_timeout: Duration::from_secs_f64(config.header_timeout_s),
+                idle_timeout: Duration::from_secs_f64(config.idle_timeout_s),
+            },
+            Some(Arc::new(ConnMetrics(state.metrics.clone()))),
+        );
+        let app =
+            router(state.clone()).into_make_service_with_connect_info::<listener::ConnHandle>();
+        let mut stop = shutdown.signal();
         let server = tokio::spawn(async move {
             axum::serve(listener, app)
                 .with_graceful_shutdown(async move {
-                    let _ = shutdown_rx.wait_for(|stop| *stop).await;
+                    let _ = stop.wait_for(|stop| *stop).await;
                 })
                 .await
         });
@@ -298,19 +355,17 @@ impl Daemon {
             server,
             engine,
             recorder,
-            background,
+            lock,
         })
     }
 
-    /// Stop: no new requests, the loop leaves the plant safe (heater off, fan
-    /// on), running jobs end as interrupted, recorded rows are flushed.
+    /// Stop: no new requests; the background tasks finish their work (the
+    /// job runner records its unfinished jobs as interrupted); the loop leaves
+    /// the plant safe (heater off, fan on); recorded rows are flushed; then
+    /// the data dir is released.
     pub async fn stop(self) {
-        let _ = self.shutdown.send(true);
-        for task in &self.background {
-            task.abort();
-        }
-        if let Some(id) = self.state.jobs.running() {
-            tracing::warn!(id, "grasp job interrupted by shutdown");
+        if !self.shutdown.stop(Duration::from_secs(10)).await {
+            tracing::warn!("some background tasks did not finish within 10 s");
         }
         self.state.engine.shutdown();
         match self.engine.join().await {
@@ -318,16 +373,13 @@ impl Daemon {
             Err(e) => tracing::error!("{e}"),
         }
         let _ = self.recorder.await;
-        // Jobs still queued or running are marked interrupted at the next start;
-        // do it now so the record is right even if nothing restarts.
-        let store = self.state.store.clone();
-        let _ = store.call_sync(|c| {
-            c.execute(
-                "UPDATE jobs SET state = 'interrupted' WHERE state IN ('queued', 'running')",
-                [],
-            )
-        });
-        let _ = tokio::time::timeout(Duration::from_secs(5), self.server).await;
+        if tokio::time::timeout(Duration::from_secs(5), self.server)
+            .await
+            .is_err()
+        {
+            tracing::warn!("HTTP connections still open after 5 s; closing them");
+        }
+        drop(self.lock);
         tracing::info!("smagrip stopped");
     }
 }
@@ -367,25 +419,36 @@ pub fn router(state: Arc<AppState>) -> Router {
                 )
             }),
         )
-        .layer(TimeoutLayer::with_status_code(
-            axum::http::StatusCode::REQUEST_TIMEOUT,
+        .layer(axum::middleware::from_fn_with_state(
             Duration::from_secs_f64(state.config.request_timeout_s),
+            error::time_limit,
         ))
-        .route("/telemetry/ws", get(telemetry::ws_upgrade));
+        .route("/telemetry/ws", get(telemetry::ws_upgrade))
+        .method_not_allowed_fallback(error::method_not_allowed);
+    let guard = Arc::new(guard::Guard::new(
+        &state.config.allowed_hosts,
+        &state.config.cors_origins,
+    ));
     let mut app = Router::new()
         .nest("/api/v1", api)
         .route("/healthz", get(api::healthz))
         .route("/readyz", get(api::readyz))
         .route("/metrics", get(api::metrics))
         .merge(web::routes(&state.config))
+        .method_not_allowed_fallback(error::method_not_allowed)
         .fallback(|| async { error::ApiError::not_found("no such endpoint") })
+        .layer(axum::extract::DefaultBodyLimit::max(
+            state.config.body_limit_bytes,
+        ))
         .layer(axum::middleware::from_fn_with_state(
             token,
             auth::require_token,
         ))
-        .layer(axum::extract::DefaultBodyLimit::max(
-            state.config.body_limit_bytes,
+        .layer(axum::middleware::from_fn_with_state(
+            guard,
+            guard::check_request,
         ))
+        .layer(axum::middleware::from_fn(listener::track_requests))
         .layer(TraceLayer::new_for_http());
     if !state.config.cors_origins.is_empty() {
         let origins = &state.config.cors_origins;

@@ -1,6 +1,12 @@
 //! Persists the engine's runs: consumes [`RunEvent`]s off the control loop
 //! and writes them to SQLite in batches — every second, or every 64 rows,
 //! whichever comes first — so a slow disk delays this task, never a tick.
+//!
+//! A failed write (disk full, I/O error) keeps its rows and retries them at
+//! the next flush, up to [`RETRY_ROWS`] rows (about an hour of one run);
+//! beyond that the oldest are dropped and counted
+//! (`smagrip_samples_dropped_total`). Every failure is recorded in the
+//! store's health, which `/readyz`, the metrics and the event stream report.
 
 use super::store::{self, Store};
 use crate::engine::RunEvent;
@@ -15,7 +21,15 @@ pub struct RunLabels {
     pub plant: String,
 }
 
-pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels: RunLabels) {
+/// Rows kept for retry while the database refuses writes.
+pub const RETRY_ROWS: usize = 8192;
+
+pub async fn record_runs(
+    mut rx: mpsc::Receiver<RunEvent>,
+    store: Store,
+    labels: RunLabels,
+    dropped: prometheus::IntCounter,
+) {
     // Engine run number → (database id, engine time of the run's start).
     let mut ids: HashMap<u64, (i64, f64)> = HashMap::new();
     let mut pending: Vec<(i64, RecordingRow)> = Vec::new();
@@ -26,12 +40,12 @@ pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels:
         let event = tokio::select! {
             e = rx.recv() => e,
             _ = flush_every.tick() => {
-                flush(&store, &mut pending).await;
+                flush(&store, &mut pending, &dropped).await;
                 continue;
             }
         };
         let Some(event) = event else {
-            flush(&store, &mut pending).await;
+            flush(&store, &mut pending, &dropped).await;
             break;
         };
         match event {
@@ -41,19 +55,22 @@ pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels:
                 setpoint_c,
                 controller,
             } => {
-                flush(&store, &mut pending).await;
+                flush(&store, &mut pending, &dropped).await;
                 let (backend, plant, ctl) = (
                     labels.backend.clone(),
                     labels.plant.clone(),
                     controller.to_string(),
                 );
                 match store
-                    .call(move |c| store::begin_run(c, &ctl, &backend, &plant, setpoint_c))
+                    .write("run", move |c| {
+                        store::begin_run(c, &ctl, &backend, &plant, setpoint_c)
+                    })
                     .await
                 {
                     Ok(id) => {
                         ids.insert(run, (id, t_s));
                     }
+                    // Its rows have nowhere to go: each is counted as dropped below.
                     Err(e) => tracing::error!("cannot record run: {e}"),
                 }
             }
@@ -63,14 +80,18 @@ pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels:
                     row.t_s -= start_s;
                     pending.push((id, row));
                     if pending.len() >= 64 {
-                        flush(&store, &mut pending).await;
+                        flush(&store, &mut pending, &dropped).await;
                     }
+                } else {
+                    dropped.inc();
                 }
             }
             RunEvent::Ended { run, .. } => {
-                flush(&store, &mut pending).await;
+                flush(&store, &mut pending, &dropped).await;
                 if let Some((id, _)) = ids.remove(&run)
-                    && let Err(e) = store.call(move |c| store::end_run(c, id, "ended")).await
+                    && let Err(e) = store
+                        .write("run", move |c| store::end_run(c, id, "ended"))
+                        .await
                 {
                     tracing::error!("cannot end run {id}: {e}");
                 }
@@ -79,27 +100,35 @@ pub async fn record_runs(mut rx: mpsc::Receiver<RunEvent>, store: Store, labels:
     }
 }
 
-async fn flush(store: &Store, pending: &mut Vec<(i64, RecordingRow)>) {
+/// Write the pending rows in one transaction. On failure they stay pending
+/// (the oldest beyond [`RETRY_ROWS`] are dropped and counted).
+async fn flush(
+    store: &Store,
+    pending: &mut Vec<(i64, RecordingRow)>,
+    dropped: &prometheus::IntCounter,
+) {
     if pending.is_empty() {
         return;
     }
-    let batch = std::mem::take(pending);
+    let batch = pending.clone();
     let result = store
-        .call(move |c| {
-            let mut by_run: Vec<(i64, Vec<RecordingRow>)> = Vec::new();
-            for (id, row) in batch {
-                match by_run.last_mut() {
-                    Some((last, rows)) if *last == id => rows.push(row),
-                    _ => by_run.push((id, vec![row])),
-                }
+        .write("samples", move |c| {
+            let tx = c.transaction()?;
+            for run in batch.chunk_by(|a, b| a.0 == b.0) {
+                let rows: Vec<RecordingRow> = run.iter().map(|(_, r)| *r).collect();
+                store::insert_rows(&tx, run[0].0, &rows)?;
             }
-            for (id, rows) in by_run {
-                store::insert_rows(c, id, &rows)?;
-            }
-            Ok(())
+            tx.commit()
         })
         .await;
-    if let Err(e) = result {
-        tracing::error!("cannot store samples: {e}");
+    match result {
+        Ok(()) => pending.clear(),
+        Err(_) if pending.len() > RETRY_ROWS => {
+            let excess = pending.len() - RETRY_ROWS;
+            pending.drain(..excess);
+            dropped.inc_by(excess as u64);
+        }
+        // Logged (once per failure episode) and counted by the store's health.
+        Err(_) => {}
     }
 }

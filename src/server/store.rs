@@ -25,8 +25,70 @@ pub enum StoreError {
     },
     #[error("database task failed: {0}")]
     Task(String),
+    #[error(
+        "{path} is empty (0 bytes): refusing to start on a database that lost its history. Restore it from a backup, or move it away to start a new one"
+    )]
+    Empty { path: String },
+    #[error(
+        "{path} is not smagrip's database ({why}); point --data-dir at smagrip's own directory"
+    )]
+    Foreign { path: String, why: String },
 }
 
+/// What a failed write was writing (the `op` label of `smagrip_store_errors_total`).
+pub const WRITE_OPS: [&str; 4] = ["samples", "run", "job", "event"];
+
+/// Whether writes succeed, for `/readyz`, the metrics and the event stream.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StoreStatus {
+    /// The last write failed with this error (cleared by the next success).
+    pub failing: Option<String>,
+    /// When it started failing (RFC 3339).
+    pub failing_since: Option<String>,
+    /// Failed writes since start, by [`WRITE_OPS`] index.
+    pub errors: [u64; 4],
+}
+
+/// Shared write-health of one store.
+#[derive(Debug)]
+pub struct StoreHealth {
+    status: tokio::sync::watch::Sender<StoreStatus>,
+}
+
+impl StoreHealth {
+    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<StoreStatus> {
+        self.status.subscribe()
+    }
+
+    pub fn current(&self) -> StoreStatus {
+        self.status.borrow().clone()
+    }
+
+    fn record(&self, op: &str, result: Result<(), String>) {
+        let index = WRITE_OPS.iter().position(|o| *o == op).unwrap_or(0);
+        self.status.send_if_modified(|s| match result {
+            Ok(()) if s.failing.is_some() => {
+                tracing::info!("database writes succeed again");
+                s.failing = None;
+                s.failing_since = None;
+                true
+            }
+            Ok(()) => false,
+            Err(e) => {
+                if s.failing.is_none() {
+                    tracing::error!(op, "database write failed: {e}");
+                    s.failing_since = Some(now_rfc3339());
+                }
+                s.failing = Some(e);
+                s.errors[index] += 1;
+                true
+            }
+        });
+    }
+}
+
+/// `PRAGMA application_id` of smagrip's database ("SMAG").
+const APPLICATION_ID: i32 = 0x534d_4147;
 /// A run as listed by the API.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct RunInfo {
@@ -53,6 +115,7 @@ pub struct JobRecord {
 #[derive(Clone)]
 pub struct Store {
     conn: Arc<Mutex<Connection>>,
+    health: Arc<StoreHealth>,
 }
 
 pub fn now_rfc3339() -> String {
@@ -97,19 +160,72 @@ CREATE TABLE IF NOT EXISTS events (
 ";
 
 impl Store {
-    /// Open (or create) `dir/smagrip.sqlite3`.
-    pub fn open(dir: &Path) -> Result<Store, StoreError> {
+    /// Open (or create) `dir/smagrip.sqlite3`. An empty (0-byte) file or a
+    /// database that is not smagrip's is refused, never silently replaced.
+    /// `max_bytes` caps the file (SQLite's `max_page_count`): writes beyond it
+    /// fail as on a full disk.
+    pub fn open(dir: &Path, max_bytes: Option<u64>) -> Result<Store, StoreError> {
         std::fs::create_dir_all(dir).map_err(|source| StoreError::Dir {
             path: dir.display().to_string(),
             source,
         })?;
-        let conn = Connection::open(dir.join("smagrip.sqlite3"))?;
+        let path = dir.join("smagrip.sqlite3");
+        let shown = path.display().to_string();
+        if std::fs::metadata(&path).is_ok_and(|m| m.len() == 0) {
+            return Err(StoreError::Empty { path: shown });
+        }
+        let conn = Connection::open(&path)?;
+        let foreign = |why: String| StoreError::Foreign {
+            path: shown.clone(),
+            why,
+        };
+        // The first read of a file that is not SQLite fails here ("file is not a database").
+        let app_id: i32 = conn
+            .pragma_query_value(None, "application_id", |r| r.get(0))
+            .map_err(|e| foreign(e.to_string()))?;
+        let tables: Vec<String> = conn
+            .prepare(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'",
+            )?
+            .query_map([], |r| r.get(0))?
+            .collect::<Result<_, _>>()?;
+        let ours = ["runs", "samples", "jobs", "events"];
+        match app_id {
+            APPLICATION_ID => {}
+            0 if tables.is_empty() => {}
+            // Written by smagrip before it set its application id.
+            0 if tables.iter().all(|t| ours.contains(&t.as_str())) => {}
+            0 => {
+                return Err(foreign(format!(
+                    "it has tables {} that smagrip never creates",
+                    tables.join(", ")
+                )));
+            }
+            other => {
+                return Err(foreign(format!(
+                    "its application id is {other:#x}, smagrip's is {APPLICATION_ID:#x}"
+                )));
+            }
+        }
+        conn.pragma_update(None, "application_id", APPLICATION_ID)?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "NORMAL")?;
         conn.execute_batch(SCHEMA)?;
+        if let Some(bytes) = max_bytes {
+            let page: i64 = conn.pragma_query_value(None, "page_size", |r| r.get(0))?;
+            let pages = (bytes as i64 / page.max(512)).max(1);
+            conn.pragma_update(None, "max_page_count", pages)?;
+        }
         Ok(Store {
             conn: Arc::new(Mutex::new(conn)),
+            health: Arc::new(StoreHealth {
+                status: tokio::sync::watch::channel(StoreStatus::default()).0,
+            }),
         })
+    }
+
+    pub fn health(&self) -> &Arc<StoreHealth> {
+        &self.health
     }
 
     /// Run `f` with the connection on a blocking thread.
@@ -127,6 +243,19 @@ impl Store {
         .map_err(StoreError::from)
     }
 
+    /// A write: like [`Store::call`], and its success or failure is recorded in
+    /// [`StoreHealth`] under `op` (one of [`WRITE_OPS`]).
+    pub async fn write<R: Send + 'static>(
+        &self,
+        op: &'static str,
+        f: impl FnOnce(&mut Connection) -> rusqlite::Result<R> + Send + 'static,
+    ) -> Result<R, StoreError> {
+        let result = self.call(f).await;
+        self.health
+            .record(op, result.as_ref().map(|_| ()).map_err(|e| e.to_string()));
+        result
+    }
+
     /// The same, synchronously (start-up, shutdown).
     pub fn call_sync<R>(
         &self,
@@ -137,6 +266,85 @@ impl Store {
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
         Ok(f(&mut guard)?)
+    }
+}
+
+/// Exclusive ownership of a data directory, for the life of one daemon.
+///
+/// Two daemons on one directory would mark each other's runs interrupted and
+/// write one database from two control loops. The lock (`flock` on
+/// `smagrip.lock`, released by the kernel when the process dies, so a crash
+/// leaves no stale lock) is taken before the database is touched; the file
+/// names its owner for the error the second daemon prints.
+#[derive(Debug)]
+pub struct DataDirLock {
+    _file: std::fs::File,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    #[error("cannot create the data directory {path}: {source}")]
+    Dir {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot lock {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(
+        "{dir} is in use by another smagrip ({owner}); stop it, or give this one its own --data-dir"
+    )]
+    Busy { dir: String, owner: String },
+}
+
+impl DataDirLock {
+    /// Take the lock, or say who holds it. `me` describes this process (written into the file).
+    pub fn acquire(dir: &Path, me: &str) -> Result<DataDirLock, LockError> {
+        use std::io::{Read, Seek, Write};
+        use std::os::fd::AsRawFd;
+        std::fs::create_dir_all(dir).map_err(|source| LockError::Dir {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let path = dir.join("smagrip.lock");
+        let io = |source| LockError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io)?;
+        // SAFETY: flock on a descriptor this function owns; no memory is shared.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            let err = std::io::Error::last_os_error();
+            if err.raw_os_error() == Some(libc::EWOULDBLOCK) {
+                let mut owner = String::new();
+                let _ = file.read_to_string(&mut owner);
+                let owner = owner.trim();
+                return Err(LockError::Busy {
+                    dir: dir.display().to_string(),
+                    owner: if owner.is_empty() {
+                        "a process that has not written its name yet".into()
+                    } else {
+                        owner.to_owned()
+                    },
+                });
+            }
+            return Err(io(err));
+        }
+        file.set_len(0).map_err(io)?;
+        file.rewind().map_err(io)?;
+        write!(file, "{me}")
+            .and_then(|_| file.flush())
+            .map_err(io)?;
+        Ok(DataDirLock { _file: file })
     }
 }
 
@@ -176,40 +384,39 @@ pub fn end_run(conn: &mut Connection, run_id: i64, status: &str) -> rusqlite::Re
     Ok(())
 }
 
-pub fn insert_rows(
-    conn: &mut Connection,
-    run_id: i64,
-    rows: &[RecordingRow],
-) -> rusqlite::Result<()> {
-    let tx = conn.transaction()?;
-    {
-        let mut stmt = tx.prepare_cached(
-            "INSERT INTO samples (run_id, t_s, setpoint_c, action, duty_pct, fan, temp_c, ambient_c, true_temp_c) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-        )?;
-        for r in rows {
-            stmt.execute(params![
-                run_id,
-                r.t_s,
-                r.setpoint_c,
-                r.action.map(|a| a.index() as i64),
-                r.duty_pct,
-                r.fan,
-                r.temp_c.is_finite().then_some(r.temp_c),
-                r.ambient_c,
-                r.true_temp_c
-            ])?;
-        }
+/// Insert rows of one run; the caller owns the transaction.
+pub fn insert_rows(conn: &Connection, run_id: i64, rows: &[RecordingRow]) -> rusqlite::Result<()> {
+    let mut stmt = conn.prepare_cached(
+        "INSERT INTO samples (run_id, t_s, setpoint_c, action, duty_pct, fan, temp_c, ambient_c, true_temp_c) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+    )?;
+    for r in rows {
+        stmt.execute(params![
+            run_id,
+            r.t_s,
+            r.setpoint_c,
+            r.action.map(|a| a.index() as i64),
+            r.duty_pct,
+            r.fan,
+            r.temp_c.is_finite().then_some(r.temp_c),
+            r.ambient_c,
+            r.true_temp_c
+        ])?;
     }
-    tx.commit()
+    Ok(())
 }
 
-pub fn list_runs(conn: &mut Connection, limit: i64) -> rusqlite::Result<Vec<RunInfo>> {
+/// Newest first: `limit` runs with ids below `before`.
+pub fn list_runs(
+    conn: &mut Connection,
+    limit: i64,
+    before: Option<i64>,
+) -> rusqlite::Result<Vec<RunInfo>> {
     let mut stmt = conn.prepare(
         "SELECT r.id, r.started_at, r.ended_at, r.status, r.controller, r.backend, r.plant, r.first_setpoint_c,
                 (SELECT COUNT(*) FROM samples s WHERE s.run_id = r.id)
-         FROM runs r ORDER BY r.id DESC LIMIT ?1",
+         FROM runs r WHERE r.id < ?2 ORDER BY r.id DESC LIMIT ?1",
     )?;
-    stmt.query_map(params![limit], |r| {
+    stmt.query_map(params![limit, before.unwrap_or(i64::MAX)], |r| {
         Ok(RunInfo {
             id: r.get(0)?,
             started_at: r.get(1)?,
@@ -314,7 +521,7 @@ mod tests {
     fn runs_rows_and_interruption_survive_reopening() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let store = Store::open(dir.path()).unwrap();
+            let store = Store::open(dir.path(), None).unwrap();
             store
                 .call_sync(|c| {
                     let id = begin_run(c, "pid", "sim", "nominal", 40.0)?;
@@ -324,10 +531,10 @@ mod tests {
                 })
                 .unwrap();
         }
-        let store = Store::open(dir.path()).unwrap();
+        let store = Store::open(dir.path(), None).unwrap();
         let (runs, jobs) = store.call_sync(mark_interrupted).unwrap();
         assert_eq!((runs, jobs.len()), (1, 1));
-        let listed = store.call_sync(|c| list_runs(c, 10)).unwrap();
+        let listed = store.call_sync(|c| list_runs(c, 10, None)).unwrap();
         assert_eq!(listed[0].status, "interrupted");
         assert_eq!(listed[0].samples, 2);
         let rows = store
@@ -336,5 +543,78 @@ mod tests {
             .unwrap();
         assert_eq!(rows, vec![row(0.0), row(0.5)]);
         assert!(store.call_sync(|c| run_rows(c, 999)).unwrap().is_none());
+    }
+
+    #[test]
+    fn empty_and_foreign_databases_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("smagrip.sqlite3");
+        std::fs::write(&db, b"").unwrap();
+        let e = Store::open(dir.path(), None).err().unwrap().to_string();
+        assert!(e.contains("0 bytes"), "{e}");
+        std::fs::write(
+            &db,
+            b"this is a text file, not a database, padded out to a page. ".repeat(80),
+        )
+        .unwrap();
+        let e = Store::open(dir.path(), None).err().unwrap().to_string();
+        assert!(e.contains("not smagrip's database"), "{e}");
+        std::fs::remove_file(&db).unwrap();
+        Connection::open(&db)
+            .unwrap()
+            .execute_batch("CREATE TABLE moz_places (id INTEGER)")
+            .unwrap();
+        let e = Store::open(dir.path(), None).err().unwrap().to_string();
+        assert!(e.contains("moz_places"), "{e}");
+    }
+
+    #[test]
+    fn a_second_owner_of_a_data_dir_is_told_who_has_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = DataDirLock::acquire(dir.path(), "pid 1, listening on 127.0.0.1:8080").unwrap();
+        let e = DataDirLock::acquire(dir.path(), "pid 2")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pid 1, listening on 127.0.0.1:8080"), "{e}");
+        drop(first);
+        DataDirLock::acquire(dir.path(), "pid 2").unwrap();
+    }
+
+    #[test]
+    fn a_full_database_fails_writes_loudly_and_recovers() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path(), Some(64 * 1024)).unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let id = store
+            .call_sync(|c| begin_run(c, "pid", "sim", "nominal", 40.0))
+            .unwrap();
+        let rows: Vec<RecordingRow> = (0..200).map(|i| row(f64::from(i))).collect();
+        let mut failed = false;
+        for _ in 0..100 {
+            let rows = rows.clone();
+            if rt
+                .block_on(store.write("samples", move |c| insert_rows(c, id, &rows)))
+                .is_err()
+            {
+                failed = true;
+                break;
+            }
+        }
+        assert!(failed, "64 KiB must fill up");
+        let status = store.health().current();
+        assert!(
+            status
+                .failing
+                .as_deref()
+                .is_some_and(|e| e.contains("full")),
+            "{status:?}"
+        );
+        assert_eq!(status.errors[0], 1);
+        rt.block_on(store.write("event", |c| c.execute("DELETE FROM samples", [])))
+            .unwrap();
+        assert_eq!(store.health().current().failing, None);
     }
 }

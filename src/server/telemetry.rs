@@ -8,6 +8,9 @@
 //! loop, which only ever does a non-blocking `broadcast::send`.
 
 use super::AppState;
+use super::error::ApiError;
+use super::jobs::ServerEvent;
+use super::shutdown::Shutdown;
 use crate::engine::{EngineEvent, TelemetrySample};
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -15,6 +18,7 @@ use axum::response::Response;
 use futures_util::SinkExt;
 use serde::Deserialize;
 use std::collections::VecDeque;
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
@@ -58,6 +62,7 @@ impl History {
 }
 
 #[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
 pub struct HistoryQuery {
     /// How many seconds back (engine time); default 300, at most the configured history.
     pub seconds: Option<f64>,
@@ -66,11 +71,44 @@ pub struct HistoryQuery {
 /// Per-client send timeout: a socket that stalls this long is dropped.
 const SEND_TIMEOUT: Duration = Duration::from_secs(2);
 
-pub async fn ws_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
-    ws.on_upgrade(move |socket| client(socket, state))
+/// A WebSocket client's place among `max_websocket_clients`, given back when it is dropped.
+struct Admission(Arc<AppState>);
+
+impl Admission {
+    fn take(state: &Arc<AppState>) -> Option<Admission> {
+        let max = state.config.max_websocket_clients;
+        state
+            .ws_clients
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .ok()
+            .map(|_| Admission(state.clone()))
+    }
 }
 
-async fn client(mut socket: WebSocket, state: Arc<AppState>) {
+impl Drop for Admission {
+    fn drop(&mut self) {
+        self.0.ws_clients.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+pub async fn ws_upgrade(
+    State(state): State<Arc<AppState>>,
+    ws: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let Some(admission) = Admission::take(&state) else {
+        return Err(ApiError::unavailable(format!(
+            "{} telemetry clients are connected (max_websocket_clients); try again later",
+            state.config.max_websocket_clients
+        )));
+    };
+    // If the upgrade never completes, the closure (and the admission) is dropped.
+    Ok(ws.on_upgrade(move |socket| client(socket, admission)))
+}
+
+async fn client(mut socket: WebSocket, admission: Admission) {
+    let state = admission.0.clone();
     let mut feed = state.ws_feed.subscribe();
     let mut stopping = state.stopping.clone();
     state.metrics.websocket_clients.inc();
@@ -105,15 +143,29 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     }
     state.metrics.websocket_clients.dec();
     let _ = socket.close().await;
+    drop(admission);
 }
 
 /// Serialises every engine and job event once and fans the text out to the
 /// WebSocket clients (each holds a bounded receiver on `ws_feed`).
-pub async fn feed_websockets(state: Arc<AppState>) {
+pub async fn feed_websockets(state: Arc<AppState>, mut shutdown: Shutdown) {
     let mut engine_events = state.engine.subscribe();
     let mut server_events = state.server_events.subscribe();
+    let mut store_status = state.store.health().subscribe();
     loop {
         let json = tokio::select! {
+            _ = shutdown.recv() => break,
+            changed = store_status.changed() => {
+                if changed.is_err() {
+                    continue;
+                }
+                let status = store_status.borrow_and_update().clone();
+                serde_json::to_string(&ServerEvent::Store {
+                    ok: status.failing.is_none(),
+                    error: status.failing,
+                    since: status.failing_since,
+                }).ok()
+            },
             e = engine_events.recv() => match e {
                 Ok(event) => serde_json::to_string(&event).ok(),
                 Err(RecvError::Lagged(n)) => Some(format!("{{\"type\":\"lagged\",\"skipped\":{n}}}")),
@@ -133,12 +185,16 @@ pub async fn feed_websockets(state: Arc<AppState>) {
 }
 
 /// Feeds the history and the metrics from the engine's broadcast.
-pub async fn follow_engine(state: Arc<AppState>) {
+pub async fn follow_engine(state: Arc<AppState>, mut shutdown: Shutdown) {
     let mut events = state.engine.subscribe();
     let mut updater =
         super::metrics::MetricsUpdater::new(state.metrics.clone(), state.config.metrics_window_s);
     loop {
-        match events.recv().await {
+        let event = tokio::select! {
+            _ = shutdown.recv() => break,
+            e = events.recv() => e,
+        };
+        match event {
             Ok(event) => {
                 updater.on_event(&event);
                 match &event {
@@ -155,7 +211,7 @@ pub async fn follow_engine(state: Arc<AppState>) {
                         let store = state.store.clone();
                         tokio::spawn(async move {
                             if let Err(e) = store
-                                .call(move |c| super::store::insert_event(c, kind, &json))
+                                .write("event", move |c| super::store::insert_event(c, kind, &json))
                                 .await
                             {
                                 tracing::error!("cannot store event: {e}");

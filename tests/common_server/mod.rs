@@ -44,6 +44,40 @@ impl TestServer {
         r.json().await.unwrap()
     }
 
+    /// A mutating request as a script sends it (JSON content type, no Origin);
+    /// `body: None` sends none. Returns the status and the JSON answer.
+    #[allow(dead_code)]
+    pub async fn post_json(
+        &self,
+        path: &str,
+        body: Option<serde_json::Value>,
+    ) -> (u16, serde_json::Value) {
+        self.send_json(reqwest::Method::POST, path, body).await
+    }
+
+    #[allow(dead_code)]
+    pub async fn send_json(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: Option<serde_json::Value>,
+    ) -> (u16, serde_json::Value) {
+        let mut r = self
+            .http
+            .request(method, self.url(path))
+            .header("content-type", "application/json");
+        if let Some(b) = body {
+            r = r.body(b.to_string());
+        }
+        let r = r.send().await.unwrap();
+        let status = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        (
+            status,
+            serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
+        )
+    }
+
     /// `PUT /api/v1/setpoint`, asserting success.
     pub async fn set_setpoint(&self, temp_c: f64) {
         let r = self

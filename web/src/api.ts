@@ -98,6 +98,7 @@ export type LiveEvent =
   | { type: 'fault'; fault: Fault }
   | { type: 'faults_cleared'; t_s: number; cleared: number }
   | { type: 'job'; job: GraspJob }
+  | { type: 'store'; ok: boolean; error: string | null; since: string | null }
   | { type: 'lagged'; skipped: number };
 
 const TOKEN_KEY = 'smagrip.token';
@@ -172,7 +173,9 @@ export async function wsUnauthorized(): Promise<boolean> {
 
 export async function api<T>(method: string, path: string, body?: unknown): Promise<T> {
   const headers: Record<string, string> = { accept: 'application/json' };
-  if (body !== undefined) headers['content-type'] = 'application/json';
+  // Every change is JSON, even without a body: the daemon refuses anything else
+  // (a cross-site form cannot send it), docs/api.md, Security.
+  if (method !== 'GET') headers['content-type'] = 'application/json';
   if (token && method !== 'GET') headers.authorization = `Bearer ${token}`;
   let r: Response;
   try {

@@ -169,6 +169,10 @@ class Dashboard {
         this.scheduleRuns();
         void this.refreshStatus();
         break;
+      case 'store':
+        // The daemon's database refuses writes (disk full): recordings are at risk.
+        this.notify(e.ok ? null : new Error(`The daemon cannot store recordings: ${e.error ?? 'database error'}`));
+        break;
       case 'lagged':
         this.debug.lagged += e.skipped;
         break;
