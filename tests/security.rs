@@ -9,6 +9,20 @@ use serde_json::{Value, json};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
+/// Until `/readyz` says ready (bounded).
+async fn wait_ready(s: &common_server::TestServer) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let r = s.http.get(s.url("/readyz")).send().await.unwrap();
+        let body: Value = r.json().await.unwrap();
+        if body["status"] == "ready" {
+            return;
+        }
+        assert!(Instant::now() < deadline, "not ready: {body}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 fn kinds(status: &Value) -> Vec<String> {
     status["faults"]
         .as_array()
@@ -391,7 +405,7 @@ async fn a_full_database_is_loud_on_readyz_metrics_and_the_websocket() {
         tokio_tungstenite::connect_async(format!("ws://{}/api/v1/telemetry/ws", s.daemon.addr))
             .await
             .unwrap();
-    assert_eq!(s.get_json("/readyz").await["status"], "ready");
+    wait_ready(&s).await;
     s.set_setpoint(45.0).await;
     // ≈ 200 rows/s against a 64 KiB cap: full within seconds.
     let event = tokio::time::timeout(Duration::from_secs(60), async {
@@ -542,4 +556,112 @@ fn a_slowloris_of_1100_connections_under_ulimit_1024_leaves_healthz_reachable() 
     }
     let status = daemon.wait().unwrap();
     assert!(status.success(), "clean shutdown: {status}");
+}
+
+/// Unmounts its tmpfs when dropped (also when the test fails).
+struct Tmpfs(std::path::PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &std::path::Path, size: &str) -> Tmpfs {
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(at)
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(
+            ok,
+            "this test mounts a small tmpfs as a full disk and needs root; set SMAGRIP_TEST_NO_MOUNT=1 to skip it where mounting is impossible"
+        );
+        Tmpfs(at.to_path_buf())
+    }
+
+    fn resize(&self, size: &str) {
+        let ok = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,size={size}")])
+            .arg(&self.0)
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "remount {size}");
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+/// The same on a real full disk: a 256 KiB tmpfs. When space comes back, the
+/// rows kept for retry are stored and the daemon says it is ready again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_tmpfs_is_loud_and_nothing_kept_is_lost_when_space_returns() {
+    if std::env::var_os("SMAGRIP_TEST_NO_MOUNT").is_some() {
+        eprintln!("SMAGRIP_TEST_NO_MOUNT set: the tmpfs full-disk test is skipped");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let disk = Tmpfs::mount(dir.path(), "256k");
+    let s = common_server::start(common_server::config(dir.path(), 100.0)).await;
+    s.set_setpoint(45.0).await;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let body = loop {
+        let r = s.http.get(s.url("/readyz")).send().await.unwrap();
+        let body: Value = r.json().await.unwrap();
+        if body["status"] == "degraded" {
+            break body;
+        }
+        assert!(Instant::now() < deadline, "the disk never filled: {body}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert!(
+        body["reasons"][0].as_str().unwrap().contains("full"),
+        "{body}"
+    );
+    // Space returns: the kept rows are written, and the daemon is ready again.
+    disk.resize("64m");
+    wait_ready(&s).await;
+    let (status, _) = s
+        .send_json(reqwest::Method::DELETE, "/api/v1/setpoint", None)
+        .await;
+    assert_eq!(status, 200);
+    let metrics = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let dropped = metrics
+        .lines()
+        .find(|l| l.starts_with("smagrip_samples_dropped_total"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse::<f64>().ok());
+    assert_eq!(dropped, Some(0.0), "a few seconds of failure lose nothing");
+    // The run's rows are contiguous: one row per period, no gap where the disk was full.
+    let runs = s.get_json("/api/v1/runs").await;
+    let id = runs[0]["id"].as_i64().unwrap();
+    let csv = s
+        .http
+        .get(s.url(&format!("/api/v1/runs/{id}/recording.csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let times: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next()?.parse().ok())
+        .collect();
+    assert!(times.len() > 100, "{} rows", times.len());
+    let gaps = times.windows(2).filter(|w| w[1] - w[0] > 0.75).count();
+    assert_eq!(gaps, 0, "rows missing from the recording");
+    s.daemon.stop().await;
+    drop(disk);
 }

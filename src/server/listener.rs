@@ -9,7 +9,10 @@
 //!   that has waited longest **without a request in progress** is closed to
 //!   make room, so a new client (a health probe, the dashboard) always gets
 //!   in while any connection is idle. When every connection is busy the new
-//!   one is closed at once instead of queueing in the kernel;
+//!   one is still admitted on one of [`PROBE_HEADROOM`] extra connections that
+//!   serve only `/healthz`, `/readyz` and `/metrics` (503 for anything else),
+//!   so the probes answer even then; beyond that it is closed at once instead
+//!   of queueing in the kernel;
 //! - a request's headers must arrive within `header_timeout` (of the
 //!   connection's first byte, or of the accept for a new connection); a
 //!   keep-alive connection with nothing in progress is closed after
@@ -25,7 +28,7 @@
 use axum::body::{Body, HttpBody};
 use axum::extract::{ConnectInfo, Request};
 use axum::middleware::Next;
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use axum::serve::IncomingStream;
 use std::collections::HashMap;
 use std::io;
@@ -36,6 +39,12 @@ use std::task::{Context, Poll, Waker};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
+
+/// Connections beyond `max_connections`, for the probes only, while every other one is busy.
+pub const PROBE_HEADROOM: usize = 16;
+
+/// The paths a headroom connection serves.
+const PROBES: [&str; 3] = ["/healthz", "/readyz", "/metrics"];
 
 /// The limits, from `ServeConfig`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,6 +112,8 @@ struct Activity {
 #[derive(Debug)]
 pub struct Conn {
     id: u64,
+    /// Admitted beyond `max_connections`: serves the probes only.
+    headroom: bool,
     activity: Mutex<Activity>,
     killed: AtomicBool,
     read_waker: Mutex<Option<Waker>>,
@@ -214,7 +225,7 @@ impl Registry {
     /// Register a new connection, evicting the longest-waiting idle one when full.
     fn admit(&self) -> Option<Arc<Conn>> {
         let mut conns = lock(&self.conns);
-        let live = conns.values().filter(|c| !c.killed()).count();
+        let mut live = conns.values().filter(|c| !c.killed()).count();
         if live >= self.limits.max_connections {
             let oldest = conns
                 .values()
@@ -224,17 +235,21 @@ impl Registry {
             match oldest {
                 Some(c) => {
                     c.kill();
+                    live -= 1;
                     self.report_closed(CloseReason::Evicted);
                 }
+                None if live < self.limits.max_connections + PROBE_HEADROOM => {}
                 None => {
                     self.report_closed(CloseReason::Refused);
                     return None;
                 }
             }
         }
+        let headroom = live >= self.limits.max_connections;
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let conn = Arc::new(Conn {
             id,
+            headroom,
             activity: Mutex::new(Activity {
                 in_flight: 0,
                 upgraded: false,
@@ -284,14 +299,6 @@ impl Registry {
 pub struct Listener {
     tcp: TcpListener,
     registry: Arc<Registry>,
-    reaper: tokio::task::JoinHandle<()>,
-}
-
-impl Drop for Listener {
-    fn drop(&mut self) {
-        // The reaper only holds the registry; it has nothing to finish.
-        self.reaper.abort();
-    }
 }
 
 impl Listener {
@@ -306,10 +313,12 @@ impl Listener {
             next_id: AtomicU64::new(0),
             observer,
         });
+        // The reaper holds the registry weakly: it ends by itself once the
+        // listener and its last connection are gone.
         let weak = Arc::downgrade(&registry);
         let period = (limits.header_timeout.min(limits.idle_timeout) / 4)
             .clamp(Duration::from_millis(20), Duration::from_millis(500));
-        let reaper = tokio::spawn(async move {
+        tokio::spawn(async move {
             let mut every = tokio::time::interval(period);
             every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             loop {
@@ -320,11 +329,7 @@ impl Listener {
                 }
             }
         });
-        Listener {
-            tcp,
-            registry,
-            reaper,
-        }
+        Listener { tcp, registry }
     }
 }
 
@@ -539,10 +544,24 @@ mod tests {
         assert!(c.killed() && !a.killed());
         r.remove(c.id);
         ConnHandle(d.clone()).upgraded();
-        // Everything busy or upgraded: the newcomer is refused.
+        // Everything busy or upgraded: newcomers get the probes-only headroom
+        // (idle ones there make room for each other), then are refused.
+        let first_extra = r.admit().unwrap();
+        assert!(first_extra.headroom);
+        let second_extra = r.admit().unwrap();
+        assert!(second_extra.headroom && first_extra.killed());
+        r.remove(first_extra.id);
+        let mut extras = vec![ConnHandle(second_extra).begin()];
+        for _ in 1..PROBE_HEADROOM {
+            let c = r.admit().unwrap();
+            assert!(c.headroom);
+            extras.push(ConnHandle(c).begin());
+        }
         assert!(r.admit().is_none());
         drop(busy);
-        assert!(r.admit().is_some() && a.killed());
+        // a is idle again: it makes room, and the newcomer is still beyond the cap.
+        assert!(r.admit().is_some_and(|c| c.headroom) && a.killed());
+        drop(extras);
     }
 
     #[test]
