@@ -472,6 +472,12 @@ pub async fn track_requests(req: Request, next: Next) -> Response {
     let Some(ConnectInfo(conn)) = req.extensions().get::<ConnectInfo<ConnHandle>>().cloned() else {
         return next.run(req).await;
     };
+    if conn.0.headroom && !PROBES.contains(&req.uri().path()) {
+        return super::error::ApiError::unavailable(
+            "the daemon is at max_connections with every connection busy; only /healthz, /readyz and /metrics are served until one frees up",
+        )
+        .into_response();
+    }
     let in_flight = conn.begin();
     let response = next.run(req).await;
     if response.status() == axum::http::StatusCode::SWITCHING_PROTOCOLS {
@@ -562,6 +568,32 @@ mod tests {
         // a is idle again: it makes room, and the newcomer is still beyond the cap.
         assert!(r.admit().is_some_and(|c| c.headroom) && a.killed());
         drop(extras);
+    }
+
+    #[tokio::test]
+    async fn a_headroom_connection_serves_only_the_probes() {
+        use tower::ServiceExt;
+        // max 0: every connection is beyond the cap.
+        let r = registry(0);
+        let conn = ConnHandle(r.admit().unwrap());
+        assert!(conn.0.headroom);
+        let app = axum::Router::new()
+            .route("/healthz", axum::routing::get(|| async { "ok" }))
+            .route("/api/v1/status", axum::routing::get(|| async { "status" }))
+            .layer(axum::middleware::from_fn(track_requests));
+        let req = |path: &str| {
+            let mut q = Request::builder().uri(path).body(Body::empty()).unwrap();
+            q.extensions_mut().insert(ConnectInfo(conn.clone()));
+            q
+        };
+        assert_eq!(
+            app.clone().oneshot(req("/healthz")).await.unwrap().status(),
+            200
+        );
+        assert_eq!(
+            app.oneshot(req("/api/v1/status")).await.unwrap().status(),
+            503
+        );
     }
 
     #[test]
