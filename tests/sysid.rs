@@ -380,3 +380,62 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 200"));
 }
+
+#[test]
+fn a_combination_only_a_pair_explains_is_found_by_the_pair_search() {
+    // Seed 1: after the delay, neither the drift nor the power dependence passes
+    // alone; together they explain the rest (docs/sysid.md).
+    let effects = vec![
+        EffectKind::ActuationDelay,
+        EffectKind::AmbientDrift,
+        EffectKind::PowerDependence,
+    ];
+    let (a, _) = analyse_synth(&effects, 1);
+    assert_eq!(named(&a), effects, "{:#?}", a.report.candidates);
+    assert!(
+        a.report
+            .candidates
+            .iter()
+            .any(|t| t.accepted && t.effects.len() == 2),
+        "a pair was kept: {:#?}",
+        a.report.candidates
+    );
+    assert!(
+        a.report
+            .findings
+            .iter()
+            .any(|f| f.evidence.contains("named together with")),
+        "{:#?}",
+        a.report.findings
+    );
+    assert_halves_holdout_error(&a);
+}
+
+#[test]
+fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
+    use smagrip::sysid::VerdictKind;
+    let (a, _) = analyse_synth(&[], 1);
+    assert!(named(&a).is_empty());
+    let verdict = |e: EffectKind| {
+        a.report
+            .verdicts
+            .iter()
+            .find(|v| v.effect == e)
+            .unwrap_or_else(|| panic!("no verdict on {e}"))
+    };
+    assert_eq!(a.report.verdicts.len(), EffectKind::ALL.len());
+    // At this excitation radiation's T⁴ loss trades off against h almost perfectly.
+    let radiation = verdict(EffectKind::Radiation);
+    assert_eq!(
+        radiation.verdict,
+        VerdictKind::NotIdentifiable,
+        "{radiation:?}"
+    );
+    let (with, r) = radiation.correlated_with.clone().expect("a correlation");
+    assert!(with.contains("conductance") && r.abs() > 0.95, "{with} {r}");
+    assert!(radiation.experiment.is_some_and(|e| e.contains("60 s")));
+    // A lag would show at once: the recording pins it to (practically) zero.
+    let lag = verdict(EffectKind::SensorLag);
+    assert_eq!(lag.verdict, VerdictKind::NotNeeded, "{lag:?}");
+    assert!(lag.experiment.is_none());
+}

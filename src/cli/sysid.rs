@@ -3,7 +3,8 @@
 use super::PlantArg;
 use clap::Args;
 use smagrip::plant::EffectKind;
-use smagrip::sysid::{SysidOptions, analyse, report};
+use smagrip::sysid::{SysidOptions, analyse_with_progress, report};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -34,7 +35,36 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     if let Some(list) = &args.candidates {
         opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
     }
-    let mut analysis = analyse(&recording, holdout.as_ref(), &base, &opts)?;
+    // Progress on stderr: a spinner with the round and candidate on a terminal,
+    // one line per round otherwise (stdout stays the summary or the JSON).
+    let tty = std::io::stderr().is_terminal();
+    let spinner = indicatif::ProgressBar::new_spinner();
+    if tty {
+        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+    } else {
+        spinner.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = std::time::Instant::now();
+    let mut last_round = String::new();
+    let mut analysis = analyse_with_progress(
+        &recording,
+        holdout.as_ref(),
+        &base,
+        &opts,
+        &mut |what: &str| {
+            let elapsed = started.elapsed().as_secs_f64();
+            if tty {
+                spinner.set_message(format!("{elapsed:5.1} s  {what}"));
+            } else {
+                let round = what.split(':').next().unwrap_or("").to_owned();
+                if round != last_round {
+                    eprintln!("sysid {elapsed:5.1} s: {what}");
+                    last_round = round;
+                }
+            }
+        },
+    )?;
+    spinner.finish_and_clear();
     if let Some(dir) = &args.out {
         report::write_all(&mut analysis, dir)?;
         tracing::info!(dir = %dir.display(), "report written");
@@ -58,6 +88,22 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
         println!("findings:");
         for f in &r.findings {
             println!("  - {}: {}", f.effect, f.evidence);
+        }
+    }
+    let unclear: Vec<_> = r
+        .verdicts
+        .iter()
+        .filter(|v| v.verdict == smagrip::sysid::VerdictKind::NotIdentifiable)
+        .collect();
+    if !unclear.is_empty() {
+        println!("not identifiable from this recording:");
+        for v in unclear {
+            println!(
+                "  - {}: {}; to tell: {}",
+                v.effect,
+                v.detail,
+                v.experiment.unwrap_or("-")
+            );
         }
     }
     println!(

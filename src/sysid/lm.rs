@@ -216,6 +216,39 @@ pub fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
 
 /// Standard errors of θ: `sqrt(diag(σ²·(JᵀJ)⁻¹)) · sqrt(inflation)`, with
 /// σ² = SSR/(n − p). `inflation` (≥ 1) corrects for correlated residuals.
+/// Correlation matrix of the estimates (from the same normal equations as the
+/// standard errors); NaN where a direction is not identified at all.
+pub fn correlations(fit: &Fit) -> Vec<Vec<f64>> {
+    let p = fit.theta.len();
+    let (mut jtj, _) = normal_equations(&fit.jacobian, &fit.residuals, p);
+    for (i, row) in jtj.iter_mut().enumerate() {
+        row[i] += 1e-10 * row[i].abs().max(1e-12);
+    }
+    let cols: Vec<Option<Vec<f64>>> = (0..p)
+        .map(|j| {
+            let mut e = vec![0.0; p];
+            e[j] = 1.0;
+            solve(jtj.clone(), e)
+        })
+        .collect();
+    let var = |i: usize| cols[i].as_ref().map_or(f64::NAN, |c| c[i]);
+    (0..p)
+        .map(|i| {
+            (0..p)
+                .map(|j| {
+                    let cov = cols[j].as_ref().map_or(f64::NAN, |c| c[i]);
+                    let d = (var(i) * var(j)).sqrt();
+                    if d > 0.0 {
+                        (cov / d).clamp(-1.0, 1.0)
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
 pub fn standard_errors(fit: &Fit, inflation: f64) -> Vec<f64> {
     let p = fit.theta.len();
     let n = fit.residuals.len();

@@ -12,13 +12,16 @@
 //! 2. **locates** the mismatch: the calibrated model's residuals by regime
 //!    ([`regimes`]) and a description in words of where they concentrate;
 //! 3. **names** it: every candidate term of [`crate::plant::effects`] is fitted
-//!    on top of the current model (nominal parameters free too), and greedy
+//!    on top of the current model (nominal parameters and every kept effect
+//!    free too: a joint refit), and greedy
 //!    forward selection keeps the one that lowers the held-out RMSE most, if
 //!    it lowers it by at least 10 % *and* lowers the Bayesian information
 //!    criterion (computed with the residuals' effective sample size) *and* the error it explains exceeds the measurement noise, and no
 //!    parameter of it is pinned at the edge of its physical range (then it
 //!    mimics rather than explains), until the held-out error is at the noise
-//!    level; a
+//!    level. When no single candidate passes, pairs of candidates that each
+//!    helped a little are fitted together (some effects only explain the
+//!    residual jointly); a
 //!    backward pass then drops any kept effect that a later one made
 //!    redundant. Data the nominal model already explains yields no findings;
 //! 4. **models** it: the improved plant is an ordinary plant file, loadable
@@ -27,18 +30,31 @@
 //!
 //! `docs/sysid.md` has the method, the proof on concealed-effect recordings
 //! from [`crate::synth`] and the retrained-DQN comparison.
+//!
+//! Layout: [`candidates`] (one row per candidate term: mechanism, parameters,
+//! starting grid, plant-file mapping), [`space`] (θ ↔ plant file), [`fit`]
+//! (data split, replayed residuals, one LM fit and its scores), [`select`]
+//! (the gates and the search), [`regimes`] (residuals by regime), [`report`]
+//! and [`figures`] (plant file, Markdown, SVG); this file runs them in order.
 
+pub mod candidates;
 pub mod figures;
+pub mod fit;
 pub mod lm;
 pub mod regimes;
 pub mod replay;
 pub mod report;
+pub mod select;
 pub mod space;
+
+pub use fit::{ModelFit, noise_level_c};
+pub use select::CandidateTrial;
 
 use crate::plant::{EffectKind, PlantParams};
 use crate::recording::Recording;
+use fit::{Data, Fitter};
 use regimes::RegimeStat;
-use replay::{Trace, replay_into};
+use replay::Trace;
 use serde::Serialize;
 use space::Space;
 use std::collections::BTreeMap;
@@ -78,354 +94,6 @@ pub enum SysidError {
     NoExcitation,
 }
 
-/// The data: what is fitted and what is held out.
-#[derive(Debug, Clone)]
-struct Data {
-    /// The fitted part (replayed from its start).
-    fit: Trace,
-    /// The held-out trace and the sample range of it that is scored.
-    holdout: Trace,
-    holdout_range: std::ops::Range<usize>,
-    /// `true` when the held-out part continues the fitted trace in time.
-    split: bool,
-}
-
-impl Data {
-    fn new(recording: &Recording, holdout: Option<&Recording>, fraction: f64) -> Data {
-        let full = Trace::from_rows(&recording.rows);
-        match holdout {
-            Some(h) => {
-                let h = Trace::from_rows(&h.rows);
-                let n = h.len();
-                Data {
-                    fit: full,
-                    holdout: h,
-                    holdout_range: 0..n,
-                    split: false,
-                }
-            }
-            None => {
-                let n = full.len();
-                let cut = ((1.0 - fraction) * n as f64).round() as usize;
-                let fit = Trace::from_rows(&recording.rows[..cut]);
-                Data {
-                    fit,
-                    holdout: full,
-                    holdout_range: cut..n,
-                    split: true,
-                }
-            }
-        }
-    }
-}
-
-/// One fitted model structure.
-#[derive(Debug, Clone)]
-pub struct ModelFit {
-    pub space: Space,
-    pub theta: Vec<f64>,
-    pub std_theta: Vec<f64>,
-    pub plant: PlantParams,
-    pub rmse_c: f64,
-    pub holdout_rmse_c: f64,
-    pub bic: f64,
-    /// Residuals (measured − simulated) on the fitted trace.
-    pub residuals: Vec<f64>,
-    /// Simulated trajectory over the whole held-out trace.
-    pub holdout_sim: Vec<f64>,
-}
-
-fn rms(v: &[f64]) -> f64 {
-    let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if f.is_empty() {
-        return f64::NAN;
-    }
-    (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt()
-}
-
-/// Residuals measured − simulated; samples without a finite measurement count 0.
-fn residuals(measured: &[f64], sim: &[f64]) -> Vec<f64> {
-    measured
-        .iter()
-        .zip(sim)
-        .map(|(m, s)| {
-            let r = m - s;
-            if m.is_finite() { r } else { 0.0 }
-        })
-        .collect()
-}
-
-/// White-noise level of the measurement: the robust spread of its second
-/// differences (a smooth trajectory contributes ≈ 0 to them).
-pub fn noise_level_c(trace: &Trace) -> f64 {
-    let mut d: Vec<f64> = trace
-        .measured_c
-        .windows(3)
-        .map(|w| w[2] - 2.0 * w[1] + w[0])
-        .filter(|v| v.is_finite())
-        .map(f64::abs)
-        .collect();
-    if d.is_empty() {
-        return 0.0;
-    }
-    d.sort_by(f64::total_cmp);
-    // MAD → σ for a normal, then /√6 because a second difference sums three samples (1, −2, 1).
-    1.4826 * d[d.len() / 2] / 6f64.sqrt()
-}
-
-struct Fitter<'a> {
-    data: &'a Data,
-    base: PlantParams,
-}
-
-impl Fitter<'_> {
-    fn fit_residuals(&self, space: &Space, theta: &[f64]) -> Vec<f64> {
-        let plant = space.plant(&self.base, theta);
-        if plant.validate().is_err() {
-            return vec![f64::INFINITY; self.data.fit.len()];
-        }
-        let mut sim = Vec::new();
-        replay_into(&plant, &self.data.fit, &mut sim);
-        residuals(&self.data.fit.measured_c, &sim)
-    }
-
-    fn cost(&self, space: &Space, theta: &[f64]) -> f64 {
-        let r = self.fit_residuals(space, theta);
-        let s: f64 = r.iter().map(|v| v * v).sum();
-        if s.is_finite() { s } else { f64::INFINITY }
-    }
-
-    /// Fit `space` from `theta0` and score it.
-    fn fit(&self, space: &Space, theta0: &[f64]) -> ModelFit {
-        let f = |t: &[f64]| self.fit_residuals(space, t);
-        let fit = lm::minimise(&f, theta0, lm::LmOptions::default());
-        let rho = regimes::lag1_autocorrelation(&fit.residuals);
-        let inflation = ((1.0 + rho) / (1.0 - rho)).max(1.0);
-        let std_theta = lm::standard_errors(&fit, inflation);
-        let plant = space.plant(&self.base, &fit.theta);
-        let holdout_sim = {
-            let mut sim = Vec::new();
-            replay_into(&plant, &self.data.holdout, &mut sim);
-            sim
-        };
-        let range = self.data.holdout_range.clone();
-        let holdout_res = residuals(
-            &self.data.holdout.measured_c[range.clone()],
-            &holdout_sim[range],
-        );
-        let n = fit.residuals.len() as f64;
-        let n_eff = (n / inflation).max(10.0);
-        let k = space.len() as f64;
-        let bic = n_eff * (fit.ssr / n).max(1e-300).ln() + k * n_eff.ln();
-        ModelFit {
-            space: space.clone(),
-            rmse_c: rms(&fit.residuals),
-            holdout_rmse_c: rms(&holdout_res),
-            bic,
-            std_theta,
-            plant,
-            residuals: fit.residuals,
-            theta: fit.theta,
-            holdout_sim,
-        }
-    }
-
-    /// θ for `current` plus `effect`, with the effect's parameters started from
-    /// the best point of a coarse grid (the cost is multi-modal in e.g. the
-    /// transformation windows, so one starting point is not enough).
-    fn start_with(&self, current: &ModelFit, effect: EffectKind) -> (Space, Vec<f64>) {
-        let mut effects = current.space.effects.clone();
-        effects.push(effect);
-        let space = Space::new(&effects);
-        // Start from the current model's nominal parameters and from the plant
-        // file's: a mis-specified fit can park them far from the truth.
-        let mut from_current = current.plant.clone();
-        from_current.effects.enable_default(effect);
-        let mut from_file = current.plant.clone();
-        from_file.spring = self.base.spring;
-        from_file.convection = self.base.convection;
-        from_file.environment = self.base.environment;
-        from_file.effects.enable_default(effect);
-        // …and with the effects already kept reset to their defaults: a term
-        // fitted alone absorbs part of what the new one explains.
-        let mut fresh = from_file.clone();
-        fresh.effects = Default::default();
-        for e in &space.effects {
-            fresh.effects.enable_default(*e);
-        }
-        let mut best: Option<(f64, Vec<f64>)> = None;
-        for origin in [&from_current, &from_file, &fresh] {
-            for start in grid(effect) {
-                let mut plant = origin.clone();
-                start(&mut plant);
-                let theta = space.theta_of(&plant);
-                let c = self.cost(&space, &theta);
-                if best.as_ref().is_none_or(|(b, _)| c < *b) {
-                    best = Some((c, theta));
-                }
-            }
-        }
-        let base = from_current;
-        let theta = best.map_or_else(|| space.theta_of(&base), |(_, t)| t);
-        (space, theta)
-    }
-}
-
-type Start = Box<dyn Fn(&mut PlantParams)>;
-
-/// Starting points for an effect's parameters.
-fn grid(effect: EffectKind) -> Vec<Start> {
-    let mut out: Vec<Start> = Vec::new();
-    match effect {
-        EffectKind::SensorLag => {
-            for tau in [0.5, 1.5, 4.0, 10.0] {
-                out.push(Box::new(move |p| {
-                    if let Some(s) = p.effects.sensor_lag.as_mut() {
-                        s.tau_s = tau;
-                    }
-                }));
-            }
-        }
-        EffectKind::ActuationDelay => {
-            for d in [0.3, 1.0, 2.5] {
-                out.push(Box::new(move |p| {
-                    if let Some(s) = p.effects.actuation_delay.as_mut() {
-                        s.delay_s = d;
-                    }
-                }));
-            }
-        }
-        EffectKind::FanDynamics => {
-            for tau in [0.5, 2.0, 6.0] {
-                out.push(Box::new(move |p| {
-                    if let Some(s) = p.effects.fan_dynamics.as_mut() {
-                        s.tau_s = tau;
-                    }
-                }));
-            }
-        }
-        EffectKind::LatentHeat => {
-            for hs in [36.0, 42.0, 48.0, 54.0] {
-                for offset in [-12.0, -6.0, 0.0] {
-                    for enthalpy in [3.0, 10.0] {
-                        out.push(Box::new(move |p| {
-                            if let Some(l) = p.effects.latent_heat.as_mut() {
-                                l.enthalpy_j = enthalpy;
-                                l.heating_start_c = hs;
-                                l.heating_end_c = hs + 12.0;
-                                l.cooling_end_c = hs + offset - 12.0;
-                                l.cooling_start_c = hs + offset;
-                            }
-                        }));
-                    }
-                }
-            }
-        }
-        EffectKind::EnclosureHeating => {
-            for c in [5.0, 20.0, 80.0] {
-                for g in [0.03, 0.1, 0.3] {
-                    out.push(Box::new(move |p| {
-                        if let Some(e) = p.effects.enclosure_heating.as_mut() {
-                            e.heat_capacity_j_per_k = c;
-                            e.conductance_w_per_k = g;
-                        }
-                    }));
-                }
-            }
-        }
-        EffectKind::AmbientDrift => {
-            for r in [-2.0, 0.0, 2.0] {
-                out.push(Box::new(move |p| {
-                    if let Some(d) = p.effects.ambient_drift.as_mut() {
-                        d.rate_c_per_h = r;
-                    }
-                }));
-            }
-        }
-        EffectKind::Radiation => {
-            for e in [0.1, 0.4, 0.8] {
-                out.push(Box::new(move |p| {
-                    if let Some(r) = p.effects.radiation.as_mut() {
-                        r.emissivity = e;
-                    }
-                }));
-            }
-        }
-        EffectKind::PowerDependence => {
-            for a in [0.0, 0.003, 0.008] {
-                out.push(Box::new(move |p| {
-                    if let Some(d) = p.effects.power_dependence.as_mut() {
-                        d.resistance_temp_coeff_per_k = a;
-                    }
-                }));
-            }
-        }
-    }
-    out
-}
-
-/// The parameter of `effect` that sits at the edge of its physical range, if any.
-fn pinned_parameter(fit: &ModelFit, effect: EffectKind) -> Option<String> {
-    use space::Transform;
-    fit.space
-        .params
-        .iter()
-        .zip(&fit.theta)
-        .filter(|(p, _)| p.effect == Some(effect))
-        .find_map(|(p, &theta)| {
-            let u = 1.0 / (1.0 + (-theta).exp());
-            let pinned = match p.transform {
-                Transform::LogBounded { .. } => !(0.01..=0.99).contains(&u),
-                Transform::Logistic => !(0.01..=0.99).contains(&u),
-                Transform::Log | Transform::LogAbove { .. } | Transform::Linear { .. } => false,
-            };
-            pinned.then(|| {
-                format!(
-                    "{} = {:.4} is pinned at the edge of its physical range",
-                    p.name,
-                    p.transform.to_value(theta)
-                )
-            })
-        })
-}
-
-/// How far the BIC must fall. With n_eff (often only tens of independent
-/// samples when a term is missing) the penalty is already conservative, so
-/// "falls at all" is the criterion; the held-out gain and the
-/// explained-above-noise tests carry the significance.
-const BIC_EVIDENCE: f64 = 0.0;
-/// A model whose held-out RMSE is within this factor of the measurement noise has nothing left to explain.
-const NOISE_FLOOR: f64 = 1.15;
-
-/// BIC(larger) − BIC(smaller) on one footing: both with the effective sample
-/// size of the smaller model's residuals (autocorrelated residuals carry fewer
-/// independent samples than rows; each model's own n_eff would make the two
-/// criteria incomparable).
-fn delta_bic(smaller: &ModelFit, larger: &ModelFit) -> f64 {
-    let n = smaller.residuals.len() as f64;
-    let rho = regimes::lag1_autocorrelation(&smaller.residuals);
-    let n_eff = (n * (1.0 - rho) / (1.0 + rho)).clamp(10.0, n);
-    let ssr = |f: &ModelFit| f.residuals.iter().map(|r| r * r).sum::<f64>().max(1e-300);
-    let dk = larger.space.len() as f64 - smaller.space.len() as f64;
-    n_eff * (ssr(larger) / ssr(smaller)).ln() + dk * n_eff.ln()
-}
-
-/// One candidate tried in one round of the selection.
-#[derive(Debug, Clone, Serialize)]
-pub struct CandidateTrial {
-    pub round: usize,
-    pub effect: EffectKind,
-    pub rmse_c: f64,
-    pub holdout_rmse_c: f64,
-    /// Relative held-out RMSE reduction against the model of that round.
-    pub holdout_gain: f64,
-    pub delta_bic: f64,
-    pub accepted: bool,
-    /// Set when the fit needs a parameter pinned at the edge of its physical
-    /// range: then the term is mimicking something else, not explaining it.
-    pub pinned: Option<String>,
-}
-
 /// A named missing mechanism.
 #[derive(Debug, Clone, Serialize)]
 pub struct Finding {
@@ -436,6 +104,135 @@ pub struct Finding {
     pub evidence: String,
     /// Held-out RMSE once this effect was added.
     pub holdout_rmse_c: f64,
+}
+
+/// What the analysis can say about one candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VerdictKind {
+    /// Named: it is in the improved model.
+    Found,
+    /// The recording pins it down, and there is no residual it explains.
+    NotNeeded,
+    /// The recording cannot tell: its parameter trades off against another
+    /// one, or sits at the edge of its range; a different excitation could.
+    NotIdentifiable,
+}
+
+/// One candidate's verdict, with its evidence and, when the recording cannot
+/// tell, the experiment that could.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    pub effect: EffectKind,
+    pub verdict: VerdictKind,
+    pub detail: String,
+    /// The parameter it trades off against most, and the correlation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correlated_with: Option<(String, f64)>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub experiment: Option<&'static str>,
+}
+
+/// A correlation beyond which two estimates are one direction the data cannot split.
+const UNIDENTIFIABLE_CORRELATION: f64 = 0.95;
+
+/// The verdict on `effect`, from its fit on top of the final model (`None`: not tried, the model was at the noise).
+fn verdict(effect: EffectKind, base: &ModelFit, fit: Option<&ModelFit>, noise_c: f64) -> Verdict {
+    let c = candidates::candidate(effect);
+    let Some(fit) = fit else {
+        return Verdict {
+            effect,
+            verdict: VerdictKind::NotNeeded,
+            detail:
+                "not tried: the improved model already explains the recording down to its noise"
+                    .into(),
+            correlated_with: None,
+            experiment: None,
+        };
+    };
+    let explained_c = (base.holdout_rmse_c.powi(2) - fit.holdout_rmse_c.powi(2))
+        .max(0.0)
+        .sqrt();
+    // The effect's strongest correlation with any other estimate.
+    let mut worst: Option<(String, f64)> = None;
+    if let Some(range) = fit.space.range_of(effect) {
+        for i in range.clone() {
+            for (j, other) in fit.space.params.iter().enumerate() {
+                if range.contains(&j) {
+                    continue;
+                }
+                let r = fit
+                    .correlation
+                    .get(i)
+                    .and_then(|row| row.get(j))
+                    .copied()
+                    .unwrap_or(f64::NAN);
+                if r.is_finite() && worst.as_ref().is_none_or(|(_, w)| r.abs() > w.abs()) {
+                    let owner = other
+                        .effect
+                        .map_or("nominal".to_owned(), |e| e.name().to_owned());
+                    worst = Some((
+                        format!(
+                            "{} ({owner}) against {}",
+                            other.name, fit.space.params[i].name
+                        ),
+                        r,
+                    ));
+                }
+            }
+        }
+    }
+    let pinned = select::pinned_parameter(fit, effect);
+    let params: Vec<String> = fit
+        .space
+        .params_of(Some(effect), &fit.theta, &fit.std_theta)
+        .iter()
+        .map(|(n, v, s)| {
+            if s.is_finite() && *s <= 100.0 * v.abs().max(1.0) {
+                format!("{n} = {v:.4} ± {s:.2}")
+            } else {
+                format!("{n} = {v:.4} (undetermined)")
+            }
+        })
+        .collect();
+    let traded = worst
+        .as_ref()
+        .filter(|(_, r)| r.abs() > UNIDENTIFIABLE_CORRELATION);
+    // A term pinned at the edge while explaining nothing at all has collapsed onto
+    // "absent" (e.g. an enclosure so large and so coupled that it is the room).
+    let collapsed = pinned.is_some() && traded.is_none() && explained_c < 0.1 * noise_c;
+    if (pinned.is_some() && !collapsed) || traded.is_some() {
+        let why = match (&pinned, traded) {
+            (Some(p), _) => p.clone(),
+            (None, Some((what, r))) => format!("{what}: correlation {r:+.2}"),
+            (None, None) => String::new(),
+        };
+        return Verdict {
+            effect,
+            verdict: VerdictKind::NotIdentifiable,
+            detail: format!(
+                "not identifiable from this recording: {why} (fitted {}; it would explain {explained_c:.3} °C of the held-out error)",
+                params.join(", ")
+            ),
+            correlated_with: worst,
+            experiment: Some(c.experiment),
+        };
+    }
+    Verdict {
+        effect,
+        verdict: VerdictKind::NotNeeded,
+        detail: format!(
+            "not needed: the recording pins it down ({}) and it explains {explained_c:.3} °C of the held-out error{}",
+            params.join(", "),
+            if explained_c < noise_c {
+                format!(", below the {noise_c:.3} °C noise")
+            } else {
+                ", too little to pass the gates".to_owned()
+            }
+        ),
+        correlated_with: worst,
+        experiment: None,
+    }
 }
 
 /// Parameters and scores of a model in the report.
@@ -476,6 +273,8 @@ pub struct SysidReport {
     pub mismatch_summary: Vec<String>,
     pub candidates: Vec<CandidateTrial>,
     pub findings: Vec<Finding>,
+    /// One verdict per candidate: found, not needed, or not identifiable (and how to tell).
+    pub verdicts: Vec<Verdict>,
     pub improved: Improved,
     pub elapsed_s: f64,
 }
@@ -492,30 +291,7 @@ pub struct Analysis {
 }
 
 fn mechanism(effect: EffectKind) -> &'static str {
-    match effect {
-        EffectKind::SensorLag => {
-            "the thermistor reads the spring late (a first-order lag of its own thermal mass)"
-        }
-        EffectKind::ActuationDelay => {
-            "commands act late (a dead time between the command and the heater/fan)"
-        }
-        EffectKind::LatentHeat => {
-            "the martensite ↔ austenite transformation absorbs heat while heating through one window and releases it while cooling through a lower one"
-        }
-        EffectKind::EnclosureHeating => {
-            "the chamber air warms up: the spring convects to an enclosure that is a second thermal mass, not to the room"
-        }
-        EffectKind::FanDynamics => {
-            "the fan takes seconds to spin up and down, so forced convection ramps rather than switches"
-        }
-        EffectKind::AmbientDrift => "the room temperature drifts during the session",
-        EffectKind::Radiation => {
-            "grey-body radiation (∝ T⁴) adds a loss that grows faster than linearly with temperature"
-        }
-        EffectKind::PowerDependence => {
-            "the heater power falls as the spring heats (its resistance rises under a constant supply voltage)"
-        }
-    }
+    candidates::candidate(effect).mechanism
 }
 
 /// Summary parameters in plant-file terms (h rather than h·A, heat capacity and specific heat).
@@ -575,6 +351,17 @@ pub fn analyse(
     base: &PlantParams,
     opts: &SysidOptions,
 ) -> Result<Analysis, SysidError> {
+    analyse_with_progress(recording, holdout, base, opts, &mut |_| {})
+}
+
+/// The same, telling `progress` which round and which candidate it is fitting.
+pub fn analyse_with_progress(
+    recording: &Recording,
+    holdout: Option<&Recording>,
+    base: &PlantParams,
+    opts: &SysidOptions,
+    progress: select::Progress<'_>,
+) -> Result<Analysis, SysidError> {
     let started = Instant::now();
     let usable = recording
         .rows
@@ -598,108 +385,70 @@ pub fn analyse(
     let noise_c = noise_level_c(&data.fit);
 
     // 1. Calibrate the paper's model.
+    progress("calibrating the nominal model");
     let nominal_space = Space::new(&[]);
     let nominal = fitter.fit(&nominal_space, &nominal_space.theta_of(base));
     let fit_range = 0..data.fit.len();
     let mismatch = regimes::breakdown(&data.fit, &nominal.residuals, fit_range.clone());
     let mismatch_summary = regimes::describe(&mismatch, nominal.rmse_c, noise_c);
 
-    // 2–3. Greedy forward selection over the candidates.
-    let mut current = nominal.clone();
-    let mut trials = Vec::new();
-    let mut added: Vec<(EffectKind, ModelFit, ModelFit)> = Vec::new(); // (effect, before, after)
-    let mut remaining: Vec<EffectKind> = opts.candidates.clone();
-    let mut round = 0;
-    while !remaining.is_empty() && current.holdout_rmse_c > NOISE_FLOOR * noise_c {
-        round += 1;
-        let fits: Vec<(EffectKind, ModelFit)> = remaining
-            .iter()
-            .map(|&e| {
-                let t = Instant::now();
-                let (space, theta) = fitter.start_with(&current, e);
-                let fit = fitter.fit(&space, &theta);
-                tracing::debug!(round, effect = %e, rmse_c = fit.rmse_c, holdout_rmse_c = fit.holdout_rmse_c, elapsed_s = t.elapsed().as_secs_f64(), "candidate fitted");
-                (e, fit)
-            })
-            .collect();
-        let mut best: Option<(EffectKind, ModelFit)> = None;
-        for (e, f) in fits {
-            let gain = 1.0 - f.holdout_rmse_c / current.holdout_rmse_c;
-            let delta_bic = delta_bic(&current, &f);
-            let edge = pinned_parameter(&f, e);
-            // The part of the held-out error the term explains, in quadrature:
-            // it must stand above the measurement noise itself, or the term is
-            // fitting slow sensor wander rather than physics.
-            let explained_c = (current.holdout_rmse_c.powi(2) - f.holdout_rmse_c.powi(2))
-                .max(0.0)
-                .sqrt();
-            let accepted = gain >= opts.min_holdout_gain
-                && explained_c >= noise_c
-                && delta_bic < -BIC_EVIDENCE
-                && f.holdout_rmse_c.is_finite()
-                && edge.is_none();
-            trials.push(CandidateTrial {
-                round,
-                effect: e,
-                rmse_c: f.rmse_c,
-                holdout_rmse_c: f.holdout_rmse_c,
-                holdout_gain: gain,
-                delta_bic,
-                accepted: false,
-                pinned: edge,
-            });
-            if accepted
-                && best
-                    .as_ref()
-                    .is_none_or(|(_, b)| f.holdout_rmse_c < b.holdout_rmse_c)
-            {
-                best = Some((e, f));
-            }
+    // 2–3. Forward selection over the candidates ([`select`]).
+    let selection = select::select(
+        &fitter,
+        &nominal,
+        &opts.candidates,
+        &select::Gates {
+            min_holdout_gain: opts.min_holdout_gain,
+            noise_c,
+        },
+        progress,
+    );
+    let select::Selection {
+        current,
+        added,
+        trials,
+        mut left_out,
+    } = selection;
+    // The search stopped at the noise floor before trying what is left: fit
+    // each on top of the final model anyway, so the report can say whether
+    // the recording pins it down or cannot tell.
+    for &e in &opts.candidates {
+        if !current.space.effects.contains(&e) && !left_out.iter().any(|(x, _)| *x == e) {
+            progress(&format!("what the recording can tell about {e}"));
+            let (space, theta) = fitter.start_with(&current, e);
+            left_out.push((e, fitter.fit(&space, &theta)));
         }
-        let Some((effect, fit)) = best else {
-            break;
-        };
-        if let Some(t) = trials
-            .iter_mut()
-            .rev()
-            .find(|t| t.round == round && t.effect == effect)
-        {
-            t.accepted = true;
-        }
-        remaining.retain(|e| *e != effect);
-        added.push((effect, current.clone(), fit.clone()));
-        current = fit;
     }
-
-    // Backward pass: an effect kept early may be redundant once a later one is in.
-    if added.len() > 1 {
-        loop {
-            let effects = current.space.effects.clone();
-            let mut dropped = false;
-            for &e in &effects {
-                let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
-                let space = Space::new(&rest);
-                let theta = space.theta_of(&current.plant);
-                let without = fitter.fit(&space, &theta);
-                let loss = 1.0 - current.holdout_rmse_c / without.holdout_rmse_c;
-                if loss < opts.min_holdout_gain / 2.0 {
-                    tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
-                    added.retain(|(a, _, _)| *a != e);
-                    current = without;
-                    dropped = true;
-                    break;
+    let verdicts: Vec<Verdict> = opts
+        .candidates
+        .iter()
+        .map(|&e| {
+            if current.space.effects.contains(&e) {
+                Verdict {
+                    effect: e,
+                    verdict: VerdictKind::Found,
+                    detail: "found (see the findings)".into(),
+                    correlated_with: None,
+                    experiment: None,
                 }
+            } else {
+                let fit = left_out.iter().find(|(x, _)| *x == e).map(|(_, f)| f);
+                verdict(e, &current, fit, noise_c)
             }
-            if !dropped || current.space.effects.len() <= 1 {
-                break;
-            }
-        }
-    }
+        })
+        .collect();
 
     let improved_mismatch = regimes::breakdown(&data.fit, &current.residuals, fit_range.clone());
     let findings = added
         .iter()
-        .map(|(effect, before, after)| {
+        .flat_map(|(group, before, after)| group.iter().map(move |e| (e, group, before, after)))
+        .map(|(effect, group, before, after)| {
+            let together = if group.len() > 1 {
+                let others: Vec<&str> = group.iter().filter(|g| *g != effect).map(|g| g.name()).collect();
+                format!(" (named together with {}: neither passed alone)", others.join(", "))
+            } else {
+                String::new()
+            };
             let (params, uncertainty) = effect_params(&current, *effect);
             let helped = most_improved_regime(&data.fit, &before.residuals, &after.residuals);
             let gain = 100.0 * (1.0 - after.holdout_rmse_c / before.holdout_rmse_c);
@@ -710,13 +459,13 @@ pub fn analyse(
             Finding {
                 effect: *effect,
                 evidence: format!(
-                    "{}: adding it lowers the held-out RMSE {:.3} → {:.3} °C (−{gain:.0} %) and the fit RMSE {:.3} → {:.3} °C, ΔBIC {:.0}; it helps most in \"{}\" (mean residual {:+.2} → {:+.2} °C). Fitted: {}.",
+                    "{}{together}: adding it lowers the held-out RMSE {:.3} → {:.3} °C (−{gain:.0} %) and the fit RMSE {:.3} → {:.3} °C, ΔBIC {:.0}; it helps most in \"{}\" (mean residual {:+.2} → {:+.2} °C). Fitted: {}.",
                     mechanism(*effect),
                     before.holdout_rmse_c,
                     after.holdout_rmse_c,
                     before.rmse_c,
                     after.rmse_c,
-                    delta_bic(before, after),
+                    select::delta_bic(before, after),
                     helped.0,
                     helped.1,
                     helped.2,
@@ -764,6 +513,7 @@ pub fn analyse(
         mismatch_summary,
         candidates: trials,
         findings,
+        verdicts,
         improved: Improved {
             effects: current.space.effects.clone(),
             params: improved_params,

@@ -120,6 +120,29 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     for f in &r.findings {
         let _ = writeln!(out, "- **{}** — {}", f.effect, f.evidence);
     }
+    let _ = writeln!(
+        out,
+        "\n## What this recording can tell about each candidate\n"
+    );
+    let _ = writeln!(
+        out,
+        "| candidate | verdict | evidence | the experiment that would tell |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|");
+    for v in &r.verdicts {
+        let kind = match v.verdict {
+            super::VerdictKind::Found => "found",
+            super::VerdictKind::NotNeeded => "not needed",
+            super::VerdictKind::NotIdentifiable => "**not identifiable**",
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {kind} | {} | {} |",
+            v.effect,
+            v.detail.replace('|', "/"),
+            v.experiment.unwrap_or("–")
+        );
+    }
     let _ = writeln!(out, "\n## Where the calibrated nominal model is wrong\n");
     for s in &r.mismatch_summary {
         let _ = writeln!(out, "- {s}");
@@ -188,7 +211,11 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
             out,
             "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
             t.round,
-            t.effect,
+            t.effects
+                .iter()
+                .map(|e| e.name())
+                .collect::<Vec<_>>()
+                .join(" + "),
             t.rmse_c,
             t.holdout_rmse_c,
             100.0 * t.holdout_gain,

@@ -8,11 +8,9 @@
 //! every fit, because an added effect shifts what they should be; heater
 //! power is held (see [`NOMINAL`]).
 
+use super::candidates::candidate;
 use crate::plant::PlantParams;
-use crate::plant::effects::{
-    ActuationDelay, AmbientDrift, EffectKind, EnclosureHeating, FanDynamics, LatentHeat,
-    PowerDependence, Radiation, SensorLag,
-};
+use crate::plant::effects::EffectKind;
 
 /// How θ maps to a physical value.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,54 +105,13 @@ pub const NOMINAL: [FreeParam; 4] = [
     p(None, "ambient_c", Transform::Linear { scale: 1.0 }),
 ];
 
-/// Lags shorter than this are invisible at a 0.5 s sampling period.
-const FAST_TAU: Transform = Transform::LogAbove { min: 0.1 };
-
-/// An effect's fitted parameters, in θ order. The latent-heat windows are
-/// parameterised as start + width internally; see [`Space::params_of`].
+/// An effect's fitted parameters, in θ order ([`super::candidates`] has them).
 pub fn effect_params(kind: EffectKind) -> Vec<FreeParam> {
-    let k = Some(kind);
-    match kind {
-        EffectKind::SensorLag => vec![p(k, "tau_s", FAST_TAU)],
-        EffectKind::ActuationDelay => vec![p(k, "delay_s", Transform::Log)],
-        EffectKind::LatentHeat => vec![
-            p(k, "enthalpy_j", Transform::Log),
-            p(k, "heating_start_c", Transform::Linear { scale: 10.0 }),
-            p(k, "heating_width_c", Transform::Log),
-            p(k, "cooling_end_c", Transform::Linear { scale: 10.0 }),
-            p(k, "cooling_width_c", Transform::Log),
-        ],
-        EffectKind::EnclosureHeating => vec![
-            // 0.5 J/K (half a litre of air) to 5 kJ/K (a few kilograms of housing).
-            p(
-                k,
-                "heat_capacity_j_per_k",
-                Transform::LogBounded {
-                    min: 0.5,
-                    max: 5000.0,
-                },
-            ),
-            // Fitted as the enclosure's own time constant C/G (≥ 2 s) rather than G,
-            // so that no θ makes the air node stiffer than the integrator's step;
-            // reported as the plant file's conductance_w_per_k.
-            p(
-                k,
-                "time_constant_s",
-                Transform::LogBounded {
-                    min: 2.0,
-                    max: 20_000.0,
-                },
-            ),
-        ],
-        EffectKind::FanDynamics => vec![p(k, "tau_s", FAST_TAU)],
-        EffectKind::AmbientDrift => vec![p(k, "rate_c_per_h", Transform::Linear { scale: 1.0 })],
-        EffectKind::Radiation => vec![p(k, "emissivity", Transform::Logistic)],
-        EffectKind::PowerDependence => vec![p(
-            k,
-            "resistance_temp_coeff_per_k",
-            Transform::Linear { scale: 0.001 },
-        )],
-    }
+    candidate(kind)
+        .params
+        .iter()
+        .map(|c| p(Some(kind), c.name, c.transform))
+        .collect()
 }
 
 /// The parameter vector of one model structure (nominal + some effects).
@@ -198,7 +155,7 @@ impl Space {
             .collect()
     }
 
-    /// Physical values in θ order (windows as start + width).
+    /// Physical values in θ order (each effect's as its candidate row orders them).
     fn values_of(&self, plant: &PlantParams) -> Vec<f64> {
         let mut v = vec![
             plant.heat_capacity_j_per_k(),
@@ -206,38 +163,8 @@ impl Space {
             plant.conductance_w_per_k(true),
             plant.environment.ambient_c,
         ];
-        let e = &plant.effects;
         for kind in &self.effects {
-            match kind {
-                EffectKind::SensorLag => v.push(e.sensor_lag.map_or(1.0, |s| s.tau_s)),
-                EffectKind::ActuationDelay => v.push(e.actuation_delay.map_or(0.5, |d| d.delay_s)),
-                EffectKind::LatentHeat => {
-                    if let Some(l) = e.latent_heat {
-                        v.extend([
-                            l.enthalpy_j,
-                            l.heating_start_c,
-                            l.heating_end_c - l.heating_start_c,
-                            l.cooling_end_c,
-                            l.cooling_start_c - l.cooling_end_c,
-                        ]);
-                    }
-                }
-                EffectKind::EnclosureHeating => {
-                    if let Some(c) = e.enclosure_heating {
-                        v.extend([
-                            c.heat_capacity_j_per_k,
-                            c.heat_capacity_j_per_k / c.conductance_w_per_k,
-                        ]);
-                    }
-                }
-                EffectKind::FanDynamics => v.push(e.fan_dynamics.map_or(1.0, |f| f.tau_s)),
-                EffectKind::AmbientDrift => v.push(e.ambient_drift.map_or(0.0, |d| d.rate_c_per_h)),
-                EffectKind::Radiation => v.push(e.radiation.map_or(0.3, |r| r.emissivity)),
-                EffectKind::PowerDependence => v.push(
-                    e.power_dependence
-                        .map_or(0.0, |d| d.resistance_temp_coeff_per_k),
-                ),
-            }
+            v.extend((candidate(*kind).values)(&plant.effects));
         }
         v
     }
@@ -258,89 +185,49 @@ impl Space {
         plant.convection.h_forced_w_per_m2_k = v[2] / plant.spring.surface_area_m2;
         plant.environment.ambient_c = v[3];
         let mut i = NOMINAL.len();
-        let e = &mut plant.effects;
         for kind in &self.effects {
-            match kind {
-                EffectKind::SensorLag => e.sensor_lag = Some(SensorLag { tau_s: v[i] }),
-                EffectKind::ActuationDelay => {
-                    e.actuation_delay = Some(ActuationDelay { delay_s: v[i] })
-                }
-                EffectKind::LatentHeat => {
-                    let kinetics = base.effects.latent_heat.map_or(0.5, |l| l.kinetics_tau_s);
-                    e.latent_heat = Some(LatentHeat {
-                        enthalpy_j: v[i],
-                        heating_start_c: v[i + 1],
-                        heating_end_c: v[i + 1] + v[i + 2],
-                        cooling_end_c: v[i + 3],
-                        cooling_start_c: v[i + 3] + v[i + 4],
-                        kinetics_tau_s: kinetics,
-                    })
-                }
-                EffectKind::EnclosureHeating => {
-                    e.enclosure_heating = Some(EnclosureHeating {
-                        heat_capacity_j_per_k: v[i],
-                        conductance_w_per_k: v[i] / v[i + 1],
-                    })
-                }
-                EffectKind::FanDynamics => e.fan_dynamics = Some(FanDynamics { tau_s: v[i] }),
-                EffectKind::AmbientDrift => {
-                    e.ambient_drift = Some(AmbientDrift { rate_c_per_h: v[i] })
-                }
-                EffectKind::Radiation => e.radiation = Some(Radiation { emissivity: v[i] }),
-                EffectKind::PowerDependence => {
-                    e.power_dependence = Some(PowerDependence {
-                        resistance_temp_coeff_per_k: v[i],
-                    })
-                }
-            }
-            i += effect_params(*kind).len();
+            let c = candidate(*kind);
+            let n = c.params.len();
+            (c.apply)(&mut plant, &v[i..i + n], base);
+            i += n;
         }
         plant
     }
 
+    /// The θ range of `effect`'s parameters, if it is in this space.
+    pub fn range_of(&self, effect: EffectKind) -> Option<std::ops::Range<usize>> {
+        let start = self.params.iter().position(|p| p.effect == Some(effect))?;
+        Some(start..start + candidate(effect).params.len())
+    }
+
     /// Named physical values with standard errors (`std_theta` in θ units),
-    /// for one effect (`Some`) or the nominal model (`None`). Windows are
-    /// reported as the plant file names them (start and end).
+    /// for one effect (`Some`, under the plant file's names) or the nominal model (`None`).
     pub fn params_of(
         &self,
         effect: Option<EffectKind>,
         theta: &[f64],
         std_theta: &[f64],
     ) -> Vec<(String, f64, f64)> {
-        let mut out = Vec::new();
-        let mut rows: Vec<(&'static str, f64, f64)> = Vec::new();
-        for (i, fp) in self.params.iter().enumerate() {
-            if fp.effect != effect {
-                continue;
+        let rows: Vec<(&'static str, f64, f64)> = self
+            .params
+            .iter()
+            .enumerate()
+            .filter(|(_, fp)| fp.effect == effect)
+            .map(|(i, fp)| {
+                let value = fp.transform.to_value(theta[i]);
+                let std = (fp.transform.slope(theta[i])
+                    * std_theta.get(i).copied().unwrap_or(f64::NAN))
+                .abs();
+                (fp.name, value, std)
+            })
+            .collect();
+        let rows = match effect {
+            Some(kind) if !rows.is_empty() => {
+                let pairs: Vec<(f64, f64)> = rows.iter().map(|(_, v, s)| (*v, *s)).collect();
+                (candidate(kind).report)(&pairs)
             }
-            let value = fp.transform.to_value(theta[i]);
-            let std = (fp.transform.slope(theta[i])
-                * std_theta.get(i).copied().unwrap_or(f64::NAN))
-            .abs();
-            rows.push((fp.name, value, std));
-        }
-        if effect == Some(EffectKind::EnclosureHeating) && rows.len() == 2 {
-            let ((_, c, sc), (_, tau, st)) = (rows[0], rows[1]);
-            let g = c / tau;
-            let sg = g * ((sc / c).powi(2) + (st / tau).powi(2)).sqrt();
-            out.push(("heat_capacity_j_per_k".to_owned(), c, sc));
-            out.push(("conductance_w_per_k".to_owned(), g, sg));
-            return out;
-        }
-        if effect == Some(EffectKind::LatentHeat) && rows.len() == 5 {
-            let (l, hs, hw, ce, cw) = (rows[0], rows[1], rows[2], rows[3], rows[4]);
-            let combine = |a: f64, b: f64| (a * a + b * b).sqrt();
-            out.push(("enthalpy_j".to_owned(), l.1, l.2));
-            out.push(("heating_start_c".to_owned(), hs.1, hs.2));
-            out.push(("heating_end_c".to_owned(), hs.1 + hw.1, combine(hs.2, hw.2)));
-            out.push((
-                "cooling_start_c".to_owned(),
-                ce.1 + cw.1,
-                combine(ce.2, cw.2),
-            ));
-            out.push(("cooling_end_c".to_owned(), ce.1, ce.2));
-            return out;
-        }
+            _ => rows,
+        };
         rows.into_iter()
             .map(|(n, v, s)| (n.to_owned(), v, s))
             .collect()

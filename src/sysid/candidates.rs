@@ -1,0 +1,289 @@
+//! The candidate terms `sysid` can name: one table row per effect.
+//!
+//! Everything the fitting, the selection and the report need to know about a
+//! candidate lives in its row: the mechanism in one sentence, its free
+//! parameters with the transforms that keep them physical, the coarse grid its
+//! fit starts from, and how its values are read from, written to and reported
+//! in plant-file terms. Adding a candidate is adding a row; nothing else in
+//! `sysid` matches on [`EffectKind`].
+
+use super::space::Transform;
+use crate::plant::PlantParams;
+use crate::plant::effects::{
+    ActuationDelay, AmbientDrift, EffectKind, Effects, EnclosureHeating, FanDynamics, LatentHeat,
+    PowerDependence, Radiation, SensorLag,
+};
+
+/// One named free parameter of a candidate, in θ order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Param {
+    pub name: &'static str,
+    pub transform: Transform,
+}
+
+/// A candidate term.
+pub struct Candidate {
+    pub kind: EffectKind,
+    /// What the term means physically, for the report.
+    pub mechanism: &'static str,
+    /// The excitation that would tell it apart from the nominal parameters,
+    /// for a report that finds it not identifiable from the recording at hand.
+    pub experiment: &'static str,
+    /// Its free parameters, in θ order (internal names; [`Candidate::report`] gives the plant file's).
+    pub params: &'static [Param],
+    /// Starting points of its fit, as values in `params` order: the cost is
+    /// multi-modal (e.g. in the transformation windows), one start is not enough.
+    pub grid: fn() -> Vec<Vec<f64>>,
+    /// Its values in a plant where it is switched on.
+    pub values: fn(&Effects) -> Vec<f64>,
+    /// Switch it on in `plant` with these values (`base`: what the fit holds fixed).
+    pub apply: fn(&mut PlantParams, &[f64], &PlantParams),
+    /// (name, value, standard error) under the plant file's names, from `params` order.
+    pub report: fn(&[(f64, f64)]) -> Vec<(&'static str, f64, f64)>,
+}
+
+/// Lags shorter than this are invisible at a 0.5 s sampling period.
+const FAST_TAU: Transform = Transform::LogAbove { min: 0.1 };
+
+const fn param(name: &'static str, transform: Transform) -> Param {
+    Param { name, transform }
+}
+
+/// The row for `kind`.
+pub fn candidate(kind: EffectKind) -> &'static Candidate {
+    TABLE
+        .iter()
+        .find(|c| c.kind == kind)
+        .expect("every effect kind has a row (checked by a unit test)")
+}
+
+fn singles(values: &[f64]) -> Vec<Vec<f64>> {
+    values.iter().map(|v| vec![*v]).collect()
+}
+
+fn as_named(names: &'static [Param], rows: &[(f64, f64)]) -> Vec<(&'static str, f64, f64)> {
+    names
+        .iter()
+        .zip(rows)
+        .map(|(p, (v, s))| (p.name, *v, *s))
+        .collect()
+}
+
+static TABLE: [Candidate; 8] = [
+    Candidate {
+        kind: EffectKind::SensorLag,
+        experiment: "fast open-loop duty steps (0 ↔ 60 % every 20–30 s) with the fan off, so the reading's delay against the heater is visible at the sampling period",
+        mechanism: "the thermistor reads the spring late (a first-order lag of its own thermal mass)",
+        params: &[param("tau_s", FAST_TAU)],
+        grid: || singles(&[0.5, 1.5, 4.0, 10.0]),
+        values: |e| vec![e.sensor_lag.map_or(1.0, |s| s.tau_s)],
+        apply: |p, v, _| p.effects.sensor_lag = Some(SensorLag { tau_s: v[0] }),
+        report: |r| as_named(candidate(EffectKind::SensorLag).params, r),
+    },
+    Candidate {
+        kind: EffectKind::ActuationDelay,
+        experiment: "single duty steps from a steady state and short fan pulses (5–10 s), so the time from command to the first response can be timed",
+        mechanism: "commands act late (a dead time between the command and the heater/fan)",
+        params: &[param("delay_s", Transform::Log)],
+        grid: || singles(&[0.3, 1.0, 2.5]),
+        values: |e| vec![e.actuation_delay.map_or(0.5, |d| d.delay_s)],
+        apply: |p, v, _| p.effects.actuation_delay = Some(ActuationDelay { delay_s: v[0] }),
+        report: |r| as_named(candidate(EffectKind::ActuationDelay).params, r),
+    },
+    Candidate {
+        kind: EffectKind::LatentHeat,
+        experiment: "slow heating and cooling ramps through 30–75 °C (≤ 0.1 °C/s, e.g. 5 % duty steps every 2 minutes), crossing both transformation windows in each direction",
+        mechanism: "the martensite ↔ austenite transformation absorbs heat while heating through one window and releases it while cooling through a lower one",
+        // Windows as start + width, so that their order cannot flip.
+        params: &[
+            param("enthalpy_j", Transform::Log),
+            param("heating_start_c", Transform::Linear { scale: 10.0 }),
+            param("heating_width_c", Transform::Log),
+            param("cooling_end_c", Transform::Linear { scale: 10.0 }),
+            param("cooling_width_c", Transform::Log),
+        ],
+        grid: || {
+            let mut out = Vec::new();
+            for hs in [36.0, 42.0, 48.0, 54.0] {
+                for offset in [-12.0, -6.0, 0.0] {
+                    for enthalpy in [3.0, 10.0] {
+                        out.push(vec![enthalpy, hs, 12.0, hs + offset - 12.0, 12.0]);
+                    }
+                }
+            }
+            out
+        },
+        values: |e| {
+            e.latent_heat.map_or_else(Vec::new, |l| {
+                vec![
+                    l.enthalpy_j,
+                    l.heating_start_c,
+                    l.heating_end_c - l.heating_start_c,
+                    l.cooling_end_c,
+                    l.cooling_start_c - l.cooling_end_c,
+                ]
+            })
+        },
+        apply: |p, v, base| {
+            p.effects.latent_heat = Some(LatentHeat {
+                enthalpy_j: v[0],
+                heating_start_c: v[1],
+                heating_end_c: v[1] + v[2],
+                cooling_end_c: v[3],
+                cooling_start_c: v[3] + v[4],
+                // The kinetics are the plant file's, not fitted.
+                kinetics_tau_s: base.effects.latent_heat.map_or(0.5, |l| l.kinetics_tau_s),
+            })
+        },
+        report: |r| {
+            let combine = |a: f64, b: f64| (a * a + b * b).sqrt();
+            let (l, hs, hw, ce, cw) = (r[0], r[1], r[2], r[3], r[4]);
+            vec![
+                ("enthalpy_j", l.0, l.1),
+                ("heating_start_c", hs.0, hs.1),
+                ("heating_end_c", hs.0 + hw.0, combine(hs.1, hw.1)),
+                ("cooling_start_c", ce.0 + cw.0, combine(ce.1, cw.1)),
+                ("cooling_end_c", ce.0, ce.1),
+            ]
+        },
+    },
+    Candidate {
+        kind: EffectKind::EnclosureHeating,
+        experiment: "a 10-minute hold at 60 % duty followed by fan on/off steps at steady state: a second thermal mass warms and cools on its own time scale",
+        mechanism: "the chamber air warms up: the spring convects to an enclosure that is a second thermal mass, not to the room",
+        params: &[
+            // 0.5 J/K (half a litre of air) to 5 kJ/K (a few kilograms of housing).
+            param(
+                "heat_capacity_j_per_k",
+                Transform::LogBounded {
+                    min: 0.5,
+                    max: 5000.0,
+                },
+            ),
+            // Fitted as the enclosure's own time constant C/G (≥ 2 s) rather than G,
+            // so that no θ makes the air node stiffer than the integrator's step;
+            // reported as the plant file's conductance_w_per_k.
+            param(
+                "time_constant_s",
+                Transform::LogBounded {
+                    min: 2.0,
+                    max: 20_000.0,
+                },
+            ),
+        ],
+        grid: || {
+            let mut out = Vec::new();
+            for c in [5.0, 20.0, 80.0] {
+                for g in [0.03, 0.1, 0.3] {
+                    out.push(vec![c, c / g]);
+                }
+            }
+            out
+        },
+        values: |e| {
+            e.enclosure_heating.map_or_else(Vec::new, |c| {
+                vec![
+                    c.heat_capacity_j_per_k,
+                    c.heat_capacity_j_per_k / c.conductance_w_per_k,
+                ]
+            })
+        },
+        apply: |p, v, _| {
+            p.effects.enclosure_heating = Some(EnclosureHeating {
+                heat_capacity_j_per_k: v[0],
+                conductance_w_per_k: v[0] / v[1],
+            })
+        },
+        report: |r| {
+            let ((c, sc), (tau, st)) = (r[0], r[1]);
+            let g = c / tau;
+            let sg = g * ((sc / c).powi(2) + (st / tau).powi(2)).sqrt();
+            vec![
+                ("heat_capacity_j_per_k", c, sc),
+                ("conductance_w_per_k", g, sg),
+            ]
+        },
+    },
+    Candidate {
+        kind: EffectKind::FanDynamics,
+        experiment: "fan on/off pulses of 5–20 s at a steady 50 °C: the convection ramps rather than switches",
+        mechanism: "the fan takes seconds to spin up and down, so forced convection ramps rather than switches",
+        params: &[param("tau_s", FAST_TAU)],
+        grid: || singles(&[0.5, 2.0, 6.0]),
+        values: |e| vec![e.fan_dynamics.map_or(1.0, |f| f.tau_s)],
+        apply: |p, v, _| p.effects.fan_dynamics = Some(FanDynamics { tau_s: v[0] }),
+        report: |r| as_named(candidate(EffectKind::FanDynamics).params, r),
+    },
+    Candidate {
+        kind: EffectKind::AmbientDrift,
+        experiment: "idle (heater off, fan off) stretches of 5 minutes at the start, middle and end of the session, so the room's own temperature is read",
+        mechanism: "the room temperature drifts during the session",
+        params: &[param("rate_c_per_h", Transform::Linear { scale: 1.0 })],
+        grid: || singles(&[-2.0, 0.0, 2.0]),
+        values: |e| vec![e.ambient_drift.map_or(0.0, |d| d.rate_c_per_h)],
+        apply: |p, v, _| p.effects.ambient_drift = Some(AmbientDrift { rate_c_per_h: v[0] }),
+        report: |r| as_named(candidate(EffectKind::AmbientDrift).params, r),
+    },
+    Candidate {
+        kind: EffectKind::Radiation,
+        experiment: "steady states at 40, 55 and 70 °C, and 100 % duty held for 60 s above 60 °C: the loss must grow faster than linearly",
+        mechanism: "grey-body radiation (∝ T⁴) adds a loss that grows faster than linearly with temperature",
+        params: &[param("emissivity", Transform::Logistic)],
+        grid: || singles(&[0.1, 0.4, 0.8]),
+        values: |e| vec![e.radiation.map_or(0.3, |r| r.emissivity)],
+        apply: |p, v, _| p.effects.radiation = Some(Radiation { emissivity: v[0] }),
+        report: |r| as_named(candidate(EffectKind::Radiation).params, r),
+    },
+    Candidate {
+        kind: EffectKind::PowerDependence,
+        experiment: "open-loop 100 % duty steps from 30 °C and from 60 °C: the initial heating rate must fall with temperature",
+        mechanism: "the heater power falls as the spring heats (its resistance rises under a constant supply voltage)",
+        params: &[param(
+            "resistance_temp_coeff_per_k",
+            Transform::Linear { scale: 0.001 },
+        )],
+        grid: || singles(&[0.0, 0.003, 0.008]),
+        values: |e| {
+            vec![
+                e.power_dependence
+                    .map_or(0.0, |d| d.resistance_temp_coeff_per_k),
+            ]
+        },
+        apply: |p, v, _| {
+            p.effects.power_dependence = Some(PowerDependence {
+                resistance_temp_coeff_per_k: v[0],
+            })
+        },
+        report: |r| as_named(candidate(EffectKind::PowerDependence).params, r),
+    },
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_effect_has_one_consistent_row() {
+        for kind in EffectKind::ALL {
+            let c = candidate(kind);
+            assert_eq!(TABLE.iter().filter(|r| r.kind == kind).count(), 1);
+            let mut plant = PlantParams::nominal();
+            plant.effects.enable_default(kind);
+            let values = (c.values)(&plant.effects);
+            assert_eq!(values.len(), c.params.len(), "{kind}");
+            for start in (c.grid)() {
+                assert_eq!(start.len(), c.params.len(), "{kind}");
+            }
+            // apply ∘ values is the identity on the fitted parameters.
+            let mut again = PlantParams::nominal();
+            (c.apply)(&mut again, &values, &plant);
+            let back = (c.values)(&again.effects);
+            for (a, b) in values.iter().zip(&back) {
+                assert!((a - b).abs() < 1e-9, "{kind}: {a} vs {b}");
+            }
+            assert_eq!(again.effects.active(), vec![kind]);
+            let rows: Vec<(f64, f64)> = values.iter().map(|v| (*v, 0.0)).collect();
+            assert!(!(c.report)(&rows).is_empty());
+        }
+    }
+}

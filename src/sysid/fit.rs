@@ -1,0 +1,214 @@
+//! Fitting one model structure: the data split, the replayed residuals, the
+//! Levenberg–Marquardt fit and its scores (RMSE on the fit and held out, BIC
+//! with the residuals' effective sample size), and the starting points a new
+//! candidate is fitted from.
+
+use super::candidates::candidate;
+use super::replay::{Trace, replay_into};
+use super::space::Space;
+use super::{lm, regimes};
+use crate::plant::{EffectKind, PlantParams};
+use crate::recording::Recording;
+
+/// The data: what is fitted and what is held out.
+#[derive(Debug, Clone)]
+pub(crate) struct Data {
+    /// The fitted part (replayed from its start).
+    pub fit: Trace,
+    /// The held-out trace and the sample range of it that is scored.
+    pub holdout: Trace,
+    pub holdout_range: std::ops::Range<usize>,
+    /// `true` when the held-out part continues the fitted trace in time.
+    pub split: bool,
+}
+
+impl Data {
+    pub fn new(recording: &Recording, holdout: Option<&Recording>, fraction: f64) -> Data {
+        let full = Trace::from_rows(&recording.rows);
+        match holdout {
+            Some(h) => {
+                let h = Trace::from_rows(&h.rows);
+                let n = h.len();
+                Data {
+                    fit: full,
+                    holdout: h,
+                    holdout_range: 0..n,
+                    split: false,
+                }
+            }
+            None => {
+                let n = full.len();
+                let cut = ((1.0 - fraction) * n as f64).round() as usize;
+                let fit = Trace::from_rows(&recording.rows[..cut]);
+                Data {
+                    fit,
+                    holdout: full,
+                    holdout_range: cut..n,
+                    split: true,
+                }
+            }
+        }
+    }
+}
+
+/// One fitted model structure.
+#[derive(Debug, Clone)]
+pub struct ModelFit {
+    pub space: Space,
+    pub theta: Vec<f64>,
+    pub std_theta: Vec<f64>,
+    /// Correlations of the estimates, in θ order.
+    pub correlation: Vec<Vec<f64>>,
+    pub plant: PlantParams,
+    pub rmse_c: f64,
+    pub holdout_rmse_c: f64,
+    pub bic: f64,
+    /// Residuals (measured − simulated) on the fitted trace.
+    pub residuals: Vec<f64>,
+    /// Simulated trajectory over the whole held-out trace.
+    pub holdout_sim: Vec<f64>,
+}
+
+pub(crate) fn rms(v: &[f64]) -> f64 {
+    let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if f.is_empty() {
+        return f64::NAN;
+    }
+    (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt()
+}
+
+/// Residuals measured − simulated; samples without a finite measurement count 0.
+fn residuals(measured: &[f64], sim: &[f64]) -> Vec<f64> {
+    measured
+        .iter()
+        .zip(sim)
+        .map(|(m, s)| {
+            let r = m - s;
+            if m.is_finite() { r } else { 0.0 }
+        })
+        .collect()
+}
+
+/// White-noise level of the measurement: the robust spread of its second
+/// differences (a smooth trajectory contributes ≈ 0 to them).
+pub fn noise_level_c(trace: &Trace) -> f64 {
+    let mut d: Vec<f64> = trace
+        .measured_c
+        .windows(3)
+        .map(|w| w[2] - 2.0 * w[1] + w[0])
+        .filter(|v| v.is_finite())
+        .map(f64::abs)
+        .collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f64::total_cmp);
+    // MAD → σ for a normal, then /√6 because a second difference sums three samples (1, −2, 1).
+    1.4826 * d[d.len() / 2] / 6f64.sqrt()
+}
+
+pub(crate) struct Fitter<'a> {
+    pub data: &'a Data,
+    pub base: PlantParams,
+}
+
+impl Fitter<'_> {
+    fn fit_residuals(&self, space: &Space, theta: &[f64]) -> Vec<f64> {
+        let plant = space.plant(&self.base, theta);
+        if plant.validate().is_err() {
+            return vec![f64::INFINITY; self.data.fit.len()];
+        }
+        let mut sim = Vec::new();
+        replay_into(&plant, &self.data.fit, &mut sim);
+        residuals(&self.data.fit.measured_c, &sim)
+    }
+
+    pub fn cost(&self, space: &Space, theta: &[f64]) -> f64 {
+        let r = self.fit_residuals(space, theta);
+        let s: f64 = r.iter().map(|v| v * v).sum();
+        if s.is_finite() { s } else { f64::INFINITY }
+    }
+
+    /// Fit `space` from `theta0` and score it.
+    pub fn fit(&self, space: &Space, theta0: &[f64]) -> ModelFit {
+        let f = |t: &[f64]| self.fit_residuals(space, t);
+        let fit = lm::minimise(&f, theta0, lm::LmOptions::default());
+        let rho = regimes::lag1_autocorrelation(&fit.residuals);
+        let inflation = ((1.0 + rho) / (1.0 - rho)).max(1.0);
+        let std_theta = lm::standard_errors(&fit, inflation);
+        let correlation = lm::correlations(&fit);
+        let plant = space.plant(&self.base, &fit.theta);
+        let holdout_sim = {
+            let mut sim = Vec::new();
+            replay_into(&plant, &self.data.holdout, &mut sim);
+            sim
+        };
+        let range = self.data.holdout_range.clone();
+        let holdout_res = residuals(
+            &self.data.holdout.measured_c[range.clone()],
+            &holdout_sim[range],
+        );
+        let n = fit.residuals.len() as f64;
+        let n_eff = (n / inflation).max(10.0);
+        let k = space.len() as f64;
+        let bic = n_eff * (fit.ssr / n).max(1e-300).ln() + k * n_eff.ln();
+        ModelFit {
+            space: space.clone(),
+            rmse_c: rms(&fit.residuals),
+            holdout_rmse_c: rms(&holdout_res),
+            bic,
+            std_theta,
+            correlation,
+            plant,
+            residuals: fit.residuals,
+            theta: fit.theta,
+            holdout_sim,
+        }
+    }
+
+    /// θ for `current` plus `effect`, with the effect's parameters started from
+    /// the best point of a coarse grid (the cost is multi-modal in e.g. the
+    /// transformation windows, so one starting point is not enough).
+    pub fn start_with(&self, current: &ModelFit, effect: EffectKind) -> (Space, Vec<f64>) {
+        let mut effects = current.space.effects.clone();
+        effects.push(effect);
+        let space = Space::new(&effects);
+        // Start from the current model's nominal parameters and from the plant
+        // file's: a mis-specified fit can park them far from the truth.
+        let mut from_current = current.plant.clone();
+        from_current.effects.enable_default(effect);
+        let mut from_file = current.plant.clone();
+        from_file.spring = self.base.spring;
+        from_file.convection = self.base.convection;
+        from_file.environment = self.base.environment;
+        from_file.effects.enable_default(effect);
+        // …and with the effects already kept reset to their defaults: a term
+        // fitted alone absorbs part of what the new one explains.
+        let mut fresh = from_file.clone();
+        fresh.effects = Default::default();
+        for e in &space.effects {
+            fresh.effects.enable_default(*e);
+        }
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        let c = candidate(effect);
+        let Some(range) = space.range_of(effect) else {
+            return (space.clone(), space.theta_of(&from_current));
+        };
+        for origin in [&from_current, &from_file, &fresh] {
+            let origin_theta = space.theta_of(origin);
+            for start in (c.grid)() {
+                let mut theta = origin_theta.clone();
+                for ((t, v), p) in theta[range.clone()].iter_mut().zip(&start).zip(c.params) {
+                    *t = p.transform.to_theta(*v);
+                }
+                let cost = self.cost(&space, &theta);
+                if best.as_ref().is_none_or(|(b, _)| cost < *b) {
+                    best = Some((cost, theta));
+                }
+            }
+        }
+        let base = from_current;
+        let theta = best.map_or_else(|| space.theta_of(&base), |(_, t)| t);
+        (space, theta)
+    }
+}

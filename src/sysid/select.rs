@@ -1,0 +1,300 @@
+//! Which candidates to keep: greedy forward selection with gates against
+//! over-naming, a pair search when no single candidate passes, and a backward
+//! pass that drops what a later term made redundant.
+//!
+//! A candidate (or pair) is kept when it lowers the held-out RMSE by at least
+//! `min_holdout_gain`, lowers the BIC (with the residuals' effective sample
+//! size), explains more than the measurement noise, and needs no parameter
+//! pinned at the edge of its physical range (then it mimics rather than
+//! explains). Each round refits every kept effect jointly with the new one,
+//! from several starts. The search stops when the held-out error is at the
+//! noise floor or nothing qualifies.
+
+use super::fit::{Fitter, ModelFit};
+use super::regimes;
+use super::space::{Space, Transform};
+use crate::plant::EffectKind;
+use serde::Serialize;
+
+/// The parameter of `effect` that sits at the edge of its physical range, if any.
+pub(crate) fn pinned_parameter(fit: &ModelFit, effect: EffectKind) -> Option<String> {
+    fit.space
+        .params
+        .iter()
+        .zip(&fit.theta)
+        .filter(|(p, _)| p.effect == Some(effect))
+        .find_map(|(p, &theta)| {
+            let u = 1.0 / (1.0 + (-theta).exp());
+            let pinned = match p.transform {
+                Transform::LogBounded { .. } => !(0.01..=0.99).contains(&u),
+                Transform::Logistic => !(0.01..=0.99).contains(&u),
+                Transform::Log | Transform::LogAbove { .. } | Transform::Linear { .. } => false,
+            };
+            pinned.then(|| {
+                format!(
+                    "{} = {:.4} is pinned at the edge of its physical range",
+                    p.name,
+                    p.transform.to_value(theta)
+                )
+            })
+        })
+}
+
+/// How far the BIC must fall. With n_eff (often only tens of independent
+/// samples when a term is missing) the penalty is already conservative, so
+/// "falls at all" is the criterion; the held-out gain and the
+/// explained-above-noise tests carry the significance.
+const BIC_EVIDENCE: f64 = 0.0;
+/// A model whose held-out RMSE is within this factor of the measurement noise has nothing left to explain.
+pub(crate) const NOISE_FLOOR: f64 = 1.15;
+/// What a term explains (in quadrature) must exceed the noise by this factor.
+/// At 1.0 a radiation term explaining 1.1× the noise, and a radiation +
+/// power pair explaining 1.26× on an enclosure recording, were accepted —
+/// both spurious (seeds 2 and 3 of docs/sysid.md); 1.5 was chosen on seeds
+/// 1–3 and checked on seeds 4–5.
+const EXPLAINED_OVER_NOISE: f64 = 1.5;
+
+/// BIC(larger) − BIC(smaller) on one footing: both with the effective sample
+/// size of the smaller model's residuals (autocorrelated residuals carry fewer
+/// independent samples than rows; each model's own n_eff would make the two
+/// criteria incomparable).
+pub(crate) fn delta_bic(smaller: &ModelFit, larger: &ModelFit) -> f64 {
+    let n = smaller.residuals.len() as f64;
+    let rho = regimes::lag1_autocorrelation(&smaller.residuals);
+    let n_eff = (n * (1.0 - rho) / (1.0 + rho)).clamp(10.0, n);
+    let ssr = |f: &ModelFit| f.residuals.iter().map(|r| r * r).sum::<f64>().max(1e-300);
+    let dk = larger.space.len() as f64 - smaller.space.len() as f64;
+    n_eff * (ssr(larger) / ssr(smaller)).ln() + dk * n_eff.ln()
+}
+
+/// One candidate tried in one round of the selection.
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateTrial {
+    pub round: usize,
+    /// The candidate: one effect, or two tried together when no single one passed.
+    pub effects: Vec<EffectKind>,
+    pub rmse_c: f64,
+    pub holdout_rmse_c: f64,
+    /// Relative held-out RMSE reduction against the model of that round.
+    pub holdout_gain: f64,
+    pub delta_bic: f64,
+    pub accepted: bool,
+    /// Set when the fit needs a parameter pinned at the edge of its physical
+    /// range: then the term is mimicking something else, not explaining it.
+    pub pinned: Option<String>,
+}
+
+/// What the search kept: each effect with the model before and after it was added.
+pub(crate) struct Selection {
+    pub current: ModelFit,
+    /// (effects added together, model before, model after), in the order added.
+    pub added: Vec<(Vec<EffectKind>, ModelFit, ModelFit)>,
+    pub trials: Vec<CandidateTrial>,
+    /// The single fits of the last round, when it kept nothing: each candidate
+    /// left out, fitted on top of the final model (the evidence for its verdict).
+    pub left_out: Vec<(EffectKind, ModelFit)>,
+}
+
+/// Gates and search settings.
+pub(crate) struct Gates {
+    pub min_holdout_gain: f64,
+    pub noise_c: f64,
+}
+
+/// Reported as the search goes: round, what is being fitted.
+pub type Progress<'a> = &'a mut dyn FnMut(&str);
+
+/// One scored try of `effects` on top of `current`.
+fn score(
+    gates: &Gates,
+    round: usize,
+    current: &ModelFit,
+    effects: &[EffectKind],
+    fit: &ModelFit,
+) -> (CandidateTrial, bool) {
+    let gain = 1.0 - fit.holdout_rmse_c / current.holdout_rmse_c;
+    let delta_bic = delta_bic(current, fit);
+    let edge = effects.iter().find_map(|e| pinned_parameter(fit, *e));
+    // The part of the held-out error the term explains, in quadrature: it must
+    // stand above the measurement noise itself, or the term is fitting slow
+    // sensor wander rather than physics.
+    let explained_c = (current.holdout_rmse_c.powi(2) - fit.holdout_rmse_c.powi(2))
+        .max(0.0)
+        .sqrt();
+    let accepted = gain >= gates.min_holdout_gain
+        && explained_c >= EXPLAINED_OVER_NOISE * gates.noise_c
+        && delta_bic < -BIC_EVIDENCE
+        && fit.holdout_rmse_c.is_finite()
+        && edge.is_none();
+    (
+        CandidateTrial {
+            round,
+            effects: effects.to_vec(),
+            rmse_c: fit.rmse_c,
+            holdout_rmse_c: fit.holdout_rmse_c,
+            holdout_gain: gain,
+            delta_bic,
+            accepted: false,
+            pinned: edge,
+        },
+        accepted,
+    )
+}
+
+/// A start for `current` plus two new effects: each new effect's parameters as
+/// its own single fit of this round left them, everything else as `current`.
+fn warm_pair(current: &ModelFit, pair: [(EffectKind, &ModelFit); 2]) -> (Space, Vec<f64>) {
+    let mut effects = current.space.effects.clone();
+    effects.extend(pair.iter().map(|(e, _)| *e));
+    let space = Space::new(&effects);
+    let mut plant = current.plant.clone();
+    for (e, _) in &pair {
+        plant.effects.enable_default(*e);
+    }
+    let mut theta = space.theta_of(&plant);
+    for (e, single) in pair {
+        if let (Some(to), Some(from)) = (space.range_of(e), single.space.range_of(e)) {
+            theta[to].copy_from_slice(&single.theta[from]);
+        }
+    }
+    (space, theta)
+}
+
+/// Forward selection (singles, then pairs when no single passes), then the backward pass.
+pub(crate) fn select(
+    fitter: &Fitter<'_>,
+    nominal: &ModelFit,
+    candidates: &[EffectKind],
+    gates: &Gates,
+    progress: Progress<'_>,
+) -> Selection {
+    let mut current = nominal.clone();
+    let mut trials: Vec<CandidateTrial> = Vec::new();
+    let mut added: Vec<(Vec<EffectKind>, ModelFit, ModelFit)> = Vec::new();
+    let mut remaining: Vec<EffectKind> = candidates.to_vec();
+    let mut left_out = Vec::new();
+    let mut round = 0;
+    while !remaining.is_empty() && current.holdout_rmse_c > NOISE_FLOOR * gates.noise_c {
+        round += 1;
+        let mut singles: Vec<(EffectKind, ModelFit)> = Vec::new();
+        let mut best: Option<(Vec<EffectKind>, ModelFit)> = None;
+        for &e in &remaining {
+            progress(&format!(
+                "round {round}: {} + {e}",
+                describe(&current.space.effects)
+            ));
+            let (space, theta) = fitter.start_with(&current, e);
+            let fit = fitter.fit(&space, &theta);
+            let (trial, accepted) = score(gates, round, &current, &[e], &fit);
+            trials.push(trial);
+            if accepted
+                && best
+                    .as_ref()
+                    .is_none_or(|(_, b)| fit.holdout_rmse_c < b.holdout_rmse_c)
+            {
+                best = Some((vec![e], fit.clone()));
+            }
+            singles.push((e, fit));
+        }
+        if best.is_none() && remaining.len() >= 2 {
+            // No single term passes: two that only explain the residual together
+            // (e.g. a lag and the transformation) may. Only pairs whose members
+            // each did better than the current model alone are tried.
+            let helpful: Vec<&(EffectKind, ModelFit)> = singles
+                .iter()
+                .filter(|(_, f)| f.holdout_rmse_c < current.holdout_rmse_c)
+                .collect();
+            for (i, a) in helpful.iter().enumerate() {
+                for b in &helpful[i + 1..] {
+                    progress(&format!(
+                        "round {round}: {} + {} and {} together",
+                        describe(&current.space.effects),
+                        a.0,
+                        b.0
+                    ));
+                    let (space, theta) = warm_pair(&current, [(a.0, &a.1), (b.0, &b.1)]);
+                    let fit = fitter.fit(&space, &theta);
+                    let pair = [a.0, b.0];
+                    let (trial, mut accepted) = score(gates, round, &current, &pair, &fit);
+                    // Together they must beat each of them alone by the same margin,
+                    // or the pair is one term plus a passenger.
+                    accepted &= [&a.1, &b.1].iter().all(|single| {
+                        fit.holdout_rmse_c <= (1.0 - gates.min_holdout_gain) * single.holdout_rmse_c
+                    });
+                    trials.push(trial);
+                    if accepted
+                        && best
+                            .as_ref()
+                            .is_none_or(|(_, f)| fit.holdout_rmse_c < f.holdout_rmse_c)
+                    {
+                        best = Some((pair.to_vec(), fit));
+                    }
+                }
+            }
+        }
+        let Some((effects, fit)) = best else {
+            left_out = singles;
+            break;
+        };
+        if let Some(t) = trials
+            .iter_mut()
+            .rev()
+            .find(|t| t.round == round && t.effects == effects)
+        {
+            t.accepted = true;
+        }
+        remaining.retain(|e| !effects.contains(e));
+        added.push((effects, current.clone(), fit.clone()));
+        current = fit;
+    }
+
+    // Backward pass: an effect kept early may be redundant once a later one is in.
+    if current.space.effects.len() > 1 {
+        loop {
+            let effects = current.space.effects.clone();
+            let mut dropped = false;
+            for &e in &effects {
+                progress(&format!(
+                    "backward pass: {} without {e}",
+                    describe(&effects)
+                ));
+                let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
+                let space = Space::new(&rest);
+                let theta = space.theta_of(&current.plant);
+                let without = fitter.fit(&space, &theta);
+                let loss = 1.0 - current.holdout_rmse_c / without.holdout_rmse_c;
+                if loss < gates.min_holdout_gain / 2.0 {
+                    tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
+                    for (group, _, _) in &mut added {
+                        group.retain(|a| *a != e);
+                    }
+                    added.retain(|(group, _, _)| !group.is_empty());
+                    current = without;
+                    dropped = true;
+                    break;
+                }
+            }
+            if !dropped || current.space.effects.len() <= 1 {
+                break;
+            }
+        }
+    }
+    Selection {
+        current,
+        added,
+        trials,
+        left_out,
+    }
+}
+
+fn describe(effects: &[EffectKind]) -> String {
+    if effects.is_empty() {
+        "nominal".into()
+    } else {
+        effects
+            .iter()
+            .map(|e| e.name())
+            .collect::<Vec<_>>()
+            .join(" + ")
+    }
+}
