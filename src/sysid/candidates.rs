@@ -21,6 +21,9 @@ pub struct Param {
     pub transform: Transform,
 }
 
+/// A parameter under its plant-file name: (name, value, standard error).
+pub type Named = (&'static str, f64, f64);
+
 /// A candidate term.
 pub struct Candidate {
     pub kind: EffectKind,
@@ -39,7 +42,7 @@ pub struct Candidate {
     /// Switch it on in `plant` with these values (`base`: what the fit holds fixed).
     pub apply: fn(&mut PlantParams, &[f64], &PlantParams),
     /// (name, value, standard error) under the plant file's names, from `params` order.
-    pub report: fn(&[(f64, f64)]) -> Vec<(&'static str, f64, f64)>,
+    pub report: fn(&[(f64, f64)]) -> Vec<Named>,
 }
 
 /// Lags shorter than this are invisible at a 0.5 s sampling period.
@@ -61,7 +64,7 @@ fn singles(values: &[f64]) -> Vec<Vec<f64>> {
     values.iter().map(|v| vec![*v]).collect()
 }
 
-fn as_named(names: &'static [Param], rows: &[(f64, f64)]) -> Vec<(&'static str, f64, f64)> {
+fn as_named(names: &'static [Param], rows: &[(f64, f64)]) -> Vec<Named> {
     names
         .iter()
         .zip(rows)
