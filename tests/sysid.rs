@@ -347,11 +347,19 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
         "report.json",
         "trajectories.svg",
         "residual-by-temperature.svg",
+        "step-1-sensor_lag.svg",
     ] {
         assert!(report_dir.join(file).exists(), "{file} missing");
     }
     let md = std::fs::read_to_string(report_dir.join("report.md")).expect("report");
     assert!(md.contains("| calibrated nominal (paper's model) |") && md.contains("sensor_lag"));
+    assert!(md.contains("![step 1](step-1-sensor_lag.svg)"), "{md}");
+    assert!(md.contains("## What this recording can tell about each candidate"));
+    assert_eq!(json["verdicts"].as_array().map(Vec::len), Some(8));
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("round 1"),
+        "progress on stderr"
+    );
 
     // The improved plant drives the simulator like any other plant file.
     let eval = smagrip(&[

@@ -202,3 +202,82 @@ pub fn residual_by_temperature(path: &Path, a: &Analysis) -> Result<(), PlotErro
         .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))
 }
+
+/// One kept step: RMS residual by regime on the fitted data before and after
+/// the step's effects were added — where each named effect did its work.
+pub fn residual_by_regime(path: &Path, a: &Analysis, step: &super::Step) -> Result<(), PlotError> {
+    let e = err(path);
+    let range = 0..a.fit_trace.len();
+    let before = super::regimes::breakdown(&a.fit_trace, &step.before, range.clone());
+    let after = super::regimes::breakdown(&a.fit_trace, &step.after, range);
+    let rows: Vec<(String, f64, f64)> = before
+        .iter()
+        .filter_map(|b| {
+            after
+                .iter()
+                .find(|x| x.family == b.family && x.regime == b.regime)
+                .map(|x| {
+                    (
+                        format!("{}: {}", b.family, b.regime),
+                        b.rms_residual_c,
+                        x.rms_residual_c,
+                    )
+                })
+        })
+        .collect();
+    let n = rows.len().max(1);
+    let hi = rows
+        .iter()
+        .map(|r| r.1.max(r.2))
+        .fold(0.0f64, f64::max)
+        .max(1e-3)
+        * 1.1;
+    let names: Vec<String> = step.effects.iter().map(|x| x.name().to_owned()).collect();
+    let root = SVGBackend::new(path, (900, (70 + 26 * n) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    // Three units per row from the bottom: after (blue), before (red), a gap; the
+    // label sits on the line between the two bars.
+    let rows_i32 = n as i32;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "RMS residual by regime, before (red) / after (blue) {}",
+                names.join(" + ")
+            ),
+            ("sans-serif", 16),
+        )
+        .margin(10)
+        .x_label_area_size(32)
+        .y_label_area_size(300)
+        .build_cartesian_2d(0f64..hi, 0i32..3 * rows_i32)
+        .map_err(|x| e(x.to_string()))?;
+    let labels: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .y_labels((3 * n + 1).min(400))
+        .y_label_formatter(&|y: &i32| {
+            if y.rem_euclid(3) == 1 {
+                let k = (y / 3) as usize;
+                labels
+                    .get(n.saturating_sub(k + 1))
+                    .cloned()
+                    .unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("RMS residual on the fitted data (°C)")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, (_, b, a)) in rows.iter().enumerate() {
+        let k = (n - i - 1) as i32;
+        chart
+            .draw_series([
+                Rectangle::new([(0.0, 3 * k + 1), (*b, 3 * k + 2)], RED.mix(0.7).filled()),
+                Rectangle::new([(0.0, 3 * k), (*a, 3 * k + 1)], BLUE.mix(0.7).filled()),
+            ])
+            .map_err(|x| e(x.to_string()))?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}

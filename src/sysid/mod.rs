@@ -222,7 +222,7 @@ fn verdict(effect: EffectKind, base: &ModelFit, fit: Option<&ModelFit>, noise_c:
         effect,
         verdict: VerdictKind::NotNeeded,
         detail: format!(
-            "not needed: the recording pins it down ({}) and it explains {explained_c:.3} °C of the held-out error{}",
+            "not needed: fitted on top of the final model ({}), it explains {explained_c:.3} °C of the held-out error{}",
             params.join(", "),
             if explained_c < noise_c {
                 format!(", below the {noise_c:.3} °C noise")
@@ -288,6 +288,16 @@ pub struct Analysis {
     pub holdout_trace: Trace,
     pub holdout_range: std::ops::Range<usize>,
     pub fit_trace: Trace,
+    /// Each kept step: the effects added together, and the fitted data's
+    /// residuals before and after (for the per-effect figures).
+    pub steps: Vec<Step>,
+}
+
+/// One step of the selection that was kept.
+pub struct Step {
+    pub effects: Vec<EffectKind>,
+    pub before: Vec<f64>,
+    pub after: Vec<f64>,
 }
 
 fn mechanism(effect: EffectKind) -> &'static str {
@@ -439,6 +449,14 @@ pub fn analyse_with_progress(
         .collect();
 
     let improved_mismatch = regimes::breakdown(&data.fit, &current.residuals, fit_range.clone());
+    let steps: Vec<Step> = added
+        .iter()
+        .map(|(effects, before, after)| Step {
+            effects: effects.clone(),
+            before: before.residuals.clone(),
+            after: after.residuals.clone(),
+        })
+        .collect();
     let findings = added
         .iter()
         .flat_map(|(group, before, after)| group.iter().map(move |e| (e, group, before, after)))
@@ -531,6 +549,7 @@ pub fn analyse_with_progress(
         holdout_trace: data.holdout.clone(),
         holdout_range: data.holdout_range.clone(),
         fit_trace: data.fit.clone(),
+        steps,
     })
 }
 

@@ -175,6 +175,16 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         out,
         "![residual by temperature](residual-by-temperature.svg)\n"
     );
+    if !a.steps.is_empty() {
+        let _ = writeln!(
+            out,
+            "Where each kept step did its work (RMS residual by regime on the fitted data, red before, blue after):\n"
+        );
+        for (k, step) in a.steps.iter().enumerate() {
+            let file = step_figure(k, step);
+            let _ = writeln!(out, "![step {}]({file})\n", k + 1);
+        }
+    }
     let _ = writeln!(
         out,
         "## Parameters (± one standard error, widened for correlated residuals)\n"
@@ -242,6 +252,12 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     out
 }
 
+/// File name of the figure for kept step `k`.
+fn step_figure(k: usize, step: &super::Step) -> String {
+    let names: Vec<&str> = step.effects.iter().map(|e| e.name()).collect();
+    format!("step-{}-{}.svg", k + 1, names.join("+"))
+}
+
 /// Write everything into `dir`; sets `report.improved.plant_file`.
 pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
     std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
@@ -253,6 +269,9 @@ pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
     a.report.improved.plant_file = Some(plant_path.display().to_string());
     figures::trajectories(&dir.join("trajectories.svg"), a)?;
     figures::residual_by_temperature(&dir.join("residual-by-temperature.svg"), a)?;
+    for (k, step) in a.steps.iter().enumerate() {
+        figures::residual_by_regime(&dir.join(step_figure(k, step)), a, step)?;
+    }
     write(&dir.join("report.md"), &markdown(a, "improved-plant.toml"))?;
     write(
         &dir.join("report.json"),
