@@ -126,6 +126,18 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
                 series,
                 0.35,
             );
+            // Fan running: room air drawn through the chamber plus the wall path
+            // with its forced (×3) air film.
+            let forced_series = 1.0
+                / (1.0 / (3.0 * e.air_to_wall_w_per_k)
+                    + 1.0 / e.wall_w_per_k
+                    + 1.0 / e.wall_to_room_w_per_k);
+            assert_within(
+                "conductance_fan_on_w_per_k",
+                get("conductance_fan_on_w_per_k"),
+                e.vent_fan_on_w_per_k + forced_series,
+                0.5,
+            );
             let c = get("heat_capacity_j_per_k");
             let (lo, hi) = (
                 e.air_heat_capacity_j_per_k,

@@ -142,6 +142,8 @@ impl EffectRandomization {
         let enclosure = EnclosureHeating {
             heat_capacity_j_per_k: u(self.enclosure_heat_capacity_j_per_k),
             conductance_w_per_k: u(self.enclosure_conductance_w_per_k),
+            // Randomised plants keep one conductance (training stays as it was).
+            conductance_fan_on_w_per_k: None,
         };
         let fan = FanDynamics {
             tau_s: u(self.fan_tau_s),
@@ -240,6 +242,7 @@ fn jitter_base_effects<R: Rng>(
         out.enclosure_heating = Some(EnclosureHeating {
             heat_capacity_j_per_k: e.heat_capacity_j_per_k * scaled[3],
             conductance_w_per_k: e.conductance_w_per_k * scaled[4],
+            conductance_fan_on_w_per_k: e.conductance_fan_on_w_per_k.map(|g| g * scaled[4]),
         });
     }
     if let Some(e) = base.fan_dynamics {

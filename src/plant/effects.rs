@@ -13,7 +13,7 @@
 //! | `sensor_lag` | the thermistor bead and its glue are a thermal mass of their own: the sensed temperature follows the spring's with a first-order lag | `tau_s` |
 //! | `actuation_delay` | commands take effect late (USB latency, firmware queue, MOSFET gate driver) | `delay_s` |
 //! | `latent_heat` | the martensite ↔ austenite transformation absorbs enthalpy while heating through one window and releases it while cooling through a lower one (hysteresis) | `enthalpy_j`, `heating_start_c`, `heating_end_c`, `cooling_start_c`, `cooling_end_c` |
-//! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room | `heat_capacity_j_per_k`, `conductance_w_per_k` |
+//! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional) |
 //! | `fan_dynamics` | the fan spins up and down over seconds, so forced convection ramps | `tau_s` |
 //! | `ambient_drift` | the room warms or cools during a session | `rate_c_per_h` |
 //! | `radiation` | grey-body exchange with the surroundings, ∝ T⁴ | `emissivity` |
@@ -97,7 +97,22 @@ fn default_kinetics_tau_s() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct EnclosureHeating {
     pub heat_capacity_j_per_k: f64,
+    /// Exchange with the room with the fan off.
     pub conductance_w_per_k: f64,
+    /// Exchange with the room with the fan running (the chamber is ventilated);
+    /// in between it follows the fan's level. Default: the same as fan off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conductance_fan_on_w_per_k: Option<f64>,
+}
+
+impl EnclosureHeating {
+    /// The exchange with the room at fan level `level` (0 off, 1 full speed).
+    pub fn conductance_at_w_per_k(&self, level: f64) -> f64 {
+        let on = self
+            .conductance_fan_on_w_per_k
+            .unwrap_or(self.conductance_w_per_k);
+        self.conductance_w_per_k + level.clamp(0.0, 1.0) * (on - self.conductance_w_per_k)
+    }
 }
 
 /// Fan speed `s ∈ [0, 1]` with `ds/dt = (fan − s)/tau_s`; `h = h_nat + s·(h_forced − h_nat)`.
@@ -249,6 +264,7 @@ impl Effects {
                 self.enclosure_heating.get_or_insert(EnclosureHeating {
                     heat_capacity_j_per_k: 20.0,
                     conductance_w_per_k: 0.1,
+                    conductance_fan_on_w_per_k: None,
                 });
             }
             EffectKind::FanDynamics => {
@@ -319,6 +335,14 @@ impl Effects {
                 1e-6,
                 1e3,
             )?;
+            if let Some(g) = e.conductance_fan_on_w_per_k {
+                range(
+                    "effects.enclosure_heating.conductance_fan_on_w_per_k",
+                    g,
+                    1e-6,
+                    1e3,
+                )?;
+            }
         }
         if let Some(e) = &self.fan_dynamics {
             range("effects.fan_dynamics.tau_s", e.tau_s, 0.0, 600.0)?;

@@ -264,7 +264,8 @@ impl ThermalModel {
         }
         if let Some(enc) = e.enclosure_heating {
             let from_spring_w = -flows.convection_w;
-            let to_room_w = enc.conductance_w_per_k * (x.enclosure_c - u.ambient_c);
+            let g = enc.conductance_at_w_per_k(self.fan_level(x, u));
+            let to_room_w = g * (x.enclosure_c - u.ambient_c);
             rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
         }
         if let Some(f) = e.fan_dynamics.filter(|f| f.tau_s > 0.0) {
@@ -313,7 +314,10 @@ fn stable_substep_s(p: &PlantParams) -> f64 {
         fastest_s = fastest_s.min(l.kinetics_tau_s);
     }
     if let Some(enc) = e.enclosure_heating {
-        let g = p.conductance_w_per_k(true) + enc.conductance_w_per_k;
+        let g = p.conductance_w_per_k(true)
+            + enc
+                .conductance_at_w_per_k(0.0)
+                .max(enc.conductance_at_w_per_k(1.0));
         fastest_s = fastest_s.min(enc.heat_capacity_j_per_k / g);
     }
     p.integrator.max_substep_s.min(0.4 * fastest_s).max(1e-4)

@@ -10,7 +10,7 @@
 //! | `sensor_lag` | a bead coupled to the spring *and* (weakly, fan-dependent) to the air, then a housing lag: two states, a small static error | one first-order lag |
 //! | `actuation_delay` | FIFO transport delay with per-command jitter | one fixed delay |
 //! | `latent_heat` | rate-independent Liang–Rogers cosine kinetics (apparent heat capacity) | linear ramps with relaxation kinetics |
-//! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass) | one lumped air mass |
+//! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass); with the fan running, room air is drawn through the chamber (exchange ∝ speed^0.8) and the air–wall film is forced (×(1 + 2·speed)) | one lumped air mass whose exchange with the room is linear in the fan level |
 //! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | one symmetric lag, `h` linear in speed |
 //! | `ambient_drift` | sinusoidal HVAC cycle of a few hours | a linear drift |
 //! | `radiation` | to walls 0.5–1.5 °C colder than the air, emissivity rising with oxidation/temperature, `ε(T) = ε₂₅ + k·(T − 25)` | constant ε, to the air temperature |
@@ -76,6 +76,8 @@ pub struct DistributedEnclosure {
     /// Conductance through the whole wall thickness.
     pub wall_w_per_k: f64,
     pub wall_to_room_w_per_k: f64,
+    /// Room air drawn through the chamber at full fan speed (ρ·c_p·flow).
+    pub vent_fan_on_w_per_k: f64,
 }
 
 /// Asymmetric fan with a power-law convection coefficient.
@@ -187,6 +189,8 @@ impl TruthSpec {
             air_to_wall_w_per_k: draw(&mut rng, 0.3, 0.45),
             wall_w_per_k: draw(&mut rng, 1.0, 1.5),
             wall_to_room_w_per_k: draw(&mut rng, 0.12, 0.18),
+            // Drawn last (below), so that adding it changed no other effect's draw.
+            vent_fan_on_w_per_k: 0.0,
         };
         let spin_up_tau_s = draw(&mut rng, 1.5, 3.0);
         let fan = AsymmetricFan {
@@ -212,6 +216,9 @@ impl TruthSpec {
             center_c: draw(&mut rng, 48.0, 56.0),
             width_c: draw(&mut rng, 8.0, 12.0),
         };
+        // A chamber fan moving 0.25–0.5 L/s of room air: ρ·c_p·flow ≈ 0.3–0.6 W/K.
+        let mut enclosure = enclosure;
+        enclosure.vent_fan_on_w_per_k = draw(&mut rng, 0.3, 0.6);
         for kind in effects {
             match kind {
                 EffectKind::SensorLag => hidden.sensor_lag = Some(sensor),
@@ -385,6 +392,14 @@ impl TruthPlant {
         }
     }
 
+    /// The fan's speed, 0–1: its own dynamics when they are hidden, else the command.
+    fn fan_speed_fraction(&self) -> f64 {
+        match self.spec.hidden.fan_dynamics {
+            Some(_) => self.fan_speed.clamp(0.0, 1.0),
+            None => f64::from(u8::from(self.acting.fan)),
+        }
+    }
+
     fn h_w_per_m2_k(&self) -> f64 {
         let c = &self.spec.base.convection;
         match self.spec.hidden.fan_dynamics {
@@ -435,12 +450,15 @@ impl TruthPlant {
             let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
             let node_c = e.wall_heat_capacity_j_per_k / 3.0;
             let g_inner = 3.0 * e.wall_w_per_k;
-            let to_wall = e.air_to_wall_w_per_k * (self.air_c - self.wall_c[0]);
+            let speed = self.fan_speed_fraction();
+            let to_wall =
+                e.air_to_wall_w_per_k * (1.0 + 2.0 * speed) * (self.air_c - self.wall_c[0]);
+            let vent = e.vent_fan_on_w_per_k * speed.powf(0.8) * (self.air_c - ambient);
             let w = self.wall_c;
             let q01 = g_inner * (w[0] - w[1]);
             let q12 = g_inner * (w[1] - w[2]);
             let out = e.wall_to_room_w_per_k * (w[2] - ambient);
-            self.air_c += h * (from_spring - to_wall) / e.air_heat_capacity_j_per_k;
+            self.air_c += h * (from_spring - to_wall - vent) / e.air_heat_capacity_j_per_k;
             self.wall_c[0] += h * (to_wall - q01) / node_c;
             self.wall_c[1] += h * (q01 - q12) / node_c;
             self.wall_c[2] += h * (q12 - out) / node_c;

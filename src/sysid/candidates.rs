@@ -153,7 +153,7 @@ static TABLE: [Candidate; 8] = [
     Candidate {
         kind: EffectKind::EnclosureHeating,
         experiment: "a 10-minute hold at 60 % duty followed by fan on/off steps at steady state: a second thermal mass warms and cools on its own time scale",
-        mechanism: "the chamber air warms up: the spring convects to an enclosure that is a second thermal mass, not to the room",
+        mechanism: "the chamber air warms up: the spring convects to an enclosure that is a second thermal mass, not to the room, and the fan ventilates it",
         params: &[
             // 0.5 J/K (half a litre of air) to 5 kJ/K (a few kilograms of housing).
             param(
@@ -173,12 +173,24 @@ static TABLE: [Candidate; 8] = [
                     max: 20_000.0,
                 },
             ),
+            // Exchange with the fan running over exchange with it off: a ventilated
+            // chamber exchanges far faster. Below 1 is allowed (and unphysical), so
+            // that a fan-independent enclosure does not sit at the edge of the range.
+            param(
+                "fan_exchange_ratio",
+                Transform::LogBounded {
+                    min: 0.2,
+                    max: 200.0,
+                },
+            ),
         ],
         grid: || {
             let mut out = Vec::new();
             for c in [5.0, 20.0, 80.0] {
                 for g in [0.03, 0.1, 0.3] {
-                    out.push(vec![c, c / g]);
+                    for ratio in [1.0, 5.0] {
+                        out.push(vec![c, c / g, ratio]);
+                    }
                 }
             }
             out
@@ -188,22 +200,28 @@ static TABLE: [Candidate; 8] = [
                 vec![
                     c.heat_capacity_j_per_k,
                     c.heat_capacity_j_per_k / c.conductance_w_per_k,
+                    c.conductance_at_w_per_k(1.0) / c.conductance_w_per_k,
                 ]
             })
         },
         apply: |p, v, _| {
+            let g = v[0] / v[1];
             p.effects.enclosure_heating = Some(EnclosureHeating {
                 heat_capacity_j_per_k: v[0],
-                conductance_w_per_k: v[0] / v[1],
+                conductance_w_per_k: g,
+                conductance_fan_on_w_per_k: Some(g * v[2]),
             })
         },
         report: |r| {
-            let ((c, sc), (tau, st)) = (r[0], r[1]);
+            let ((c, sc), (tau, st), (ratio, sr)) = (r[0], r[1], r[2]);
             let g = c / tau;
             let sg = g * ((sc / c).powi(2) + (st / tau).powi(2)).sqrt();
+            let g_on = g * ratio;
+            let sg_on = g_on * ((sg / g).powi(2) + (sr / ratio).powi(2)).sqrt();
             vec![
                 ("heat_capacity_j_per_k", c, sc),
                 ("conductance_w_per_k", g, sg),
+                ("conductance_fan_on_w_per_k", g_on, sg_on),
             ]
         },
     },
