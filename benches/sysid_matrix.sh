@@ -5,6 +5,8 @@
 #   hidden, seed, held-out RMSE nominal, improved, noise, EXACT|miss, hits/truth, named, seconds
 #
 #   SEEDS="1 2 3" bash benches/sysid_matrix.sh [SMAGRIP_BINARY] [WORK_DIR] > matrix.tsv
+#   VENTILATED=1 …   the hidden chamber is ventilated by the fan (synth --ventilated-chamber);
+#                    use another WORK_DIR, the recordings differ
 #
 # Seeds 1–3 are the ones the gates were chosen on; 4 and 5 are the validation seeds. About
 # 3 minutes per seed on 2 cores (release build); recordings are kept in WORK_DIR for re-runs.
@@ -18,7 +20,8 @@ for e in none sensor_lag actuation_delay latent_heat enclosure_heating fan_dynam
   actuation_delay,ambient_drift,power_dependence "$ALL"; do
   for s in ${SEEDS:-1 2 3}; do
     f="$WORK/$(echo "$e" | tr , +)-$s.csv"
-    [ -f "$f" ] || "$BIN" synth --effects "$e" --seed "$s" --minutes 40 --out "$f" >/dev/null 2>&1
+    [ -f "$f" ] || "$BIN" synth --effects "$e" --seed "$s" --minutes 40 ${VENTILATED:+--ventilated-chamber} \
+      --out "$f" >/dev/null 2>&1
     "$BIN" sysid --recording "$f" --json 2>/dev/null | python3 -c '
 import json, sys
 e, s = sys.argv[1], sys.argv[2]

@@ -20,7 +20,11 @@ use smagrip::sysid::{Analysis, SysidOptions, analyse};
 use std::collections::BTreeMap;
 
 fn analyse_synth(effects: &[EffectKind], seed: u64) -> (Analysis, TruthSpec) {
-    let (recording, truth) = generate(&SynthConfig::new(effects.to_vec(), seed, 40.0));
+    analyse_config(&SynthConfig::new(effects.to_vec(), seed, 40.0))
+}
+
+fn analyse_config(cfg: &SynthConfig) -> (Analysis, TruthSpec) {
+    let (recording, truth) = generate(cfg);
     let analysis = analyse(
         &recording,
         None,
@@ -126,16 +130,21 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
                 series,
                 0.35,
             );
-            // Fan running: room air drawn through the chamber plus the wall path
-            // with its forced (×3) air film.
-            let forced_series = 1.0
-                / (1.0 / (3.0 * e.air_to_wall_w_per_k)
-                    + 1.0 / e.wall_w_per_k
-                    + 1.0 / e.wall_to_room_w_per_k);
+            // Fan running, in a ventilated chamber: room air drawn through it plus
+            // the wall path with its forced (×3) air film; otherwise as fan off.
+            let fan_on = if e.ventilated {
+                e.vent_fan_on_w_per_k
+                    + 1.0
+                        / (1.0 / (3.0 * e.air_to_wall_w_per_k)
+                            + 1.0 / e.wall_w_per_k
+                            + 1.0 / e.wall_to_room_w_per_k)
+            } else {
+                series
+            };
             assert_within(
                 "conductance_fan_on_w_per_k",
                 get("conductance_fan_on_w_per_k"),
-                e.vent_fan_on_w_per_k + forced_series,
+                fan_on,
                 0.5,
             );
             let c = get("heat_capacity_j_per_k");
@@ -458,4 +467,26 @@ fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     let lag = verdict(EffectKind::SensorLag);
     assert_eq!(lag.verdict, VerdictKind::NotNeeded, "{lag:?}");
     assert!(lag.experiment.is_none());
+}
+
+#[test]
+fn a_chamber_the_fan_ventilates_is_named_with_both_conductances() {
+    let cfg = SynthConfig {
+        ventilated_chamber: true,
+        ..SynthConfig::new(vec![EffectKind::EnclosureHeating], 1, 40.0)
+    };
+    let (a, truth) = analyse_config(&cfg);
+    assert_eq!(
+        named(&a),
+        vec![EffectKind::EnclosureHeating],
+        "{:#?}",
+        a.report.candidates
+    );
+    check_recovery(&a, &truth, EffectKind::EnclosureHeating);
+    assert_halves_holdout_error(&a);
+    let p = params(&a, EffectKind::EnclosureHeating);
+    assert!(
+        p["conductance_fan_on_w_per_k"] > 3.0 * p["conductance_w_per_k"],
+        "the fan ventilates: {p:?}"
+    );
 }

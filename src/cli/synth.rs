@@ -21,6 +21,10 @@ pub struct SynthArgs {
     /// Length of the recording.
     #[arg(long, default_value_t = 40.0)]
     pub minutes: f64,
+    /// With `enclosure_heating` hidden: the fan ventilates the chamber (room air is drawn
+    /// through it while the fan runs), as a fan-cooled chamber would (docs/sysid.md).
+    #[arg(long)]
+    pub ventilated_chamber: bool,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
@@ -35,6 +39,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     );
     let cfg = SynthConfig {
         session: args.session,
+        ventilated_chamber: args.ventilated_chamber,
         ..SynthConfig::new(effects, args.seed, args.minutes)
     };
     let (recording, truth) = generate(&cfg);

@@ -33,6 +33,8 @@ pub struct SynthConfig {
     pub session: u64,
     pub minutes: f64,
     pub period_s: f64,
+    /// The hidden chamber (if `enclosure_heating` is hidden) is ventilated by the fan.
+    pub ventilated_chamber: bool,
 }
 
 impl SynthConfig {
@@ -43,6 +45,7 @@ impl SynthConfig {
             session: 0,
             minutes,
             period_s: 0.5,
+            ventilated_chamber: false,
         }
     }
 }
@@ -61,7 +64,10 @@ const EXCITATION_CEILING_C: f64 = 75.0;
 
 /// Record one session of the concealed-effect plant.
 pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
-    let spec = TruthSpec::draw(&cfg.effects, cfg.seed);
+    let mut spec = TruthSpec::draw(&cfg.effects, cfg.seed);
+    if let Some(e) = spec.hidden.enclosure_heating.as_mut() {
+        e.ventilated = cfg.ventilated_chamber;
+    }
     let session_seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(cfg.session);
     let mut plant = TruthPlant::new(spec.clone(), session_seed);
     let mut rng = ChaCha8Rng::seed_from_u64(session_seed ^ 0xE7C1_7A71);

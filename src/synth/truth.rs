@@ -10,7 +10,7 @@
 //! | `sensor_lag` | a bead coupled to the spring *and* (weakly, fan-dependent) to the air, then a housing lag: two states, a small static error | one first-order lag |
 //! | `actuation_delay` | FIFO transport delay with per-command jitter | one fixed delay |
 //! | `latent_heat` | rate-independent Liang–Rogers cosine kinetics (apparent heat capacity) | linear ramps with relaxation kinetics |
-//! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass); with the fan running, room air is drawn through the chamber (exchange ∝ speed^0.8) and the air–wall film is forced (×(1 + 2·speed)) | one lumped air mass whose exchange with the room is linear in the fan level |
+//! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass); with `--ventilated-chamber`, while the fan runs room air is drawn through the chamber (exchange ∝ speed^0.8) and the air–wall film is forced (×(1 + 2·speed)) | one lumped air mass whose exchange with the room is linear in the fan level |
 //! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | one symmetric lag, `h` linear in speed |
 //! | `ambient_drift` | sinusoidal HVAC cycle of a few hours | a linear drift |
 //! | `radiation` | to walls 0.5–1.5 °C colder than the air, emissivity rising with oxidation/temperature, `ε(T) = ε₂₅ + k·(T − 25)` | constant ε, to the air temperature |
@@ -76,7 +76,10 @@ pub struct DistributedEnclosure {
     /// Conductance through the whole wall thickness.
     pub wall_w_per_k: f64,
     pub wall_to_room_w_per_k: f64,
-    /// Room air drawn through the chamber at full fan speed (ρ·c_p·flow).
+    /// A chamber the fan ventilates (`synth --ventilated-chamber`): room air is
+    /// drawn through it and the air–wall film is forced while the fan runs.
+    pub ventilated: bool,
+    /// Room air drawn through the chamber at full fan speed (ρ·c_p·flow), when ventilated.
     pub vent_fan_on_w_per_k: f64,
 }
 
@@ -189,6 +192,7 @@ impl TruthSpec {
             air_to_wall_w_per_k: draw(&mut rng, 0.3, 0.45),
             wall_w_per_k: draw(&mut rng, 1.0, 1.5),
             wall_to_room_w_per_k: draw(&mut rng, 0.12, 0.18),
+            ventilated: false,
             // Drawn last (below), so that adding it changed no other effect's draw.
             vent_fan_on_w_per_k: 0.0,
         };
@@ -450,7 +454,11 @@ impl TruthPlant {
             let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
             let node_c = e.wall_heat_capacity_j_per_k / 3.0;
             let g_inner = 3.0 * e.wall_w_per_k;
-            let speed = self.fan_speed_fraction();
+            let speed = if e.ventilated {
+                self.fan_speed_fraction()
+            } else {
+                0.0
+            };
             let to_wall =
                 e.air_to_wall_w_per_k * (1.0 + 2.0 * speed) * (self.air_c - self.wall_c[0]);
             let vent = e.vent_fan_on_w_per_k * speed.powf(0.8) * (self.air_c - ambient);

@@ -19,6 +19,8 @@ use crate::plant::effects::{
 pub struct Param {
     pub name: &'static str,
     pub transform: Transform,
+    /// Its lower edge is a physical value, not mimicry (see `space::FreeParam`).
+    pub floor_ok: bool,
 }
 
 /// A parameter under its plant-file name: (name, value, standard error).
@@ -49,7 +51,11 @@ pub struct Candidate {
 const FAST_TAU: Transform = Transform::LogAbove { min: 0.1 };
 
 const fn param(name: &'static str, transform: Transform) -> Param {
-    Param { name, transform }
+    Param {
+        name,
+        transform,
+        floor_ok: false,
+    }
 }
 
 /// The row for `kind`.
@@ -174,21 +180,22 @@ static TABLE: [Candidate; 8] = [
                 },
             ),
             // Exchange with the fan running over exchange with it off: a ventilated
-            // chamber exchanges far faster. Below 1 is allowed (and unphysical), so
-            // that a fan-independent enclosure does not sit at the edge of the range.
-            param(
-                "fan_exchange_ratio",
-                Transform::LogBounded {
-                    min: 0.2,
+            // chamber exchanges far faster, and no fan slows the exchange down, so 1
+            // (not ventilated) is the floor — and a legitimate fit, not mimicry.
+            Param {
+                name: "fan_exchange_ratio",
+                transform: Transform::LogBounded {
+                    min: 1.0,
                     max: 200.0,
                 },
-            ),
+                floor_ok: true,
+            },
         ],
         grid: || {
             let mut out = Vec::new();
             for c in [5.0, 20.0, 80.0] {
                 for g in [0.03, 0.1, 0.3] {
-                    for ratio in [1.0, 5.0] {
+                    for ratio in [1.05, 5.0] {
                         out.push(vec![c, c / g, ratio]);
                     }
                 }

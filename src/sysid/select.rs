@@ -26,6 +26,7 @@ pub(crate) fn pinned_parameter(fit: &ModelFit, effect: EffectKind) -> Option<Str
         .find_map(|(p, &theta)| {
             let u = 1.0 / (1.0 + (-theta).exp());
             let pinned = match p.transform {
+                Transform::LogBounded { .. } if p.floor_ok => u > 0.99,
                 Transform::LogBounded { .. } => !(0.01..=0.99).contains(&u),
                 Transform::Logistic => !(0.01..=0.99).contains(&u),
                 Transform::Log | Transform::LogAbove { .. } | Transform::Linear { .. } => false,

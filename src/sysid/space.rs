@@ -83,6 +83,9 @@ pub struct FreeParam {
     pub effect: Option<EffectKind>,
     pub name: &'static str,
     pub transform: Transform,
+    /// The lower edge of its range is a physical value (e.g. a fan that does
+    /// not ventilate), not a sign of mimicry: a fit may sit there.
+    pub floor_ok: bool,
 }
 
 const fn p(effect: Option<EffectKind>, name: &'static str, transform: Transform) -> FreeParam {
@@ -90,6 +93,7 @@ const fn p(effect: Option<EffectKind>, name: &'static str, transform: Transform)
         effect,
         name,
         transform,
+        floor_ok: false,
     }
 }
 
@@ -110,7 +114,10 @@ pub fn effect_params(kind: EffectKind) -> Vec<FreeParam> {
     candidate(kind)
         .params
         .iter()
-        .map(|c| p(Some(kind), c.name, c.transform))
+        .map(|c| FreeParam {
+            floor_ok: c.floor_ok,
+            ..p(Some(kind), c.name, c.transform)
+        })
         .collect()
 }
 
