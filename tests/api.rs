@@ -321,15 +321,7 @@ async fn websocket_streams_samples_and_events() {
             _ => {}
         }
     }
-    let metrics = s
-        .http
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = s.metrics_text().await;
     assert!(metrics.contains("smagrip_websocket_clients 1"), "{metrics}");
     s.daemon.stop().await;
 }

@@ -437,23 +437,8 @@ async fn a_full_database_is_loud_on_readyz_metrics_and_the_websocket() {
             .contains("database writes failing"),
         "{body}"
     );
-    let metrics = s
-        .http
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let value = |name: &str| -> f64 {
-        metrics
-            .lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.rsplit(' ').next())
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(f64::NAN)
-    };
+    let metrics = s.metrics_text().await;
+    let value = |name: &str| common_server::metric_in(&metrics, name);
     assert!(
         value("smagrip_store_errors_total{op=\"samples\"}") >= 1.0,
         "{metrics}"
@@ -538,12 +523,10 @@ fn a_slowloris_of_1100_connections_under_ulimit_1024_leaves_healthz_reachable() 
     let status = get("/api/v1/status", Duration::from_secs(1)).expect("the API answers too");
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
     let metrics = get("/metrics", Duration::from_secs(2)).unwrap();
-    let evicted: f64 = metrics
-        .lines()
-        .find(|l| l.starts_with("smagrip_http_connections_closed_total{reason=\"evicted\"}"))
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0.0);
+    let evicted = common_server::metric_in(
+        &metrics,
+        "smagrip_http_connections_closed_total{reason=\"evicted\"}",
+    );
     assert!(
         evicted >= 800.0,
         "idle connections were evicted for new ones: {evicted}"
@@ -627,21 +610,8 @@ async fn a_full_tmpfs_is_loud_and_nothing_kept_is_lost_when_space_returns() {
         .send_json(reqwest::Method::DELETE, "/api/v1/setpoint", None)
         .await;
     assert_eq!(status, 200);
-    let metrics = s
-        .http
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let dropped = metrics
-        .lines()
-        .find(|l| l.starts_with("smagrip_samples_dropped_total"))
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse::<f64>().ok());
-    assert_eq!(dropped, Some(0.0), "a few seconds of failure lose nothing");
+    let dropped = s.metric("smagrip_samples_dropped_total").await;
+    assert_eq!(dropped, 0.0, "a few seconds of failure lose nothing");
     // The run's rows are contiguous: one row per period, no gap where the disk was full.
     let runs = s.get_json("/api/v1/runs").await;
     let id = runs[0]["id"].as_i64().unwrap();

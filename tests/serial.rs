@@ -96,20 +96,7 @@ async fn clear_when_healthy(s: &common_server::TestServer) -> serde_json::Value 
 }
 
 async fn metric(s: &common_server::TestServer, name: &str) -> f64 {
-    let text = s
-        .http
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
-        .find(|l| l.starts_with(name))
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(f64::NAN)
+    s.metric(name).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

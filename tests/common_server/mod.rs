@@ -78,6 +78,19 @@ impl TestServer {
         )
     }
 
+    /// The `/metrics` exposition.
+    #[allow(dead_code)]
+    pub async fn metrics_text(&self) -> String {
+        let r = self.http.get(self.url("/metrics")).send().await.unwrap();
+        r.text().await.unwrap()
+    }
+
+    /// One sample of the exposition by its series (`name{labels}`); NaN when absent.
+    #[allow(dead_code)]
+    pub async fn metric(&self, series: &str) -> f64 {
+        metric_in(&self.metrics_text().await, series)
+    }
+
     /// `PUT /api/v1/setpoint`, asserting success.
     pub async fn set_setpoint(&self, temp_c: f64) {
         let r = self
@@ -108,4 +121,14 @@ impl TestServer {
             self.get_json("/api/v1/status").await
         );
     }
+}
+
+/// One sample of an exposition by its series (`name{labels}`); NaN when absent.
+#[allow(dead_code)]
+pub fn metric_in(text: &str, series: &str) -> f64 {
+    text.lines()
+        .find(|l| l.starts_with(series))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN)
 }
