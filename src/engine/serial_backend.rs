@@ -17,8 +17,8 @@
 //! against the command. Faults can only be cleared while the link is up with
 //! a fresh, valid sample and no MCU fault flag ([`Backend::clear_blocker`]).
 //!
-//! Both wire protocols run through one exchange loop ([`exchange`]); a
-//! [`Dialect`] says how bytes become readings and actuations become bytes.
+//! Both wire protocols run through one exchange loop (`exchange`); a
+//! `Dialect` says how bytes become readings and actuations become bytes.
 
 use super::backend::{Backend, BackendError, BackendKind, DeviceReport, Sample};
 use crate::actions::Actuation;
