@@ -80,6 +80,19 @@ fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     c
 }
 
+/// An emulated MCU, the daemon on it, a 45 °C setpoint, and the heater on.
+async fn heating_at_45_c() -> (tempfile::TempDir, Emulator, common_server::TestServer) {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &[]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    s.set_setpoint(45.0).await;
+    s.wait_status("heating", |v| {
+        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
+    })
+    .await;
+    (dir, emu, s)
+}
+
 /// `POST /api/v1/faults/clear`, retried (bounded) while the link is not yet
 /// healthy (409: connected, but no fresh sample yet); asserts it succeeds.
 async fn clear_when_healthy(s: &common_server::TestServer) -> serde_json::Value {
@@ -206,14 +219,7 @@ async fn an_mcu_that_stops_answering_is_a_fault() {
 }
 
 async fn sensor_fault_turns_the_heater_off(kind: &str) {
-    let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(45.0).await;
-    s.wait_status("heating", |v| {
-        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
-    })
-    .await;
+    let (_dir, emu, s) = heating_at_45_c().await;
     emu.control(&format!("sensor {kind}"));
     let st = s
         .wait_status("sensor fault", |v| v["state"] == "fault")
@@ -318,14 +324,7 @@ fn fault_of(st: &serde_json::Value, kind: &str) -> Option<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_mcus_own_cutoff_is_a_fault_with_its_reason_not_a_runaway_guess() {
-    let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(45.0).await;
-    s.wait_status("heating", |v| {
-        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
-    })
-    .await;
+    let (_dir, emu, s) = heating_at_45_c().await;
     // The firmware's over-temperature cutoff trips below the host's limit.
     emu.control("cutoff 28");
     let st = s
@@ -393,14 +392,7 @@ async fn an_mcu_restart_latches_and_holds_across_reconnects_until_a_clear_while_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_mcu_that_stops_applying_commands_is_an_actuation_mismatch() {
-    let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(45.0).await;
-    s.wait_status("heating", |v| {
-        v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
-    })
-    .await;
+    let (_dir, emu, s) = heating_at_45_c().await;
     // The firmware keeps acknowledging commands but its PWM no longer follows them.
     emu.control("freeze on");
     s.set_setpoint(30.0).await;
