@@ -139,3 +139,30 @@ fn run_records_a_lockstep_session() {
     let recording = smagrip::recording::Recording::read_path(&rec).unwrap();
     assert_eq!(recording.rows.len(), 241);
 }
+
+#[test]
+fn errors_say_each_cause_once_and_redirected_logs_carry_no_colour_codes() {
+    let out = smagrip(&["sysid", "--recording", "/nonexistent/recording.csv"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.matches("No such file or directory").count(),
+        1,
+        "the cause is said once: {err}"
+    );
+    // A command that logs at info, with stderr captured (not a terminal).
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("r.csv");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_smagrip"))
+        .args(["synth", "--minutes", "2", "--out", csv.to_str().unwrap()])
+        .env("SMAGRIP_LOG", "info")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("synthetic recording written"), "{log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "no ANSI escapes in a redirected log: {log:?}"
+    );
+}
