@@ -80,17 +80,31 @@ fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     c
 }
 
-/// An emulated MCU, the daemon on it, a 45 °C setpoint, and the heater on.
-async fn heating_at_45_c() -> (tempfile::TempDir, Emulator, common_server::TestServer) {
+/// An emulated MCU, the daemon on it, a setpoint, and the status `until` says so.
+async fn on_the_link(
+    setpoint_c: f64,
+    what: &str,
+    until: impl Fn(&serde_json::Value) -> bool,
+) -> (tempfile::TempDir, Emulator, common_server::TestServer) {
     let dir = tempfile::tempdir().unwrap();
     let emu = Emulator::start(dir.path(), &[]);
     let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(45.0).await;
-    s.wait_status("heating", |v| {
+    s.set_setpoint(setpoint_c).await;
+    s.wait_status(what, until).await;
+    (dir, emu, s)
+}
+
+/// … at 45 °C with the heater on.
+async fn heating_at_45_c() -> (tempfile::TempDir, Emulator, common_server::TestServer) {
+    on_the_link(45.0, "heating", |v| {
         v["duty_pct"].as_f64().is_some_and(|d| d > 0.0)
     })
-    .await;
-    (dir, emu, s)
+    .await
+}
+
+/// … regulating at 40 °C.
+async fn regulating_at_40_c() -> (tempfile::TempDir, Emulator, common_server::TestServer) {
+    on_the_link(40.0, "regulating", |v| v["state"] == "regulating").await
 }
 
 /// `POST /api/v1/faults/clear`, retried (bounded) while the link is not yet
@@ -154,12 +168,7 @@ async fn regulates_over_the_pty_and_resynchronises_after_corruption() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reconnects_after_the_mcu_vanishes_holding_the_safe_state_meanwhile() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(40.0).await;
-    s.wait_status("regulating", |v| v["state"] == "regulating")
-        .await;
+    let (dir, mut emu, s) = regulating_at_40_c().await;
 
     emu.kill(); // the USB cable is pulled
     let st = s
@@ -204,12 +213,7 @@ async fn a_shorted_thermistor_faults_and_the_heater_goes_off() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_mcu_that_stops_answering_is_a_fault() {
-    let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(40.0).await;
-    s.wait_status("regulating", |v| v["state"] == "regulating")
-        .await;
+    let (_dir, emu, s) = regulating_at_40_c().await;
     emu.control("mute on");
     let st = s
         .wait_status("a fault once samples stop", |v| v["state"] == "fault")
@@ -339,12 +343,7 @@ async fn the_mcus_own_cutoff_is_a_fault_with_its_reason_not_a_runaway_guess() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_mcu_restart_latches_and_holds_across_reconnects_until_a_clear_while_the_link_is_up() {
-    let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &[]);
-    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
-    s.set_setpoint(40.0).await;
-    s.wait_status("regulating", |v| v["state"] == "regulating")
-        .await;
+    let (_dir, emu, s) = regulating_at_40_c().await;
     emu.control("reset");
     let st = s
         .wait_status("the restart is a fault", |v| {

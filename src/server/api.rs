@@ -432,6 +432,10 @@ pub async fn metrics(State(s): Shared) -> Response {
             .load(std::sync::atomic::Ordering::Relaxed),
     );
     s.metrics.sync_store(&s.store.health().current());
+    // The admission count is the one counter of WebSocket clients.
+    s.metrics
+        .websocket_clients
+        .set(s.ws_clients.load(std::sync::atomic::Ordering::Relaxed) as i64);
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         s.metrics.encode(),

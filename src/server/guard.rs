@@ -37,8 +37,7 @@ pub struct Guard {
     origins: Option<Vec<String>>,
 }
 
-/// Paths that answer whatever Host they are asked under.
-const PROBES: [&str; 3] = ["/healthz", "/readyz", "/metrics"];
+use super::listener::PROBES;
 
 impl Guard {
     pub fn new(allowed_hosts: &[String], cors_origins: &[String]) -> Guard {

@@ -169,6 +169,8 @@ struct Inner {
     queue: VecDeque<i64>,
     cancel: Option<(i64, watch::Sender<bool>)>,
     verdicts: HashMap<i64, oneshot::Sender<bool>>,
+    /// Queue places taken by submissions still being stored.
+    reserved: usize,
 }
 
 /// The job queue and its runner.
@@ -295,9 +297,14 @@ impl Jobs {
         spec: GraspJobSpec,
         object: GraspObject,
     ) -> Result<GraspJob, JobError> {
-        // Checked again under the lock below, so concurrent submissions cannot overshoot.
-        if lock(&self.inner).queue.len() >= self.max_queued {
-            return Err(JobError::QueueFull(self.max_queued));
+        // A place is reserved under the lock before the job is stored, so
+        // concurrent submissions cannot overshoot the cap.
+        {
+            let mut inner = lock(&self.inner);
+            if inner.queue.len() + inner.reserved >= self.max_queued {
+                return Err(JobError::QueueFull(self.max_queued));
+            }
+            inner.reserved += 1;
         }
         let mut job = GraspJob {
             id: 0,
@@ -311,33 +318,24 @@ impl Jobs {
             created_at: store::now_rfc3339(),
             finished_at: None,
         };
-        let json = serde_json::to_string(&job).map_err(|e| JobError::Store(e.to_string()))?;
-        let id = self
-            .store
-            .write("job", move |c| store::insert_job(c, "queued", &json))
-            .await
-            .map_err(|e| JobError::Store(e.to_string()))?;
-        job.id = id;
-        let full = {
+        let stored = match serde_json::to_string(&job) {
+            Ok(json) => self
+                .store
+                .write("job", move |c| store::insert_job(c, "queued", &json))
+                .await
+                .map_err(|e| JobError::Store(e.to_string())),
+            Err(e) => Err(JobError::Store(e.to_string())),
+        };
+        {
             let mut inner = lock(&self.inner);
-            let full = inner.queue.len() >= self.max_queued;
-            if !full {
+            inner.reserved -= 1;
+            if let Ok(id) = stored {
+                job.id = id;
                 inner.jobs.insert(id, job.clone());
                 inner.queue.push_back(id);
             }
-            full
-        };
-        if full {
-            job.state = JobState::Cancelled;
-            job.error = Some("the queue filled up while this job was being stored".into());
-            job.finished_at = Some(store::now_rfc3339());
-            let json = serde_json::to_string(&job).map_err(|e| JobError::Store(e.to_string()))?;
-            let _ = self
-                .store
-                .write("job", move |c| store::update_job(c, id, "cancelled", &json))
-                .await;
-            return Err(JobError::QueueFull(self.max_queued));
         }
+        stored?;
         self.persist(&job).await?;
         self.notify.notify_one();
         Ok(job)

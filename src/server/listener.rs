@@ -43,8 +43,8 @@ use tokio::net::{TcpListener, TcpStream};
 /// Connections beyond `max_connections`, for the probes only, while every other one is busy.
 pub const PROBE_HEADROOM: usize = 16;
 
-/// The paths a headroom connection serves.
-const PROBES: [&str; 3] = ["/healthz", "/readyz", "/metrics"];
+/// The probes: the paths a headroom connection serves, and that answer under any Host ([`super::guard`]).
+pub const PROBES: [&str; 3] = ["/healthz", "/readyz", "/metrics"];
 
 /// The limits, from `ServeConfig`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -227,12 +227,7 @@ impl Registry {
         let mut conns = lock(&self.conns);
         let mut live = conns.values().filter(|c| !c.killed()).count();
         if live >= self.limits.max_connections {
-            let oldest = conns
-                .values()
-                .filter_map(|c| c.evictable_since().map(|t| (t, c)))
-                .min_by_key(|(t, _)| *t)
-                .map(|(_, c)| c.clone());
-            match oldest {
+            match oldest_evictable(&conns) {
                 Some(c) => {
                     c.kill();
                     live -= 1;
@@ -283,16 +278,20 @@ impl Registry {
 
     /// Out of descriptors: close one idle connection.
     fn evict_one(&self) {
-        let conns = lock(&self.conns);
-        if let Some((_, c)) = conns
-            .values()
-            .filter_map(|c| c.evictable_since().map(|t| (t, c)))
-            .min_by_key(|(t, _)| *t)
-        {
+        if let Some(c) = oldest_evictable(&lock(&self.conns)) {
             c.kill();
             self.report_closed(CloseReason::Evicted);
         }
     }
+}
+
+/// The connection that has waited longest with no request in progress.
+fn oldest_evictable(conns: &HashMap<u64, Arc<Conn>>) -> Option<Arc<Conn>> {
+    conns
+        .values()
+        .filter_map(|c| c.evictable_since().map(|t| (t, c)))
+        .min_by_key(|(t, _)| *t)
+        .map(|(_, c)| c.clone())
 }
 
 /// The TCP listener with the limits applied.

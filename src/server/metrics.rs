@@ -120,7 +120,7 @@ impl Metrics {
                 IntCounterVec::new(Opts::new("smagrip_grasp_jobs_total", "Finished grasp jobs, by outcome."), &["outcome"])
                     .expect("valid metric"),
             ),
-            websocket_clients: reg(&r, IntGauge::new("smagrip_websocket_clients", "Connected telemetry WebSocket clients.").expect("valid metric")),
+            websocket_clients: reg(&r, IntGauge::new("smagrip_websocket_clients", "Telemetry WebSocket clients admitted (at most max_websocket_clients).").expect("valid metric")),
             samples_lost: c("smagrip_telemetry_samples_lost_total", "Telemetry samples the metrics task missed by lagging."),
             info: reg(
                 &r,

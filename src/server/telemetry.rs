@@ -111,7 +111,6 @@ async fn client(mut socket: WebSocket, admission: Admission) {
     let state = admission.0.clone();
     let mut feed = state.ws_feed.subscribe();
     let mut stopping = state.stopping.clone();
-    state.metrics.websocket_clients.inc();
     loop {
         let text: Arc<str> = tokio::select! {
             // The daemon is stopping: close the socket so the client reconnects elsewhere.
@@ -141,7 +140,6 @@ async fn client(mut socket: WebSocket, admission: Admission) {
             }
         }
     }
-    state.metrics.websocket_clients.dec();
     let _ = socket.close().await;
     drop(admission);
 }
