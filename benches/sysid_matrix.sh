@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The sysid matrix of docs/sysid.md: for every hidden-effect case (none, each single effect, the
-# three combinations, all eight) and seed, a 40-minute `smagrip synth` recording and
+# three combinations, all eight; room_cycle, the ninth, is not part of "all eight") and seed, a 40-minute `smagrip synth` recording and
 # `smagrip sysid --json` on it; one tab-separated line each:
 #   hidden, seed, held-out RMSE nominal, improved, noise, EXACT|miss, hits/truth, named, seconds
 #
@@ -16,7 +16,7 @@ WORK=${2:-target/sysid-matrix}
 mkdir -p "$WORK"
 ALL=sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
 for e in none sensor_lag actuation_delay latent_heat enclosure_heating fan_dynamics ambient_drift radiation \
-  power_dependence sensor_lag,latent_heat enclosure_heating,fan_dynamics \
+  power_dependence room_cycle sensor_lag,latent_heat enclosure_heating,fan_dynamics \
   actuation_delay,ambient_drift,power_dependence "$ALL"; do
   for s in ${SEEDS:-1 2 3}; do
     f="$WORK/$(echo "$e" | tr , +)-$s.csv"

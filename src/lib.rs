@@ -14,6 +14,7 @@
 //! | [`controllers`] | the factory that builds any controller kind (baselines, MPC on a plant file, DQN when a model is loaded) |
 //! | [`dqn`] | the paper's DQN and its extended observation: training in the simulator, ONNX export, inference through `ort` |
 //! | [`safety`] | the supervisor: limits, sensor faults, heater runaway, stale data, safe state |
+//! | [`experiment`] | identification experiments: schedules of setpoints and open-loop holds that `excite` writes and the loop plays |
 //! | [`engine`] | the control loop: backends (simulator, MCU, external process), one synchronous tick, the async task and its channels |
 //! | [`recording`] | the canonical CSV every run writes and every tool reads |
 //! | [`eval`] | the paper's evaluation protocol and metrics |
@@ -32,6 +33,7 @@ pub mod controllers;
 pub mod dqn;
 pub mod engine;
 pub mod eval;
+pub mod experiment;
 pub mod grasp;
 pub mod mcu;
 pub mod plant;

@@ -166,3 +166,116 @@ fn errors_say_each_cause_once_and_redirected_logs_carry_no_colour_codes() {
         "no ANSI escapes in a redirected log: {log:?}"
     );
 }
+
+/// `excite` writes the experiment a sysid report asks for; `run --schedule`
+/// plays it (open-loop rows carry no setpoint) and stops when it ends;
+/// `synth --schedule` drives the concealed plant with it.
+#[test]
+fn excite_writes_an_experiment_that_run_and_synth_play() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    // A report that calls radiation not identifiable (the shape of sysid's report.json).
+    std::fs::write(
+        path("report.json"),
+        r#"{"verdicts": [{"effect": "radiation", "verdict": "not_identifiable"},
+                          {"effect": "sensor_lag", "verdict": "found"}]}"#,
+    )
+    .unwrap();
+    let out = smagrip(&[
+        "excite",
+        "--report",
+        &path("report.json"),
+        "--effects",
+        "actuation_delay",
+        "--out",
+        &path("experiment.toml"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("exciting radiation, actuation_delay"),
+        "{said}"
+    );
+    let text = std::fs::read_to_string(path("experiment.toml")).unwrap();
+    assert!(text.contains("# radiation: steady states"), "{text}");
+    let experiment = smagrip::experiment::Experiment::load(
+        std::path::Path::new(&path("experiment.toml")),
+        25.0,
+        80.0,
+    )
+    .unwrap();
+    let duration_s = experiment.duration_s();
+
+    let out = smagrip(&[
+        "run",
+        "--lockstep",
+        "--schedule",
+        &path("experiment.toml"),
+        "--record",
+        &path("run.csv"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run =
+        smagrip::recording::Recording::read_path(std::path::Path::new(&path("run.csv"))).unwrap();
+    assert_eq!(run.rows.len(), (duration_s / 0.5).round() as usize);
+    let open_loop = run.rows.iter().filter(|r| r.setpoint_c.is_none()).count();
+    let holds: f64 = experiment
+        .steps
+        .iter()
+        .filter(|s| s.setpoint_c.is_none())
+        .map(|s| s.duration_s)
+        .sum();
+    assert_eq!(open_loop, (holds / 0.5).round() as usize);
+    assert!(
+        run.rows
+            .iter()
+            .any(|r| r.duty_pct == 100.0 && r.setpoint_c.is_none())
+    );
+
+    let out = smagrip(&[
+        "synth",
+        "--effects",
+        "radiation",
+        "--schedule",
+        &path("experiment.toml"),
+        "--out",
+        &path("synth.csv"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let synth =
+        smagrip::recording::Recording::read_path(std::path::Path::new(&path("synth.csv"))).unwrap();
+    assert_eq!(synth.rows.len(), run.rows.len());
+
+    // A report with nothing to excite, and a bad step: clear errors.
+    std::fs::write(path("done.json"), r#"{"verdicts": []}"#).unwrap();
+    let out = smagrip(&[
+        "excite",
+        "--report",
+        &path("done.json"),
+        "--out",
+        &path("x.toml"),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no candidate not identifiable"));
+    std::fs::write(
+        path("bad.toml"),
+        "[[step]]\nduty_pct = 55\nduration_s = 5\n",
+    )
+    .unwrap();
+    let out = smagrip(&["run", "--lockstep", "--schedule", &path("bad.toml")]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("step 1") && err.contains("duty_pct"), "{err}");
+}

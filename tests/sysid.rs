@@ -200,6 +200,18 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
                 0.4,
             );
         }
+        EffectKind::RoomCycle => {
+            let r = h.room_cycle.expect("hidden HVAC cycle");
+            assert_within("period_s", get("period_s"), r.period_s, 0.05);
+            // The least-squares triangle through a sine has π²/8 ≈ 1.23 × its amplitude.
+            let a = get("amplitude_c") / r.amplitude_c;
+            assert!(
+                (1.0..=1.45).contains(&a),
+                "amplitude_c {:.3} is {a:.2} × the sine's {:.3}",
+                get("amplitude_c"),
+                r.amplitude_c
+            );
+        }
     }
 }
 
@@ -252,6 +264,42 @@ fn radiation_alone_is_named_and_recovered() {
 #[test]
 fn power_dependence_alone_is_named_and_recovered() {
     single(EffectKind::PowerDependence);
+}
+
+#[test]
+fn room_cycle_alone_is_named_and_recovered() {
+    single(EffectKind::RoomCycle);
+}
+
+/// The next experiment works: at seed 3 the session's excitation cannot split
+/// radiation from the convection and names the power dependence instead
+/// (docs/sysid.md's matrix); the experiment `excite` proposes for radiation,
+/// run on the same plant, names radiation and nothing else.
+#[test]
+fn the_proposed_experiment_identifies_what_the_session_could_not() {
+    let (before, _) = analyse_synth(&[EffectKind::Radiation], 3);
+    assert_eq!(named(&before), vec![EffectKind::PowerDependence]);
+    let verdict = before
+        .report
+        .verdicts
+        .iter()
+        .find(|v| v.effect == EffectKind::Radiation)
+        .expect("a verdict on radiation");
+    assert_eq!(
+        verdict.verdict,
+        smagrip::sysid::VerdictKind::NotIdentifiable
+    );
+    let cfg = SynthConfig {
+        session: 1,
+        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
+            EffectKind::Radiation,
+        ])),
+        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+    };
+    let (after, truth) = analyse_config(&cfg);
+    assert_eq!(named(&after), vec![EffectKind::Radiation]);
+    check_recovery(&after, &truth, EffectKind::Radiation);
+    assert_halves_holdout_error(&after);
 }
 
 #[test]
@@ -376,7 +424,7 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     assert!(md.contains("| calibrated nominal (paper's model) |") && md.contains("sensor_lag"));
     assert!(md.contains("![step 1](step-1-sensor_lag.svg)"), "{md}");
     assert!(md.contains("## What this recording can tell about each candidate"));
-    assert_eq!(json["verdicts"].as_array().map(Vec::len), Some(8));
+    assert_eq!(json["verdicts"].as_array().map(Vec::len), Some(9));
     assert!(
         String::from_utf8_lossy(&output.stderr).contains("round 1"),
         "progress on stderr"
@@ -462,7 +510,7 @@ fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     );
     let (with, r) = radiation.correlated_with.clone().expect("a correlation");
     assert!(with.contains("conductance") && r.abs() > 0.95, "{with} {r}");
-    assert!(radiation.experiment.is_some_and(|e| e.contains("60 s")));
+    assert!(radiation.experiment.is_some_and(|e| e.contains("heater off")));
     // A lag would show at once: the recording pins it to (practically) zero.
     let lag = verdict(EffectKind::SensorLag);
     assert_eq!(lag.verdict, VerdictKind::NotNeeded, "{lag:?}");

@@ -4,6 +4,7 @@ mod adapt;
 mod bench;
 mod calibrate;
 mod eval;
+mod excite;
 mod mcu_emulator;
 mod plant;
 mod run;
@@ -76,6 +77,9 @@ pub enum Command {
     /// From a recording to a controller for that gripper: sysid, train the DQN on the improved
     /// plant, compare old DQN, new DQN, PID and MPC on it, write model + report.
     Adapt(adapt::AdaptArgs),
+    /// Write the experiment (setpoints and open-loop holds) that would identify what a sysid
+    /// report could not; play it with `smagrip run --schedule`.
+    Excite(excite::ExciteArgs),
 }
 
 /// `--plant FILE`, shared by every subcommand that simulates.
@@ -259,5 +263,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sysid(a) => sysid::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Adapt(a) => adapt::run(a),
+        Command::Excite(a) => excite::run(a),
     }
 }

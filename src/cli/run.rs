@@ -1,5 +1,6 @@
 //! `smagrip run`: the control loop on the simulated plant, in real or accelerated
-//! time (or lockstep), with the run recorded in the canonical CSV.
+//! time (or lockstep), holding one setpoint or playing an identification
+//! experiment (`--schedule`), with the run recorded in the canonical CSV.
 
 use super::{ControllerArg, PlantArg};
 use anyhow::Context;
@@ -8,6 +9,7 @@ use smagrip::engine::recorder::spawn_recorder;
 use smagrip::engine::{
     ControlCore, CoreConfig, Engine, EngineConfig, EngineEvent, Pacing, SimBackend,
 };
+use smagrip::experiment::Experiment;
 use smagrip::recording::ExtraColumns;
 use smagrip::safety::SafetyConfig;
 use std::path::PathBuf;
@@ -16,8 +18,12 @@ use tokio::sync::broadcast::error::RecvError;
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// Temperature to hold.
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = 50.0, conflicts_with = "schedule")]
     pub setpoint_c: f64,
+    /// Play an identification experiment (`smagrip excite` writes one) instead of holding
+    /// one setpoint; the run stops when it ends.
+    #[arg(long, value_name = "TOML")]
+    pub schedule: Option<PathBuf>,
     #[command(flatten)]
     pub controller: ControllerArg,
     #[command(flatten)]
@@ -57,6 +63,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.period_s
     );
     let plant = args.plant.load()?;
+    let safety = SafetyConfig::default();
+    let experiment = args
+        .schedule
+        .as_ref()
+        .map(|path| Experiment::load(path, safety.min_temp_c, safety.max_temp_c))
+        .transpose()?;
+    // An experiment ends the run when its last step does.
+    let stop_after_s = match &experiment {
+        Some(e) => Some(args.duration_s.unwrap_or(f64::INFINITY).min(e.duration_s())),
+        None => args.duration_s,
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -70,8 +87,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .factory(&plant)?
             .build(args.controller.controller)?;
         let backend = Box::new(SimBackend::new(plant.clone(), args.seed));
-        let mut core = ControlCore::new(cfg, backend, controller, SafetyConfig::default());
-        core.set_setpoint(Some(args.setpoint_c))?;
+        let mut core = ControlCore::new(cfg, backend, controller, safety);
+        match &experiment {
+            Some(e) => core.start_experiment(e.clone())?,
+            None => core.set_setpoint(Some(args.setpoint_c))?,
+        }
         let (rows, recorder) = spawn_recorder(
             args.record.clone(),
             ExtraColumns {
@@ -89,7 +109,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             core,
             EngineConfig {
                 pacing,
-                stop_after_s: args.duration_s,
+                stop_after_s,
                 ..EngineConfig::default()
             },
             Some(rows),
@@ -98,6 +118,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             plant = %plant.name,
             controller = %args.controller.controller,
             setpoint_c = args.setpoint_c,
+            schedule = ?args.schedule,
             ?pacing,
             record = %args.record.display(),
             "control loop running; Ctrl-C stops it in the safe state"

@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Args;
+use smagrip::experiment::Experiment;
 use smagrip::plant::EffectKind;
 use smagrip::synth::{SynthConfig, generate};
 use std::path::PathBuf;
@@ -9,7 +10,8 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct SynthArgs {
     /// Hidden effects, comma-separated (sensor_lag, actuation_delay, latent_heat,
-    /// enclosure_heating, fan_dynamics, ambient_drift, radiation, power_dependence), or `none`.
+    /// enclosure_heating, fan_dynamics, ambient_drift, radiation, power_dependence,
+    /// room_cycle), or `none`.
     #[arg(long, value_name = "LIST", default_value = "none")]
     pub effects: String,
     /// Draws the hidden plant (its parameters); the same seed is the same plant.
@@ -25,6 +27,10 @@ pub struct SynthArgs {
     /// through it while the fan runs), as a fan-cooled chamber would (docs/sysid.md).
     #[arg(long)]
     pub ventilated_chamber: bool,
+    /// Drive the plant with this experiment (`smagrip excite` writes one) instead of the
+    /// random excitation; the recording lasts as long as the experiment (--minutes is ignored).
+    #[arg(long, value_name = "TOML")]
+    pub schedule: Option<PathBuf>,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
@@ -37,9 +43,16 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         "--minutes must be between 1 and 1440, got {}",
         args.minutes
     );
+    let safety = smagrip::safety::SafetyConfig::default();
+    let experiment = args
+        .schedule
+        .as_ref()
+        .map(|p| Experiment::load(p, safety.min_temp_c, safety.max_temp_c))
+        .transpose()?;
     let cfg = SynthConfig {
         session: args.session,
         ventilated_chamber: args.ventilated_chamber,
+        experiment,
         ..SynthConfig::new(effects, args.seed, args.minutes)
     };
     let (recording, truth) = generate(&cfg);

@@ -9,6 +9,7 @@ use super::backend::{Backend, BackendError};
 use super::telemetry::{EngineState, TelemetrySample};
 use crate::actions::Action;
 use crate::control::{Controller, ControllerKind, ObservationBuilder};
+use crate::experiment::{Directive, Experiment, ExperimentError, Player};
 use crate::recording::RecordingRow;
 use crate::safety::{Fault, SafetyConfig, Supervisor, SupervisorInput};
 use std::time::Instant;
@@ -76,6 +77,12 @@ pub struct ControlCore {
     handover: bool,
     /// Number of the current (or last) run; increments when regulation starts from idle.
     run_seq: u64,
+    /// An identification experiment holds this action instead of asking the
+    /// controller (the run goes on; its rows carry no setpoint).
+    open_loop: Option<Action>,
+    /// The experiment being played, if any: it sets the setpoint or the
+    /// open-loop hold at every tick.
+    program: Option<Player>,
 }
 
 impl ControlCore {
@@ -98,6 +105,8 @@ impl ControlCore {
             fresh_start: true,
             handover: false,
             run_seq: 0,
+            open_loop: None,
+            program: None,
         }
     }
 
@@ -138,12 +147,76 @@ impl ControlCore {
                 max_c: c.max_temp_c,
             });
         }
-        if self.setpoint_c.is_none() && setpoint_c.is_some() {
+        // A setpoint from outside (the API, a job) ends an experiment being played.
+        if self.program.take().is_some() {
+            tracing::info!("experiment stopped by a new setpoint");
+        }
+        if self.open_loop.take().is_some() {
+            self.fresh_start = true;
+        }
+        if !self.in_run() && setpoint_c.is_some() {
             self.fresh_start = true;
             self.run_seq += 1;
         }
         self.setpoint_c = setpoint_c;
         Ok(())
+    }
+
+    /// A run is in progress: regulating to a setpoint or holding an experiment's open-loop action.
+    fn in_run(&self) -> bool {
+        self.setpoint_c.is_some() || self.open_loop.is_some()
+    }
+
+    /// Play `experiment` from the next tick, as a run of its own (a setpoint
+    /// already set is replaced by the experiment's steps; idle when it ends).
+    /// Refused when a setpoint of it is outside the supervisor's envelope.
+    pub fn start_experiment(&mut self, experiment: Experiment) -> Result<(), ExperimentError> {
+        let c = self.supervisor.config();
+        experiment.validate(c.min_temp_c, c.max_temp_c)?;
+        self.setpoint_c = None;
+        self.open_loop = None;
+        self.program = Some(Player::new(experiment));
+        Ok(())
+    }
+
+    /// An experiment is being played.
+    pub fn experiment_running(&self) -> bool {
+        self.program.is_some()
+    }
+
+    /// Take this tick's step from the experiment being played.
+    fn follow_program(&mut self, t_s: f64) {
+        let starting = !self.in_run();
+        let Some(player) = self.program.as_mut() else {
+            return;
+        };
+        match player.at(t_s) {
+            Some(Directive::Setpoint(sp)) => {
+                if self.open_loop.take().is_some() {
+                    // Back from an open-loop hold: the controller starts afresh.
+                    self.fresh_start = true;
+                }
+                if starting {
+                    self.fresh_start = true;
+                    self.run_seq += 1;
+                }
+                self.setpoint_c = Some(sp);
+            }
+            Some(Directive::Hold(action)) => {
+                if starting {
+                    self.run_seq += 1;
+                }
+                self.setpoint_c = None;
+                self.open_loop = Some(action);
+            }
+            None => {
+                tracing::info!(t_s, "experiment finished; idle");
+                self.program = None;
+                self.open_loop = None;
+                self.setpoint_c = None;
+                self.fresh_start = true;
+            }
+        }
     }
 
     /// Replace the controller; it takes over from the last applied action.
@@ -177,6 +250,7 @@ impl ControlCore {
         let started = Instant::now();
         let dt_s = self.last_t_s.map_or(self.cfg.period_s, |last| t_s - last);
         self.last_t_s = Some(t_s);
+        self.follow_program(t_s);
 
         let polled = self.backend.poll(t_s);
         let (sample, poll_error) = match polled {
@@ -192,7 +266,11 @@ impl ControlCore {
             temp_c,
             sample_age_s: sample.map_or(f64::INFINITY, |s| s.age_s),
             applied: self.last_action.actuation(),
-            setpoint_c: self.setpoint_c,
+            // An open-loop hold is checked for heater runaway as if it aimed at
+            // the envelope's top: heating hard without a rise is a fault there too.
+            setpoint_c: self
+                .setpoint_c
+                .or(self.open_loop.map(|_| self.supervisor.config().max_temp_c)),
             backend_error: error_text.as_deref(),
             device_applied: sample.and_then(|s| s.applied),
             device_reports: &device_reports,
@@ -201,7 +279,14 @@ impl ControlCore {
 
         let (state, proposed) = if self.supervisor.is_latched() {
             self.fresh_start = true;
+            if self.program.take().is_some() {
+                tracing::warn!(t_s, "experiment stopped by a fault");
+                self.open_loop = None;
+                self.setpoint_c = None;
+            }
             (EngineState::Fault, Action::SAFE)
+        } else if let Some(action) = self.open_loop {
+            (EngineState::Regulating, action)
         } else if let Some(sp) = self.setpoint_c {
             if self.fresh_start {
                 self.controller.reset();
@@ -230,11 +315,11 @@ impl ControlCore {
         self.observer.applied(action);
         let tick_latency_s = started.elapsed().as_secs_f64();
 
-        let row = self.setpoint_c.map(|sp| {
+        let row = self.in_run().then(|| {
             let truth = self.backend.truth();
             RecordingRow {
                 t_s,
-                setpoint_c: Some(sp),
+                setpoint_c: self.setpoint_c,
                 action: Some(action),
                 duty_pct: action.duty_pct(),
                 fan: action.is_fan(),
@@ -244,7 +329,7 @@ impl ControlCore {
             }
         });
         Tick {
-            run: self.setpoint_c.map(|_| self.run_seq),
+            run: self.in_run().then_some(self.run_seq),
             sample: TelemetrySample {
                 t_s,
                 setpoint_c: self.setpoint_c,

@@ -16,6 +16,7 @@
 //! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional) |
 //! | `fan_dynamics` | the fan spins up and down over seconds, so forced convection ramps | `tau_s` |
 //! | `ambient_drift` | the room warms or cools during a session | `rate_c_per_h` |
+//! | `room_cycle` | the room's air conditioning cycles: its thermostat switches heating and cooling at the edges of a band, so the room ramps up and down (a triangle wave) every tens of minutes | `amplitude_c`, `period_s`, `phase_s` |
 //! | `radiation` | grey-body exchange with the surroundings, ∝ T⁴ | `emissivity` |
 //! | `power_dependence` | the MOSFET switches a constant voltage across a resistance that grows with temperature (and phase), so the delivered power falls as the spring heats | `resistance_temp_coeff_per_k` |
 //!
@@ -44,6 +45,8 @@ pub struct Effects {
     pub radiation: Option<Radiation>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub power_dependence: Option<PowerDependence>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub room_cycle: Option<RoomCycle>,
 }
 
 /// `dT_sensor/dt = (T_spring − T_sensor) / tau_s`.
@@ -129,6 +132,31 @@ pub struct AmbientDrift {
     pub rate_c_per_h: f64,
 }
 
+/// The room on a thermostat's cycle: `T_amb(t) += amplitude_c · tri((t + phase_s) / period_s)`,
+/// where `tri` runs linearly from −1 at whole periods to +1 at half periods and back.
+///
+/// A thermostat with a dead band heats (or cools) the room at a roughly constant
+/// rate until it reaches one edge of the band, then lets it fall back to the
+/// other: the room's temperature is a triangle wave. Time is the plant's own
+/// (engine time; 0 at the start of a replayed recording).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomCycle {
+    /// Half the peak-to-peak swing.
+    pub amplitude_c: f64,
+    pub period_s: f64,
+    /// Where in its cycle the room is at t = 0 (0: at its coldest).
+    pub phase_s: f64,
+}
+
+impl RoomCycle {
+    /// The room's offset from the plant file's `ambient_c` at plant time `t_s`.
+    pub fn offset_c(&self, t_s: f64) -> f64 {
+        let u = ((t_s + self.phase_s) / self.period_s).rem_euclid(1.0);
+        self.amplitude_c * (1.0 - 4.0 * (u - 0.5).abs())
+    }
+}
+
 /// `−ε·σ·A·(T⁴ − T_amb⁴)`, temperatures in kelvin.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -143,7 +171,7 @@ pub struct PowerDependence {
     pub resistance_temp_coeff_per_k: f64,
 }
 
-/// The eight effects by name, in the order reports list them.
+/// The effects by name, in the order reports list them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EffectKind {
@@ -155,10 +183,11 @@ pub enum EffectKind {
     AmbientDrift,
     Radiation,
     PowerDependence,
+    RoomCycle,
 }
 
 impl EffectKind {
-    pub const ALL: [EffectKind; 8] = [
+    pub const ALL: [EffectKind; 9] = [
         EffectKind::SensorLag,
         EffectKind::ActuationDelay,
         EffectKind::LatentHeat,
@@ -167,6 +196,7 @@ impl EffectKind {
         EffectKind::AmbientDrift,
         EffectKind::Radiation,
         EffectKind::PowerDependence,
+        EffectKind::RoomCycle,
     ];
 
     pub fn name(self) -> &'static str {
@@ -179,6 +209,7 @@ impl EffectKind {
             EffectKind::AmbientDrift => "ambient_drift",
             EffectKind::Radiation => "radiation",
             EffectKind::PowerDependence => "power_dependence",
+            EffectKind::RoomCycle => "room_cycle",
         }
     }
 
@@ -236,6 +267,7 @@ impl Effects {
             EffectKind::AmbientDrift => self.ambient_drift.is_some(),
             EffectKind::Radiation => self.radiation.is_some(),
             EffectKind::PowerDependence => self.power_dependence.is_some(),
+            EffectKind::RoomCycle => self.room_cycle.is_some(),
         }
     }
 
@@ -280,6 +312,13 @@ impl Effects {
             EffectKind::PowerDependence => {
                 self.power_dependence.get_or_insert(PowerDependence {
                     resistance_temp_coeff_per_k: 0.001,
+                });
+            }
+            EffectKind::RoomCycle => {
+                self.room_cycle.get_or_insert(RoomCycle {
+                    amplitude_c: 0.5,
+                    period_s: 1800.0,
+                    phase_s: 0.0,
                 });
             }
         }
@@ -366,6 +405,11 @@ impl Effects {
                 0.05,
             )?;
         }
+        if let Some(e) = &self.room_cycle {
+            range("effects.room_cycle.amplitude_c", e.amplitude_c, 0.0, 20.0)?;
+            range("effects.room_cycle.period_s", e.period_s, 60.0, 86_400.0)?;
+            range("effects.room_cycle.phase_s", e.phase_s, -86_400.0, 86_400.0)?;
+        }
         Ok(())
     }
 }
@@ -396,6 +440,21 @@ mod tests {
             err.contains("sensor_lagg") && err.contains("radiation"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn the_room_cycle_is_a_triangle() {
+        let c = RoomCycle {
+            amplitude_c: 2.0,
+            period_s: 1000.0,
+            phase_s: 250.0,
+        };
+        // t + phase = 250: a quarter period, on the way up through zero.
+        assert!(c.offset_c(0.0).abs() < 1e-12);
+        assert!((c.offset_c(250.0) - 2.0).abs() < 1e-12);
+        assert!((c.offset_c(750.0) + 2.0).abs() < 1e-12);
+        assert!((c.offset_c(125.0) - 1.0).abs() < 1e-12);
+        assert!((c.offset_c(-750.0) - c.offset_c(250.0)).abs() < 1e-12);
     }
 
     #[test]

@@ -132,7 +132,7 @@ impl Plant {
         self.model.sensed_c(&self.state)
     }
 
-    /// Room temperature now (the plant file's, plus any drift).
+    /// Room temperature now (the plant file's, plus any drift and HVAC cycle).
     pub fn ambient_c(&self) -> f64 {
         self.ambient_at(self.t_s)
     }
@@ -143,7 +143,8 @@ impl Plant {
             .effects
             .ambient_drift
             .map_or(0.0, |d| d.rate_c_per_h * t_s / 3600.0);
-        p.environment.ambient_c + drift
+        let cycle = p.effects.room_cycle.map_or(0.0, |c| c.offset_c(t_s));
+        p.environment.ambient_c + drift + cycle
     }
 
     /// Put the spring (and its sensor) at a temperature, the chamber air at

@@ -18,6 +18,7 @@ pub use truth::{TruthPlant, TruthSpec};
 
 use crate::actions::Action;
 use crate::control::{ControllerKind, ControllerSettings, ObservationBuilder, build_baseline};
+use crate::experiment::{Directive, Experiment};
 use crate::plant::EffectKind;
 use crate::recording::{Recording, RecordingRow};
 use rand::{Rng, SeedableRng};
@@ -35,6 +36,10 @@ pub struct SynthConfig {
     pub period_s: f64,
     /// The hidden chamber (if `enclosure_heating` is hidden) is ventilated by the fan.
     pub ventilated_chamber: bool,
+    /// Drive the plant with this experiment instead of the random excitation
+    /// (`minutes` is then the experiment's length): what `smagrip excite`
+    /// proposes, run on the concealed plant.
+    pub experiment: Option<Experiment>,
 }
 
 impl SynthConfig {
@@ -46,6 +51,7 @@ impl SynthConfig {
             minutes,
             period_s: 0.5,
             ventilated_chamber: false,
+            experiment: None,
         }
     }
 }
@@ -71,12 +77,19 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     let session_seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(cfg.session);
     let mut plant = TruthPlant::new(spec.clone(), session_seed);
     let mut rng = ChaCha8Rng::seed_from_u64(session_seed ^ 0xE7C1_7A71);
-    let duration_s = cfg.minutes * 60.0;
+    let duration_s = cfg
+        .experiment
+        .as_ref()
+        .map_or(cfg.minutes * 60.0, Experiment::duration_s);
+    let next_segment = |rng: &mut ChaCha8Rng, t_s: f64| match &cfg.experiment {
+        Some(e) => scheduled_segment(e, t_s),
+        None => random_segment(rng, t_s, duration_s),
+    };
     let ticks = (duration_s / cfg.period_s).round() as usize;
     let mut pid = build_baseline(ControllerKind::Pid, &ControllerSettings::default());
     let mut observer = ObservationBuilder::new();
     let mut rows = Vec::with_capacity(ticks);
-    let mut segment = next_segment(&mut rng, 0.0, duration_s);
+    let mut segment = next_segment(&mut rng, 0.0);
     for k in 0..ticks {
         let t_s = k as f64 * cfg.period_s;
         let until = match segment {
@@ -102,7 +115,7 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
             }
             observer.reset();
         } else if t_s >= until {
-            segment = next_segment(&mut rng, t_s, duration_s);
+            segment = next_segment(&mut rng, t_s);
             if let Some(c) = pid.as_mut() {
                 c.reset();
             }
@@ -132,8 +145,32 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     (Recording { rows }, spec)
 }
 
+/// The experiment's step at `t_s`, as a segment that lasts to the step's end.
+fn scheduled_segment(experiment: &Experiment, t_s: f64) -> Segment {
+    let mut end_s = 0.0;
+    for step in &experiment.steps {
+        end_s += step.duration_s;
+        if t_s < end_s - 1e-9 {
+            return match step.directive() {
+                Directive::Setpoint(setpoint_c) => Segment::Track {
+                    setpoint_c,
+                    until_s: end_s,
+                },
+                Directive::Hold(action) => Segment::Hold {
+                    action,
+                    until_s: end_s,
+                },
+            };
+        }
+    }
+    Segment::Hold {
+        action: Action::OFF,
+        until_s: f64::INFINITY,
+    }
+}
+
 /// Alternate ~6-minute blocks: open-loop excitation, then closed-loop tracking.
-fn next_segment(rng: &mut ChaCha8Rng, t_s: f64, duration_s: f64) -> Segment {
+fn random_segment(rng: &mut ChaCha8Rng, t_s: f64, duration_s: f64) -> Segment {
     let block = ((t_s / 360.0).floor() as i64) % 2;
     if block == 0 {
         // Open loop: a duty step held 15–60 s, or a fan pulse of 10–30 s.

@@ -14,6 +14,7 @@
 //! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | one symmetric lag, `h` linear in speed |
 //! | `ambient_drift` | sinusoidal HVAC cycle of a few hours | a linear drift |
 //! | `radiation` | to walls 0.5–1.5 °C colder than the air, emissivity rising with oxidation/temperature, `ε(T) = ε₂₅ + k·(T − 25)` | constant ε, to the air temperature |
+//! | `room_cycle` | a sinusoidal air-conditioning cycle of 15–40 minutes, 0.6–1.5 °C amplitude | a triangle wave (a thermostat's relay cycle) |
 //! | `power_dependence` | resistance jumping through the phase change (logistic in T) on top of a small linear metal coefficient | a linear resistance coefficient |
 //!
 //! The base parameters are the nominal plant's, perturbed per seed (±10 % on
@@ -138,6 +139,9 @@ pub struct HiddenEffects {
     pub radiation: Option<OxideEmissivity>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub power_dependence: Option<PhaseResistance>,
+    /// The room's short HVAC cycle, on top of any slow `ambient_drift`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub room_cycle: Option<SinusoidalRoom>,
 }
 
 /// The parameters a plant with hidden effects was drawn with (the answer key).
@@ -223,6 +227,12 @@ impl TruthSpec {
         // A chamber fan moving 0.25–0.5 L/s of room air: ρ·c_p·flow ≈ 0.3–0.6 W/K.
         let mut enclosure = enclosure;
         enclosure.vent_fan_on_w_per_k = draw(&mut rng, 0.3, 0.6);
+        // Drawn after everything else for the same reason.
+        let cycle = SinusoidalRoom {
+            amplitude_c: draw(&mut rng, 0.6, 1.5),
+            period_s: draw(&mut rng, 15.0, 40.0) * 60.0,
+            phase_rad: draw(&mut rng, -PI, PI),
+        };
         for kind in effects {
             match kind {
                 EffectKind::SensorLag => hidden.sensor_lag = Some(sensor),
@@ -233,6 +243,7 @@ impl TruthSpec {
                 EffectKind::AmbientDrift => hidden.ambient_drift = Some(room),
                 EffectKind::Radiation => hidden.radiation = Some(radiation),
                 EffectKind::PowerDependence => hidden.power_dependence = Some(resistance),
+                EffectKind::RoomCycle => hidden.room_cycle = Some(cycle),
             }
         }
         let mut effects = effects.to_vec();
@@ -337,13 +348,14 @@ impl TruthPlant {
 
     pub fn ambient_c(&self) -> f64 {
         let base = self.spec.base.environment.ambient_c;
-        match self.spec.hidden.ambient_drift {
-            Some(r) => {
-                base + r.amplitude_c
-                    * ((2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin() - r.phase_rad.sin())
-            }
-            None => base,
-        }
+        let drift = self.spec.hidden.ambient_drift.map_or(0.0, |r| {
+            r.amplitude_c
+                * ((2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin() - r.phase_rad.sin())
+        });
+        let cycle = self.spec.hidden.room_cycle.map_or(0.0, |r| {
+            r.amplitude_c * (2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin()
+        });
+        base + drift + cycle
     }
 
     /// Temperature of the sensing element.

@@ -8,10 +8,11 @@
 //! `sysid` matches on [`EffectKind`].
 
 use super::space::Transform;
+use crate::experiment::{Experiment, Step};
 use crate::plant::PlantParams;
 use crate::plant::effects::{
     ActuationDelay, AmbientDrift, EffectKind, Effects, EnclosureHeating, FanDynamics, LatentHeat,
-    PowerDependence, Radiation, SensorLag,
+    PowerDependence, Radiation, RoomCycle, SensorLag,
 };
 
 /// One named free parameter of a candidate, in θ order.
@@ -34,6 +35,10 @@ pub struct Candidate {
     /// The excitation that would tell it apart from the nominal parameters,
     /// for a report that finds it not identifiable from the recording at hand.
     pub experiment: &'static str,
+    /// That excitation as steps a lab can run (`smagrip excite` writes them;
+    /// [`crate::experiment`]). Safe on the nominal plant: no open-loop hold
+    /// that could pass 75 °C.
+    pub plan: fn() -> Vec<Step>,
     /// Its free parameters, in θ order (internal names; [`Candidate::report`] gives the plant file's).
     pub params: &'static [Param],
     /// Starting points of its fit, as values in `params` order: the cost is
@@ -45,6 +50,15 @@ pub struct Candidate {
     pub apply: fn(&mut PlantParams, &[f64], &PlantParams),
     /// (name, value, standard error) under the plant file's names, from `params` order.
     pub report: fn(&[(f64, f64)]) -> Vec<Named>,
+}
+
+/// The experiment that excites `effects`: each one's steps in turn, tagged with its name.
+pub fn experiment_for(effects: &[EffectKind]) -> Experiment {
+    let steps = effects
+        .iter()
+        .flat_map(|e| Experiment::tagged((candidate(*e).plan)(), e.name()))
+        .collect();
+    Experiment::new(steps)
 }
 
 /// Lags shorter than this are invisible at a 0.5 s sampling period.
@@ -78,10 +92,18 @@ fn as_named(names: &'static [Param], rows: &[(f64, f64)]) -> Vec<Named> {
         .collect()
 }
 
-static TABLE: [Candidate; 8] = [
+static TABLE: [Candidate; 9] = [
     Candidate {
         kind: EffectKind::SensorLag,
-        experiment: "fast open-loop duty steps (0 ↔ 60 % every 20–30 s) with the fan off, so the reading's delay against the heater is visible at the sampling period",
+        plan: || {
+            let mut steps = vec![Step::setpoint(40.0, 120.0)];
+            for _ in 0..6 {
+                steps.push(Step::duty(60.0, 25.0));
+                steps.push(Step::duty(0.0, 25.0));
+            }
+            steps
+        },
+        experiment: "fast open-loop duty steps (0 ↔ 60 % every 25 s) from 40 °C with the fan off, so the reading's delay against the heater is visible at the sampling period",
         mechanism: "the thermistor reads the spring late (a first-order lag of its own thermal mass)",
         params: &[param("tau_s", FAST_TAU)],
         grid: || singles(&[0.5, 1.5, 4.0, 10.0]),
@@ -91,7 +113,19 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::ActuationDelay,
-        experiment: "single duty steps from a steady state and short fan pulses (5–10 s), so the time from command to the first response can be timed",
+        plan: || {
+            vec![
+                Step::setpoint(45.0, 150.0),
+                Step::duty(100.0, 6.0),
+                Step::duty(0.0, 30.0),
+                Step::setpoint(45.0, 90.0),
+                Step::fan(8.0),
+                Step::setpoint(45.0, 90.0),
+                Step::fan(5.0),
+                Step::setpoint(45.0, 60.0),
+            ]
+        },
+        experiment: "a single 100 % duty pulse and short fan pulses (5–8 s) from a steady 45 °C, so the time from command to the first response can be timed",
         mechanism: "commands act late (a dead time between the command and the heater/fan)",
         params: &[param("delay_s", Transform::Log)],
         grid: || singles(&[0.3, 1.0, 2.5]),
@@ -101,7 +135,14 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::LatentHeat,
-        experiment: "slow heating and cooling ramps through 30–75 °C (≤ 0.1 °C/s, e.g. 5 % duty steps every 2 minutes), crossing both transformation windows in each direction",
+        plan: || {
+            let up = (0..=10).map(|i| Step::setpoint(32.0 + 4.0 * f64::from(i), 60.0));
+            let down = (0..10)
+                .rev()
+                .map(|i| Step::setpoint(32.0 + 4.0 * f64::from(i), 60.0));
+            up.chain(down).collect()
+        },
+        experiment: "slow heating and cooling staircases through 32–72 °C (4 °C a minute, ≈ 0.07 °C/s), crossing both transformation windows in each direction",
         mechanism: "the martensite ↔ austenite transformation absorbs heat while heating through one window and releases it while cooling through a lower one",
         // Windows as start + width, so that their order cannot flip.
         params: &[
@@ -158,7 +199,15 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::EnclosureHeating,
-        experiment: "a 10-minute hold at 60 % duty followed by fan on/off steps at steady state: a second thermal mass warms and cools on its own time scale",
+        plan: || {
+            let mut steps = vec![Step::setpoint(60.0, 600.0)];
+            for _ in 0..3 {
+                steps.push(Step::fan(60.0));
+                steps.push(Step::setpoint(60.0, 180.0));
+            }
+            steps
+        },
+        experiment: "a 10-minute hold at 60 °C followed by one-minute fan steps at that steady state: a second thermal mass warms and cools on its own time scale",
         mechanism: "the chamber air warms up: the spring convects to an enclosure that is a second thermal mass, not to the room, and the fan ventilates it",
         params: &[
             // 0.5 J/K (half a litre of air) to 5 kJ/K (a few kilograms of housing).
@@ -234,6 +283,14 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::FanDynamics,
+        plan: || {
+            let mut steps = vec![Step::setpoint(50.0, 150.0)];
+            for pulse_s in [5.0, 10.0, 20.0, 5.0, 10.0, 20.0] {
+                steps.push(Step::fan(pulse_s));
+                steps.push(Step::setpoint(50.0, 60.0));
+            }
+            steps
+        },
         experiment: "fan on/off pulses of 5–20 s at a steady 50 °C: the convection ramps rather than switches",
         mechanism: "the fan takes seconds to spin up and down, so forced convection ramps rather than switches",
         params: &[param("tau_s", FAST_TAU)],
@@ -244,6 +301,15 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::AmbientDrift,
+        plan: || {
+            vec![
+                Step::duty(0.0, 300.0),
+                Step::setpoint(45.0, 600.0),
+                Step::duty(0.0, 300.0),
+                Step::setpoint(45.0, 600.0),
+                Step::duty(0.0, 300.0),
+            ]
+        },
         experiment: "idle (heater off, fan off) stretches of 5 minutes at the start, middle and end of the session, so the room's own temperature is read",
         mechanism: "the room temperature drifts during the session",
         params: &[param("rate_c_per_h", Transform::Linear { scale: 1.0 })],
@@ -254,7 +320,23 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::Radiation,
-        experiment: "steady states at 40, 55 and 70 °C, and 100 % duty held for 60 s above 60 °C: the loss must grow faster than linearly",
+        plan: || {
+            // At each steady state: the heater off for 30 s (the cooling rate is
+            // the loss alone, whatever the heater's power), then a 100 % pulse
+            // (the heating rate is power minus loss).
+            let mut steps = Vec::new();
+            for temp_c in [40.0, 55.0, 70.0] {
+                steps.push(Step::setpoint(temp_c, 150.0));
+                steps.push(Step::duty(0.0, 30.0));
+                steps.push(Step::setpoint(temp_c, 60.0));
+                if temp_c < 70.0 {
+                    steps.push(Step::duty(100.0, 4.0));
+                    steps.push(Step::duty(0.0, 20.0));
+                }
+            }
+            steps
+        },
+        experiment: "steady states at 40, 55 and 70 °C, each followed by 30 s with the heater off (the cooling rate is the loss alone) and a 100 % pulse from the lower two: the loss must grow faster than linearly",
         mechanism: "grey-body radiation (∝ T⁴) adds a loss that grows faster than linearly with temperature",
         params: &[param("emissivity", Transform::Logistic)],
         grid: || singles(&[0.1, 0.4, 0.8]),
@@ -264,7 +346,17 @@ static TABLE: [Candidate; 8] = [
     },
     Candidate {
         kind: EffectKind::PowerDependence,
-        experiment: "open-loop 100 % duty steps from 30 °C and from 60 °C: the initial heating rate must fall with temperature",
+        plan: || {
+            vec![
+                Step::setpoint(30.0, 180.0),
+                Step::duty(100.0, 8.0),
+                Step::duty(0.0, 40.0),
+                Step::setpoint(60.0, 150.0),
+                Step::duty(100.0, 4.0),
+                Step::duty(0.0, 40.0),
+            ]
+        },
+        experiment: "open-loop 100 % duty pulses from a steady 30 °C and from 60 °C: the initial heating rate must fall with temperature",
         mechanism: "the heater power falls as the spring heats (its resistance rises under a constant supply voltage)",
         params: &[param(
             "resistance_temp_coeff_per_k",
@@ -283,6 +375,70 @@ static TABLE: [Candidate; 8] = [
             })
         },
         report: |r| as_named(candidate(EffectKind::PowerDependence).params, r),
+    },
+    Candidate {
+        kind: EffectKind::RoomCycle,
+        plan: || {
+            let mut steps = Vec::new();
+            for _ in 0..4 {
+                steps.push(Step::setpoint(40.0, 900.0));
+                steps.push(Step::duty(0.0, 120.0));
+            }
+            steps
+        },
+        experiment: "an hour at one setpoint (40 °C) broken by 2-minute idle stretches every 15 minutes: longer than two of the room's cycles, so its swing is sampled at several phases",
+        mechanism: "the room's air conditioning cycles: the room warms and cools by a degree or so every tens of minutes, and the spring's losses follow it",
+        params: &[
+            // Below 0.02 °C the cycle is lost in the noise; above 10 °C it is no room.
+            param(
+                "amplitude_c",
+                Transform::LogBounded {
+                    min: 0.02,
+                    max: 10.0,
+                },
+            ),
+            // 5 minutes to an hour: a slower cycle is, over a session, one ramp of
+            // it — `ambient_drift`, which says the same with one parameter.
+            param(
+                "period_s",
+                Transform::LogBounded {
+                    min: 300.0,
+                    max: 3600.0,
+                },
+            ),
+            // The phase as a fraction of the period (periodic, so unbounded).
+            param("phase_fraction", Transform::Linear { scale: 0.25 }),
+        ],
+        grid: || {
+            let mut out = Vec::new();
+            for period in [600.0, 1000.0, 1600.0, 2500.0] {
+                for sixth in 0..6 {
+                    out.push(vec![0.8, period, f64::from(sixth) / 6.0]);
+                }
+            }
+            out
+        },
+        values: |e| {
+            e.room_cycle.map_or_else(Vec::new, |c| {
+                vec![c.amplitude_c, c.period_s, c.phase_s / c.period_s]
+            })
+        },
+        apply: |p, v, _| {
+            p.effects.room_cycle = Some(RoomCycle {
+                amplitude_c: v[0],
+                period_s: v[1],
+                phase_s: v[2] * v[1],
+            })
+        },
+        report: |r| {
+            let ((a, sa), (period, sp), (phase, sf)) = (r[0], r[1], r[2]);
+            vec![
+                ("amplitude_c", a, sa),
+                ("period_s", period, sp),
+                // Folded into one period; its error from the fraction's.
+                ("phase_s", phase.rem_euclid(1.0) * period, sf * period),
+            ]
+        },
     },
 ];
 
@@ -312,6 +468,59 @@ mod tests {
             assert_eq!(again.effects.active(), vec![kind]);
             let rows: Vec<(f64, f64)> = values.iter().map(|v| (*v, 0.0)).collect();
             assert!(!(c.report)(&rows).is_empty());
+        }
+    }
+
+    /// Every candidate's experiment is a valid file and safe on the nominal
+    /// plant: played by the control core (PID for its setpoints), it never
+    /// faults and never passes 75 °C.
+    #[test]
+    fn every_experiment_is_valid_and_safe_on_the_nominal_plant() {
+        use crate::control::{Pid, PidConfig};
+        use crate::engine::{ControlCore, CoreConfig, SimBackend};
+        use crate::safety::SafetyConfig;
+        for kind in EffectKind::ALL {
+            let experiment = experiment_for(&[kind]);
+            experiment.validate(25.0, 80.0).unwrap();
+            assert!(
+                experiment
+                    .steps
+                    .iter()
+                    .all(|s| s.purpose.as_deref() == Some(kind.name()))
+            );
+            let mut core = ControlCore::new(
+                CoreConfig::default(),
+                Box::new(SimBackend::new(PlantParams::nominal(), 1)),
+                Box::new(Pid::new(PidConfig::default())),
+                SafetyConfig::default(),
+            );
+            core.start_experiment(experiment.clone()).unwrap();
+            let ticks = (experiment.duration_s() / 0.5) as usize;
+            let mut hottest = f64::MIN;
+            let mut open_loop_rows = 0;
+            for k in 0..ticks + 4 {
+                let tick = core.tick(k as f64 * 0.5);
+                assert!(tick.new_faults.is_empty(), "{kind}: {:?}", tick.new_faults);
+                hottest = hottest.max(tick.sample.temp_c);
+                if let Some(row) = tick.row {
+                    assert_eq!(
+                        tick.run,
+                        Some(1),
+                        "{kind}: one run for the whole experiment"
+                    );
+                    open_loop_rows += usize::from(row.setpoint_c.is_none());
+                } else {
+                    assert!(k >= ticks, "{kind}: the run ended early, at tick {k}");
+                }
+            }
+            assert!(!core.experiment_running(), "{kind}");
+            assert!(hottest < 75.0, "{kind}: reached {hottest:.1} °C");
+            let holds = experiment
+                .steps
+                .iter()
+                .filter(|s| s.setpoint_c.is_none())
+                .count();
+            assert_eq!(open_loop_rows > 0, holds > 0, "{kind}");
         }
     }
 }

@@ -1,0 +1,324 @@
+//! Identification experiments: a schedule of setpoints and open-loop holds.
+//!
+//! `smagrip sysid` can only name physics its recording excites; when a
+//! candidate trades off against the nominal parameters it says which
+//! excitation would tell them apart. This module makes that excitation a
+//! file a lab runs: `smagrip excite` writes it (each candidate's steps come
+//! from its row in [`crate::sysid::candidates`]), `smagrip run --schedule`
+//! plays it on the simulated plant or through the daemon's loop, recording
+//! the canonical CSV that `sysid` then reads. The control core plays it
+//! tick by tick ([`Player`]), so the steps are timed on engine time whatever
+//! the pacing, and the supervisor keeps its say over every open-loop hold.
+//!
+//! The file (`experiment.toml`):
+//!
+//! ```toml
+//! [[step]]
+//! setpoint_c = 40.0      # closed loop, the run's controller
+//! duration_s = 120.0
+//! purpose = "warm-up"
+//!
+//! [[step]]
+//! duty_pct = 60          # open loop: this heater duty (a multiple of 10 %), fan off
+//! duration_s = 25.0
+//! purpose = "sensor_lag"
+//!
+//! [[step]]
+//! fan = true             # open loop: heater off, fan on
+//! duration_s = 8.0
+//! ```
+
+use crate::actions::Action;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Longest experiment a file may ask for.
+pub const MAX_DURATION_S: f64 = 24.0 * 3600.0;
+/// Most steps a file may hold.
+pub const MAX_STEPS: usize = 2000;
+
+/// One step of an experiment: exactly one of a setpoint, a duty or the fan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Step {
+    /// Closed loop: regulate to this temperature with the run's controller.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setpoint_c: Option<f64>,
+    /// Open loop: hold this heater duty (0–100 %, a multiple of 10), fan off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duty_pct: Option<f64>,
+    /// Open loop: heater off, fan on.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fan: bool,
+    pub duration_s: f64,
+    /// Why the step is there (an effect's name, `warm-up`), for the reader.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub purpose: Option<String>,
+}
+
+/// What the loop does during a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Directive {
+    Setpoint(f64),
+    Hold(Action),
+}
+
+impl Step {
+    pub fn setpoint(setpoint_c: f64, duration_s: f64) -> Step {
+        Step {
+            setpoint_c: Some(setpoint_c),
+            duty_pct: None,
+            fan: false,
+            duration_s,
+            purpose: None,
+        }
+    }
+
+    pub fn duty(duty_pct: f64, duration_s: f64) -> Step {
+        Step {
+            setpoint_c: None,
+            duty_pct: Some(duty_pct),
+            fan: false,
+            duration_s,
+            purpose: None,
+        }
+    }
+
+    pub fn fan(duration_s: f64) -> Step {
+        Step {
+            setpoint_c: None,
+            duty_pct: None,
+            fan: true,
+            duration_s,
+            purpose: None,
+        }
+    }
+
+    fn with_purpose(mut self, purpose: &str) -> Step {
+        self.purpose = Some(purpose.to_owned());
+        self
+    }
+
+    /// The step's directive (the step is valid).
+    pub fn directive(&self) -> Directive {
+        match (self.setpoint_c, self.duty_pct) {
+            (Some(sp), _) => Directive::Setpoint(sp),
+            (None, Some(duty)) => Directive::Hold(Action::heat_nearest(duty)),
+            (None, None) => Directive::Hold(Action::FAN_ON),
+        }
+    }
+}
+
+/// A file that is not a valid experiment; the message names the step and field.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("reading {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("step {index}: {message}")]
+    Step { index: usize, message: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A schedule of steps, played in order from the start of the run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    #[serde(rename = "step", default)]
+    pub steps: Vec<Step>,
+}
+
+impl Experiment {
+    pub fn new(steps: Vec<Step>) -> Experiment {
+        Experiment { steps }
+    }
+
+    /// Every step, under `purpose`.
+    pub fn tagged(steps: Vec<Step>, purpose: &str) -> Vec<Step> {
+        steps.into_iter().map(|s| s.with_purpose(purpose)).collect()
+    }
+
+    pub fn duration_s(&self) -> f64 {
+        self.steps.iter().map(|s| s.duration_s).sum()
+    }
+
+    /// Setpoints inside `min_c..=max_c` (the supervisor's envelope), durations
+    /// positive, exactly one of setpoint / duty / fan per step.
+    pub fn validate(&self, min_c: f64, max_c: f64) -> Result<(), ExperimentError> {
+        if self.steps.is_empty() {
+            return Err(ExperimentError::Invalid(
+                "the experiment has no [[step]]".into(),
+            ));
+        }
+        if self.steps.len() > MAX_STEPS {
+            return Err(ExperimentError::Invalid(format!(
+                "{} steps; at most {MAX_STEPS}",
+                self.steps.len()
+            )));
+        }
+        for (i, s) in self.steps.iter().enumerate() {
+            let index = i + 1;
+            let bad = |message: String| ExperimentError::Step { index, message };
+            let kinds = usize::from(s.setpoint_c.is_some())
+                + usize::from(s.duty_pct.is_some())
+                + usize::from(s.fan);
+            if kinds != 1 {
+                return Err(bad(
+                    "give exactly one of setpoint_c, duty_pct or fan = true".into(),
+                ));
+            }
+            if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+                return Err(bad(format!(
+                    "duration_s must be a positive number of seconds, got {}",
+                    s.duration_s
+                )));
+            }
+            if let Some(sp) = s.setpoint_c
+                && !(sp.is_finite() && (min_c..=max_c).contains(&sp))
+            {
+                return Err(bad(format!(
+                    "setpoint_c {sp} °C is outside the safety envelope {min_c}–{max_c} °C"
+                )));
+            }
+            if let Some(d) = s.duty_pct {
+                let level = d / 10.0;
+                if !(d.is_finite()
+                    && (0.0..=100.0).contains(&d)
+                    && (level - level.round()).abs() < 1e-9)
+                {
+                    return Err(bad(format!(
+                        "duty_pct must be one of 0, 10, …, 100 (the heater's PWM levels), got {d}"
+                    )));
+                }
+            }
+        }
+        let total = self.duration_s();
+        if total > MAX_DURATION_S {
+            return Err(ExperimentError::Invalid(format!(
+                "the steps last {total:.0} s; at most {MAX_DURATION_S:.0} s (24 h)"
+            )));
+        }
+        Ok(())
+    }
+
+    /// Read and validate a file.
+    pub fn load(path: &Path, min_c: f64, max_c: f64) -> Result<Experiment, ExperimentError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        let e: Experiment = toml::from_str(&text).map_err(|err| ExperimentError::Parse {
+            path: shown,
+            message: err.to_string(),
+        })?;
+        e.validate(min_c, max_c)?;
+        Ok(e)
+    }
+
+    pub fn to_toml_string(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
+    }
+
+    /// The step at `elapsed_s` since the start, or `None` once every step is over.
+    pub fn at(&self, elapsed_s: f64) -> Option<&Step> {
+        let mut end = 0.0;
+        for s in &self.steps {
+            end += s.duration_s;
+            // A step ends at its end time exactly (half-open intervals).
+            if elapsed_s < end - 1e-9 {
+                return Some(s);
+            }
+        }
+        None
+    }
+}
+
+/// Plays an experiment on engine time: the control core asks it at every tick.
+#[derive(Debug, Clone)]
+pub struct Player {
+    experiment: Experiment,
+    start_t_s: Option<f64>,
+}
+
+impl Player {
+    pub fn new(experiment: Experiment) -> Player {
+        Player {
+            experiment,
+            start_t_s: None,
+        }
+    }
+
+    /// The directive for the tick at `t_s` (the first call starts the clock);
+    /// `None`: the experiment is over.
+    pub fn at(&mut self, t_s: f64) -> Option<Directive> {
+        let start = *self.start_t_s.get_or_insert(t_s);
+        self.experiment.at(t_s - start).map(Step::directive)
+    }
+
+    pub fn experiment(&self) -> &Experiment {
+        &self.experiment
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Experiment {
+        Experiment::new(vec![
+            Step::setpoint(40.0, 10.0),
+            Step::duty(60.0, 2.0),
+            Step::fan(1.0),
+        ])
+    }
+
+    #[test]
+    fn steps_follow_each_other_on_engine_time() {
+        let mut p = Player::new(sample());
+        assert_eq!(p.at(100.0), Some(Directive::Setpoint(40.0)));
+        assert_eq!(p.at(109.5), Some(Directive::Setpoint(40.0)));
+        assert_eq!(p.at(110.0), Some(Directive::Hold(Action::heat_level(6))));
+        assert_eq!(p.at(112.0), Some(Directive::Hold(Action::FAN_ON)));
+        assert_eq!(p.at(113.0), None);
+        assert_eq!(sample().duration_s(), 13.0);
+    }
+
+    #[test]
+    fn files_round_trip_and_bad_steps_are_named() {
+        let e = sample();
+        let back: Experiment = toml::from_str(&e.to_toml_string().unwrap()).unwrap();
+        assert_eq!(back, e);
+        back.validate(25.0, 80.0).unwrap();
+
+        let err = |text: &str| {
+            let e: Experiment = toml::from_str(text).unwrap();
+            e.validate(25.0, 80.0).unwrap_err().to_string()
+        };
+        let two = err("[[step]]\nsetpoint_c = 40\nduty_pct = 10\nduration_s = 5\n");
+        assert!(
+            two.contains("step 1") && two.contains("exactly one"),
+            "{two}"
+        );
+        let duty =
+            err("[[step]]\nfan = true\nduration_s = 5\n[[step]]\nduty_pct = 55\nduration_s = 5\n");
+        assert!(
+            duty.contains("step 2") && duty.contains("duty_pct"),
+            "{duty}"
+        );
+        let hot = err("[[step]]\nsetpoint_c = 95\nduration_s = 5\n");
+        assert!(hot.contains("envelope"), "{hot}");
+        let zero = err("[[step]]\nsetpoint_c = 40\nduration_s = 0\n");
+        assert!(zero.contains("duration_s"), "{zero}");
+        assert!(err("").contains("no [[step]]"));
+        let unknown = toml::from_str::<Experiment>("[[step]]\nsetpiont_c = 40\nduration_s = 5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(unknown.contains("setpiont_c"), "{unknown}");
+    }
+}
