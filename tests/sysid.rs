@@ -158,12 +158,19 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
             );
         }
         EffectKind::FanDynamics => {
+            // h ∝ speed^0.8 rises faster than the speed on spin-up and falls slower
+            // on coast-down: a term linear in speed sees a shorter spin-up and a
+            // longer coast-down than the fan's own.
             let f = h.fan_dynamics.expect("hidden fan");
-            let tau = get("tau_s");
+            let (up, down) = (get("tau_s"), get("coast_down_tau_s"));
             assert!(
-                (0.8 * f.spin_up_tau_s..=1.3 * f.coast_down_tau_s).contains(&tau),
-                "fan tau_s {tau:.2} outside 0.8 × spin-up {:.2} … 1.3 × coast-down {:.2}",
-                f.spin_up_tau_s,
+                (0.65 * f.spin_up_tau_s..=1.0 * f.spin_up_tau_s).contains(&up),
+                "fan tau_s {up:.2} outside 0.65–1.0 × spin-up {:.2}",
+                f.spin_up_tau_s
+            );
+            assert!(
+                (1.0 * f.coast_down_tau_s..=1.5 * f.coast_down_tau_s).contains(&down),
+                "fan coast_down_tau_s {down:.2} outside 1.0–1.5 × coast-down {:.2}",
                 f.coast_down_tau_s
             );
         }
@@ -510,7 +517,11 @@ fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     );
     let (with, r) = radiation.correlated_with.clone().expect("a correlation");
     assert!(with.contains("conductance") && r.abs() > 0.95, "{with} {r}");
-    assert!(radiation.experiment.is_some_and(|e| e.contains("heater off")));
+    assert!(
+        radiation
+            .experiment
+            .is_some_and(|e| e.contains("heater off"))
+    );
     // A lag would show at once: the recording pins it to (practically) zero.
     let lag = verdict(EffectKind::SensorLag);
     assert_eq!(lag.verdict, VerdictKind::NotNeeded, "{lag:?}");

@@ -23,7 +23,7 @@ pub struct SysidArgs {
     /// Print the JSON report on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
-    /// Candidate effects to try (comma-separated); default: all eight.
+    /// Candidate effects to try (comma-separated); default: every candidate (nine).
     #[arg(long, value_name = "LIST")]
     pub candidates: Option<String>,
 }

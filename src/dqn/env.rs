@@ -147,6 +147,7 @@ impl EffectRandomization {
         };
         let fan = FanDynamics {
             tau_s: u(self.fan_tau_s),
+            coast_down_tau_s: None,
         };
         let drift = AmbientDrift {
             rate_c_per_h: u(self.ambient_drift_c_per_h),
@@ -218,6 +219,11 @@ fn jitter_base_effects<R: Rng>(
     let scaled: [f64; 9] = std::array::from_fn(|_| scale(1.0));
     let mut shift = |v: f64| v + rng.random_range(-rel..=rel) * 10.0;
     let shifts: [f64; 2] = std::array::from_fn(|_| shift(0.0));
+    // The room's cycle is kept as identified, without a draw of its own (so that
+    // training on plants without one stays exactly as it was).
+    if base.room_cycle.is_some() {
+        out.room_cycle = base.room_cycle;
+    }
     if let Some(e) = base.sensor_lag {
         out.sensor_lag = Some(SensorLag {
             tau_s: e.tau_s * scaled[0],
@@ -248,6 +254,7 @@ fn jitter_base_effects<R: Rng>(
     if let Some(e) = base.fan_dynamics {
         out.fan_dynamics = Some(FanDynamics {
             tau_s: e.tau_s * scaled[5],
+            coast_down_tau_s: e.coast_down_tau_s.map(|t| t * scaled[5]),
         });
     }
     if let Some(e) = base.ambient_drift {
@@ -480,6 +487,12 @@ mod tests {
             .collect();
         assert!(taus.iter().all(|t| (2.4..=3.6).contains(t)), "{taus:?}");
         assert!(taus.iter().any(|t| (t - 3.0).abs() > 0.1));
+        // An identified room cycle is kept as it is.
+        base.effects
+            .enable_default(crate::plant::EffectKind::RoomCycle);
+        let mut p = base.clone();
+        r.apply(&mut p, &mut rng);
+        assert_eq!(p.effects.room_cycle, base.effects.room_cycle);
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //! | `actuation_delay` | commands take effect late (USB latency, firmware queue, MOSFET gate driver) | `delay_s` |
 //! | `latent_heat` | the martensite ↔ austenite transformation absorbs enthalpy while heating through one window and releases it while cooling through a lower one (hysteresis) | `enthalpy_j`, `heating_start_c`, `heating_end_c`, `cooling_start_c`, `cooling_end_c` |
 //! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional) |
-//! | `fan_dynamics` | the fan spins up and down over seconds, so forced convection ramps | `tau_s` |
+//! | `fan_dynamics` | the fan spins up and down over seconds (a motor drives the spin-up, only drag the coast), so forced convection ramps | `tau_s`, `coast_down_tau_s` (optional) |
 //! | `ambient_drift` | the room warms or cools during a session | `rate_c_per_h` |
 //! | `room_cycle` | the room's air conditioning cycles: its thermostat switches heating and cooling at the edges of a band, so the room ramps up and down (a triangle wave) every tens of minutes | `amplitude_c`, `period_s`, `phase_s` |
 //! | `radiation` | grey-body exchange with the surroundings, ∝ T⁴ | `emissivity` |
@@ -118,11 +118,32 @@ impl EnclosureHeating {
     }
 }
 
-/// Fan speed `s ∈ [0, 1]` with `ds/dt = (fan − s)/tau_s`; `h = h_nat + s·(h_forced − h_nat)`.
+/// Fan speed `s ∈ [0, 1]` with `ds/dt = (fan − s)/τ`; `h = h_nat + s·(h_forced − h_nat)`.
+///
+/// `τ = tau_s` while the fan spins up, `coast_down_tau_s` while it runs down: a
+/// motor drives the spin-up, only drag slows the coast (default: the same).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FanDynamics {
     pub tau_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coast_down_tau_s: Option<f64>,
+}
+
+impl FanDynamics {
+    /// The time constant towards `target` from speed `speed`.
+    pub fn tau_towards_s(&self, target: f64, speed: f64) -> f64 {
+        if target < speed {
+            self.coast_down_tau_s.unwrap_or(self.tau_s)
+        } else {
+            self.tau_s
+        }
+    }
+
+    /// The faster of the two time constants.
+    pub fn fastest_tau_s(&self) -> f64 {
+        self.tau_s.min(self.coast_down_tau_s.unwrap_or(self.tau_s))
+    }
 }
 
 /// `T_amb(t) = ambient_c + rate_c_per_h · t / 3600`.
@@ -300,7 +321,10 @@ impl Effects {
                 });
             }
             EffectKind::FanDynamics => {
-                self.fan_dynamics.get_or_insert(FanDynamics { tau_s: 1.0 });
+                self.fan_dynamics.get_or_insert(FanDynamics {
+                    tau_s: 1.0,
+                    coast_down_tau_s: None,
+                });
             }
             EffectKind::AmbientDrift => {
                 self.ambient_drift
@@ -385,6 +409,9 @@ impl Effects {
         }
         if let Some(e) = &self.fan_dynamics {
             range("effects.fan_dynamics.tau_s", e.tau_s, 0.0, 600.0)?;
+            if let Some(t) = e.coast_down_tau_s {
+                range("effects.fan_dynamics.coast_down_tau_s", t, 0.0, 600.0)?;
+            }
         }
         if let Some(e) = &self.ambient_drift {
             range(

@@ -184,7 +184,7 @@ impl ThermalModel {
     /// Effective fan speed 0–1: the command, or the spun-up fraction.
     fn fan_level(&self, x: &PlantState, u: &PlantInput) -> f64 {
         match self.params.effects.fan_dynamics {
-            Some(f) if f.tau_s > 0.0 => x.fan_speed.clamp(0.0, 1.0),
+            Some(f) if f.fastest_tau_s() > 0.0 => x.fan_speed.clamp(0.0, 1.0),
             _ => f64::from(u8::from(u.actuation.fan)),
         }
     }
@@ -268,9 +268,9 @@ impl ThermalModel {
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
             rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
         }
-        if let Some(f) = e.fan_dynamics.filter(|f| f.tau_s > 0.0) {
+        if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
             let target = f64::from(u8::from(u.actuation.fan));
-            rate.fan_speed_per_s = (target - x.fan_speed) / f.tau_s;
+            rate.fan_speed_per_s = (target - x.fan_speed) / f.tau_towards_s(target, x.fan_speed);
         }
         if let Some(l) = e.latent_heat {
             rate.austenite_fraction_per_s = Self::phase_rate(&l, x);
@@ -307,8 +307,8 @@ fn stable_substep_s(p: &PlantParams) -> f64 {
     if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
         fastest_s = fastest_s.min(s.tau_s);
     }
-    if let Some(f) = e.fan_dynamics.filter(|f| f.tau_s > 0.0) {
-        fastest_s = fastest_s.min(f.tau_s);
+    if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
+        fastest_s = fastest_s.min(f.fastest_tau_s());
     }
     if let Some(l) = e.latent_heat {
         fastest_s = fastest_s.min(l.kinetics_tau_s);

@@ -293,11 +293,49 @@ static TABLE: [Candidate; 9] = [
         },
         experiment: "fan on/off pulses of 5–20 s at a steady 50 °C: the convection ramps rather than switches",
         mechanism: "the fan takes seconds to spin up and down, so forced convection ramps rather than switches",
-        params: &[param("tau_s", FAST_TAU)],
-        grid: || singles(&[0.5, 2.0, 6.0]),
-        values: |e| vec![e.fan_dynamics.map_or(1.0, |f| f.tau_s)],
-        apply: |p, v, _| p.effects.fan_dynamics = Some(FanDynamics { tau_s: v[0] }),
-        report: |r| as_named(candidate(EffectKind::FanDynamics).params, r),
+        params: &[
+            param("tau_s", FAST_TAU),
+            // Coast-down over spin-up: 1 is a symmetric fan, inside the range.
+            param(
+                "coast_down_ratio",
+                Transform::LogBounded {
+                    min: 0.25,
+                    max: 10.0,
+                },
+            ),
+        ],
+        grid: || {
+            let mut out = Vec::new();
+            for tau in [0.5, 2.0, 6.0] {
+                for ratio in [0.7, 1.0, 1.5] {
+                    out.push(vec![tau, ratio]);
+                }
+            }
+            out
+        },
+        values: |e| {
+            e.fan_dynamics.map_or_else(Vec::new, |f| {
+                vec![f.tau_s, f.coast_down_tau_s.unwrap_or(f.tau_s) / f.tau_s]
+            })
+        },
+        apply: |p, v, _| {
+            p.effects.fan_dynamics = Some(FanDynamics {
+                tau_s: v[0],
+                coast_down_tau_s: Some(v[0] * v[1]),
+            })
+        },
+        report: |r| {
+            let ((tau, st), (ratio, sr)) = (r[0], r[1]);
+            let coast = tau * ratio;
+            vec![
+                ("tau_s", tau, st),
+                (
+                    "coast_down_tau_s",
+                    coast,
+                    coast * ((st / tau).powi(2) + (sr / ratio).powi(2)).sqrt(),
+                ),
+            ]
+        },
     },
     Candidate {
         kind: EffectKind::AmbientDrift,

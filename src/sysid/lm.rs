@@ -34,7 +34,7 @@ impl Default for LmOptions {
     fn default() -> Self {
         LmOptions {
             max_iterations: 40,
-            tolerance: 1e-6,
+            tolerance: 1e-3,
             step: 1e-4,
         }
     }
