@@ -52,10 +52,12 @@ COPY benches/ benches/
 COPY models/ models/
 # Only the committed bundle: src/server/web.rs embeds web/dist/ (no node or npm here).
 COPY web/dist/ web/dist/
+# The git revision for smagrip_build_info (there is no .git in the context).
+ARG REVISION=unknown
 # COPY keeps the context's mtimes, older than the stub build: touch so cargo rebuilds the crate.
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
     touch src/main.rs src/lib.rs \
-    && cargo build --release --locked --bin smagrip \
+    && SMAGRIP_GIT_REVISION="${REVISION}" cargo build --release --locked --bin smagrip \
     && install -D -m 0755 target/release/smagrip /out/usr/local/bin/smagrip \
     && /out/usr/local/bin/smagrip --version
 

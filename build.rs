@@ -3,6 +3,27 @@
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("cargo:rerun-if-changed=proto/mcu.proto");
+    // The git revision for `smagrip_build_info` (SMAGRIP_GIT_REVISION from the
+    // environment wins: a container build has no .git; `unknown` without either).
+    println!("cargo:rerun-if-env-changed=SMAGRIP_GIT_REVISION");
+    for path in [".git/HEAD", ".git/refs/heads"] {
+        if std::path::Path::new(path).exists() {
+            println!("cargo:rerun-if-changed={path}");
+        }
+    }
+    let revision = std::env::var("SMAGRIP_GIT_REVISION").ok().or_else(|| {
+        let out = std::process::Command::new("git")
+            .args(["rev-parse", "--short=12", "HEAD"])
+            .output()
+            .ok()?;
+        out.status
+            .success()
+            .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
+    });
+    println!(
+        "cargo:rustc-env=SMAGRIP_GIT_REVISION={}",
+        revision.unwrap_or_else(|| "unknown".into())
+    );
     let descriptors = protox::compile(["proto/mcu.proto"], ["proto"])?;
     prost_build::Config::new().compile_fds(descriptors)?;
     Ok(())

@@ -279,3 +279,45 @@ fn excite_writes_an_experiment_that_run_and_synth_play() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("step 1") && err.contains("duty_pct"), "{err}");
 }
+
+/// `serve --check-config` says whether the daemon would start, and with what;
+/// `--listen` takes host names.
+#[test]
+fn serve_check_config_prints_the_effective_configuration_or_the_reason() {
+    let out = smagrip(&[
+        "serve",
+        "--check-config",
+        "--listen",
+        "localhost:8099",
+        "--token",
+        "s3cret",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let toml = String::from_utf8_lossy(&out.stdout);
+    assert!(toml.contains("listen = \"127.0.0.1:8099\""), "{toml}");
+    assert!(
+        toml.contains("token = \"(set)\"") && !toml.contains("s3cret"),
+        "{toml}"
+    );
+    assert!(toml.contains("[safety]"), "{toml}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("configuration OK"));
+
+    let open = smagrip(&["serve", "--check-config", "--listen", "0.0.0.0:8099"]);
+    assert!(!open.status.success());
+    assert!(String::from_utf8_lossy(&open.stderr).contains("without an API token"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[spring]\nmass_kg = -1\n").unwrap();
+    let out = smagrip(&["serve", "--check-config", "--plant", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.toml"));
+
+    let out = smagrip(&["serve", "--check-config", "--listen", "8080"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("HOST:PORT"));
+}

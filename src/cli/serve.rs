@@ -14,13 +14,17 @@ pub struct ServeArgs {
     /// TOML configuration (fields of `ServeConfig`, docs/api.md); flags and SMAGRIP_* override it.
     #[arg(long, value_name = "FILE", env = "SMAGRIP_CONFIG")]
     pub config: Option<PathBuf>,
-    #[arg(long, env = "SMAGRIP_LISTEN")]
+    /// Address to listen on, `HOST:PORT` (an IP address or a name such as `localhost:8080`;
+    /// default 127.0.0.1:8080). Off loopback an API token is required.
+    #[arg(long, env = "SMAGRIP_LISTEN", value_parser = parse_listen)]
     pub listen: Option<SocketAddr>,
+    /// Directory of the SQLite database and the daemon's lock (default `data`); one daemon per directory.
     #[arg(long, env = "SMAGRIP_DATA_DIR")]
     pub data_dir: Option<PathBuf>,
     /// API token for mutating endpoints and the WebSocket (required off loopback).
     #[arg(long, env = "SMAGRIP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// Plant to drive: `sim` (the simulated plant, default) or `serial` (the MCU; implied by --serial-port).
     #[arg(long, value_enum, env = "SMAGRIP_BACKEND")]
     pub backend: Option<BackendChoice>,
     /// The MCU's serial device (serial backend), e.g. /dev/ttyACM0.
@@ -32,11 +36,13 @@ pub struct ServeArgs {
     /// Accelerate the simulated plant (demos, tests); refused for hardware.
     #[arg(long, env = "SMAGRIP_SPEED")]
     pub speed: Option<f64>,
+    /// Controller at start (default `dqn`); switchable live through the API and the dashboard.
     #[arg(long, value_enum, env = "SMAGRIP_CONTROLLER")]
     pub controller: Option<ControllerKind>,
     /// Plant file for the simulated backend.
     #[arg(long, env = "SMAGRIP_PLANT")]
     pub plant: Option<PathBuf>,
+    /// Seed of the simulated plant's sensor noise (default 1).
     #[arg(long)]
     pub seed: Option<u64>,
     /// Allowed CORS origin (repeatable; `*` for any); pages from it may also change things.
@@ -55,6 +61,31 @@ pub struct ServeArgs {
     pub web_dir: Option<PathBuf>,
     #[command(flatten)]
     pub model: ModelArg,
+    /// Check the configuration (file, environment, flags), the plant file and the model, print
+    /// the effective configuration as TOML and exit: 0 when the daemon would start with it.
+    #[arg(long)]
+    pub check_config: bool,
+}
+
+/// `HOST:PORT`, resolved now: an IP literal as it is, a name to its first
+/// address (IPv4 first, so `localhost` is 127.0.0.1).
+fn parse_listen(value: &str) -> Result<SocketAddr, String> {
+    if let Ok(addr) = value.parse::<SocketAddr>() {
+        return Ok(addr);
+    }
+    if !value.contains(':') {
+        return Err(format!(
+            "`{value}` is not HOST:PORT (e.g. 127.0.0.1:8080 or localhost:8080)"
+        ));
+    }
+    let mut addrs: Vec<SocketAddr> = std::net::ToSocketAddrs::to_socket_addrs(value)
+        .map_err(|e| format!("cannot resolve `{value}`: {e}"))?
+        .collect();
+    addrs.sort_by_key(|a| !a.is_ipv4());
+    addrs
+        .first()
+        .copied()
+        .ok_or_else(|| format!("`{value}` resolves to no address"))
 }
 
 impl ServeArgs {
@@ -118,6 +149,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     config.validate()?;
     let mut model_arg = args.model.clone();
     model_arg.model = config.model.clone();
+    if args.check_config {
+        return check(&config, &model_arg);
+    }
     let dqn = match model_arg.load() {
         Ok(m) => Some(m),
         Err(e) => {
@@ -158,4 +192,37 @@ async fn wait_for_signal() {
     {
         let _ = tokio::signal::ctrl_c().await;
     }
+}
+
+/// `--check-config`: what `serve` would start with, or why it would not.
+fn check(config: &ServeConfig, model: &super::ModelArg) -> anyhow::Result<()> {
+    if let Some(path) = &config.plant {
+        smagrip::plant::PlantParams::load(path)
+            .with_context(|| format!("plant file {}", path.display()))?;
+    }
+    if config.controller == ControllerKind::Dqn {
+        model.load().context("the DQN model (controller = dqn)")?;
+        eprintln!(
+            "model: {} on {}",
+            config.model.as_ref().map_or_else(
+                || "embedded models/dqn.onnx".to_owned(),
+                |p| p.display().to_string()
+            ),
+            smagrip::dqn::inference::runtime_backend().map_or("?", |b| b.as_str())
+        );
+    }
+    let mut shown = config.clone();
+    if shown.token.is_some() {
+        shown.token = Some("(set)".into());
+    }
+    print!(
+        "{}",
+        toml::to_string(&shown).context("printing the configuration")?
+    );
+    eprintln!(
+        "configuration OK: would listen on {} with the {} backend",
+        config.listen,
+        format!("{:?}", config.backend).to_lowercase()
+    );
+    Ok(())
 }

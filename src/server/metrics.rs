@@ -28,7 +28,6 @@ pub struct Metrics {
     pub fan: IntGauge,
     pub actions: IntCounterVec,
     pub switches: IntCounter,
-    pub switching_rate: Gauge,
     pub steady_state_error: Gauge,
     pub overshoot_events: IntCounter,
     pub tick_duration: Histogram,
@@ -41,6 +40,7 @@ pub struct Metrics {
     pub websocket_clients: IntGauge,
     pub samples_lost: IntCounter,
     pub info: GaugeVec,
+    pub build_info: GaugeVec,
     pub serial_frames: IntCounterVec,
     pub serial_timeouts: IntCounter,
     pub serial_reconnects: IntCounter,
@@ -68,9 +68,10 @@ impl Metrics {
         let g = |name: &str, help: &str| reg(&r, Gauge::new(name, help).expect("valid metric"));
         let c =
             |name: &str, help: &str| reg(&r, IntCounter::new(name, help).expect("valid metric"));
-        let tick_buckets = vec![
-            1e-6, 5e-6, 1e-5, 5e-5, 1e-4, 5e-4, 1e-3, 5e-3, 1e-2, 5e-2, 0.1, 0.25, 0.5,
-        ];
+        // 2 µs to ≈ 0.6 s in steps of ×1.5: a tick (≈ 10–100 µs) and a DQN decision
+        // (≈ 50 µs–1 ms) spread over a dozen buckets each instead of one or two.
+        let tick_buckets =
+            prometheus::exponential_buckets(2e-6, 1.5, 32).expect("valid bucket series");
         Metrics {
             temperature: g("smagrip_temperature_celsius", "Measured spring temperature."),
             setpoint: g("smagrip_setpoint_celsius", "Commanded temperature (NaN while idle)."),
@@ -82,7 +83,6 @@ impl Metrics {
                     .expect("valid metric"),
             ),
             switches: c("smagrip_action_switches_total", "Times the action changed between periods."),
-            switching_rate: g("smagrip_action_switching_rate_per_minute", "Action changes per minute over the metrics window."),
             steady_state_error: g(
                 "smagrip_steady_state_error_celsius",
                 "|mean(T) - setpoint| over the metrics window while the setpoint has been constant (NaN otherwise).",
@@ -122,6 +122,14 @@ impl Metrics {
             ),
             websocket_clients: reg(&r, IntGauge::new("smagrip_websocket_clients", "Telemetry WebSocket clients admitted (at most max_websocket_clients).").expect("valid metric")),
             samples_lost: c("smagrip_telemetry_samples_lost_total", "Telemetry samples the metrics task missed by lagging."),
+            build_info: reg(
+                &r,
+                GaugeVec::new(
+                    Opts::new("smagrip_build_info", "Constant 1, labelled with the version and the git revision it was built from."),
+                    &["version", "revision"],
+                )
+                .expect("valid metric"),
+            ),
             info: reg(
                 &r,
                 GaugeVec::new(
@@ -189,6 +197,16 @@ impl Metrics {
             self.store_errors.with_label_values(&[op]);
         }
         self.store_healthy.set(1);
+        self.build_info
+            .with_label_values(&[env!("CARGO_PKG_VERSION"), env!("SMAGRIP_GIT_REVISION")])
+            .set(1.0);
+        // The process's own CPU, memory, file descriptors and threads (process_* on Linux).
+        #[cfg(target_os = "linux")]
+        if let Err(e) = self.registry.register(Box::new(
+            prometheus::process_collector::ProcessCollector::for_self(),
+        )) {
+            tracing::warn!("process metrics unavailable: {e}");
+        }
         self
     }
 
@@ -329,14 +347,6 @@ impl MetricsUpdater {
             self.recent.pop_front();
         }
         let n = self.recent.len();
-        let span_min = (self.window_s / 60.0).max(1e-9);
-        let switches = self
-            .recent
-            .iter()
-            .zip(self.recent.iter().skip(1))
-            .filter(|(a, b)| a.2 != b.2)
-            .count();
-        m.switching_rate.set(switches as f64 / span_min);
         let settled_window = s.t_s - self.setpoint_since_s >= self.window_s;
         let sse = match s.setpoint_c {
             Some(sp) if settled_window && n > 0 => {
@@ -388,12 +398,7 @@ mod tests {
             "{}",
             m.steady_state_error.get()
         );
-        // 20 samples in the 10 s window, alternating: 20 switches per 10 s = 120/min (window edges aside).
-        assert!(
-            (m.switching_rate.get() - 114.0).abs() < 7.0,
-            "{}",
-            m.switching_rate.get()
-        );
+        // Switching is a counter (its rate is PromQL's job): 60 alternating samples, 59 changes.
         assert_eq!(m.switches.get(), 59);
         u.on_event(&EngineEvent::Sample(sample(30.0, 51.5, 0)));
         u.on_event(&EngineEvent::Sample(sample(30.5, 51.6, 0)));
