@@ -612,6 +612,13 @@ async fn a_full_tmpfs_is_loud_and_nothing_kept_is_lost_when_space_returns() {
     assert_eq!(status, 200);
     let dropped = s.metric("smagrip_samples_dropped_total").await;
     assert_eq!(dropped, 0.0, "a few seconds of failure lose nothing");
+    // …not even on the way in: the recorder retries on its cadence, not per row,
+    // so it keeps up with the loop while the disk is full.
+    let queue_dropped = s.metric("smagrip_recording_rows_dropped_total").await;
+    assert_eq!(
+        queue_dropped, 0.0,
+        "the loop dropped rows: the recorder fell behind"
+    );
     // The run's rows are contiguous: one row per period, no gap where the disk was full.
     let runs = s.get_json("/api/v1/runs").await;
     let id = runs[0]["id"].as_i64().unwrap();

@@ -2,8 +2,8 @@
 //! and writes them to SQLite in batches — every second, or every 64 rows,
 //! whichever comes first — so a slow disk delays this task, never a tick.
 //!
-//! A failed write (disk full, I/O error) keeps its rows and retries them at
-//! the next flush, up to [`RETRY_ROWS`] rows (about an hour of one run);
+//! A failed write (disk full, I/O error) keeps its rows and retries them once
+//! a second (not per arriving row), up to [`RETRY_ROWS`] rows (about an hour of one run);
 //! beyond that the oldest are dropped and counted
 //! (`smagrip_samples_dropped_total`). Every failure is recorded in the
 //! store's health, which `/readyz`, the metrics and the event stream report.
@@ -36,11 +36,14 @@ pub async fn record_runs(
     // A fixed one-second cadence, however steadily rows arrive: a crash loses at most ~1 s.
     let mut flush_every = tokio::time::interval(std::time::Duration::from_secs(1));
     flush_every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // While writes fail, retry on the cadence only: a failing write per arriving
+    // row would slow this task until the loop's queue to it overflows.
+    let mut failing = false;
     loop {
         let event = tokio::select! {
             e = rx.recv() => e,
             _ = flush_every.tick() => {
-                flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped).await;
                 continue;
             }
         };
@@ -55,7 +58,7 @@ pub async fn record_runs(
                 setpoint_c,
                 controller,
             } => {
-                flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped).await;
                 let (backend, plant, ctl) = (
                     labels.backend.clone(),
                     labels.plant.clone(),
@@ -79,15 +82,15 @@ pub async fn record_runs(
                     // Recordings count time from the start of their run.
                     row.t_s -= start_s;
                     pending.push((id, row));
-                    if pending.len() >= 64 {
-                        flush(&store, &mut pending, &dropped).await;
+                    if pending.len() >= 64 && !failing {
+                        failing = !flush(&store, &mut pending, &dropped).await;
                     }
                 } else {
                     dropped.inc();
                 }
             }
             RunEvent::Ended { run, .. } => {
-                flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped).await;
                 if let Some((id, _)) = ids.remove(&run)
                     && let Err(e) = store
                         .write("run", move |c| store::end_run(c, id, "ended"))
@@ -101,14 +104,14 @@ pub async fn record_runs(
 }
 
 /// Write the pending rows in one transaction. On failure they stay pending
-/// (the oldest beyond [`RETRY_ROWS`] are dropped and counted).
+/// (the oldest beyond [`RETRY_ROWS`] are dropped and counted). `false`: the write failed.
 async fn flush(
     store: &Store,
     pending: &mut Vec<(i64, RecordingRow)>,
     dropped: &prometheus::IntCounter,
-) {
+) -> bool {
     if pending.is_empty() {
-        return;
+        return true;
     }
     let batch = pending.clone();
     let result = store
@@ -122,13 +125,18 @@ async fn flush(
         })
         .await;
     match result {
-        Ok(()) => pending.clear(),
-        Err(_) if pending.len() > RETRY_ROWS => {
-            let excess = pending.len() - RETRY_ROWS;
-            pending.drain(..excess);
-            dropped.inc_by(excess as u64);
+        Ok(()) => {
+            pending.clear();
+            true
         }
-        // Logged (once per failure episode) and counted by the store's health.
-        Err(_) => {}
+        Err(_) => {
+            if pending.len() > RETRY_ROWS {
+                let excess = pending.len() - RETRY_ROWS;
+                pending.drain(..excess);
+                dropped.inc_by(excess as u64);
+            }
+            // Logged (once per failure episode) and counted by the store's health.
+            false
+        }
     }
 }

@@ -11,7 +11,7 @@
 //! | `actuation_delay` | FIFO transport delay with per-command jitter | one fixed delay |
 //! | `latent_heat` | rate-independent Liang–Rogers cosine kinetics (apparent heat capacity) | linear ramps with relaxation kinetics |
 //! | `enclosure_heating` | chamber air plus a wall discretised into three conducting nodes (a distributed mass); with `--ventilated-chamber`, while the fan runs room air is drawn through the chamber (exchange ∝ speed^0.8) and the air–wall film is forced (×(1 + 2·speed)) | one lumped air mass whose exchange with the room is linear in the fan level |
-//! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | one symmetric lag, `h` linear in speed |
+//! | `fan_dynamics` | asymmetric spin-up/coast-down, `h ∝ speed^0.8` (Nu ∝ Re^0.8) | a lag with its own spin-up and coast-down time constants, `h` linear in speed |
 //! | `ambient_drift` | sinusoidal HVAC cycle of a few hours | a linear drift |
 //! | `radiation` | to walls 0.5–1.5 °C colder than the air, emissivity rising with oxidation/temperature, `ε(T) = ε₂₅ + k·(T − 25)` | constant ε, to the air temperature |
 //! | `room_cycle` | a sinusoidal air-conditioning cycle of 15–40 minutes, 0.6–1.5 °C amplitude | a triangle wave (a thermostat's relay cycle) |
