@@ -196,7 +196,7 @@ python3 -c "import sys; a, b = $t0, $t1; print(f'temperature {a:.2f} -> {b:.2f} 
 step "/metrics: smagrip metrics, promtool check metrics"
 curl -fsS "$base/metrics" >"$work/metrics.txt"
 for m in smagrip_temperature_celsius smagrip_setpoint_celsius smagrip_heater_duty_ratio \
-  smagrip_steady_state_error_celsius smagrip_action_switching_rate_per_minute \
+  smagrip_steady_state_error_celsius smagrip_action_switches_total smagrip_build_info process_resident_memory_bytes \
   smagrip_control_tick_duration_seconds_bucket smagrip_control_tick_overruns_total \
   smagrip_fault_latched smagrip_faults_total smagrip_serial_connected; do
   grep -q "^$m" "$work/metrics.txt" || fail "/metrics has no $m"

@@ -82,8 +82,8 @@ panel("timeseries", "Steady-state error", [t(f"smagrip_steady_state_error_celsiu
       desc="|mean(T) - setpoint| over metrics_window_s (60 s) once the setpoint has been constant that long; NaN otherwise. Threshold line: the paper's ±0.5 °C goal band.",
       options=legend, defaults=dict(ts_line, decimals=2, thresholds={"mode": "absolute", "steps": [{"color": "green", "value": None}, {"color": "red", "value": 0.5}]},
                                     custom=dict(ts_line["custom"], thresholdsStyle={"mode": "dashed"})))
-panel("timeseries", "Action switching rate", [t(f"smagrip_action_switching_rate_per_minute{{{SEL}}}", "{{instance}}")], 8, y, 8, 8, "short",
-      desc="Action changes per minute over the metrics window (actuator wear; the paper compares controllers by it).",
+panel("timeseries", "Action switching rate", [t(f"60 * rate(smagrip_action_switches_total{{{SEL}}}[1m])", "{{instance}}")], 8, y, 8, 8, "short",
+      desc="Action changes per minute: 60 x the rate of smagrip_action_switches_total over 1 min (actuator wear; the paper compares controllers by it).",
       options=legend, defaults=ts_line)
 panel("timeseries", "Actions (share of control periods)", [
     t(f"sum by (action) (rate(smagrip_actions_total{{{SEL}}}[$__rate_interval]))", "{{action}}")], 16, y, 8, 8, "percentunit",
