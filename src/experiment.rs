@@ -29,6 +29,7 @@
 //! ```
 
 use crate::actions::Action;
+use crate::safety::SafetyConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -206,8 +207,13 @@ impl Experiment {
         Ok(())
     }
 
-    /// Read and validate a file.
-    pub fn load(path: &Path, min_c: f64, max_c: f64) -> Result<Experiment, ExperimentError> {
+    /// [`Experiment::validate`] against a supervisor's envelope.
+    pub fn validate_for(&self, safety: &SafetyConfig) -> Result<(), ExperimentError> {
+        self.validate(safety.min_temp_c, safety.max_temp_c)
+    }
+
+    /// Read a file and validate it against `safety`'s envelope.
+    pub fn load(path: &Path, safety: &SafetyConfig) -> Result<Experiment, ExperimentError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Read {
             path: shown.clone(),
@@ -217,7 +223,7 @@ impl Experiment {
             path: shown,
             message: err.to_string(),
         })?;
-        e.validate(min_c, max_c)?;
+        e.validate_for(safety)?;
         Ok(e)
     }
 
@@ -225,25 +231,32 @@ impl Experiment {
         toml::to_string(self)
     }
 
-    /// The step at `elapsed_s` since the start, or `None` once every step is over.
-    pub fn at(&self, elapsed_s: f64) -> Option<&Step> {
-        let mut end = 0.0;
-        for s in &self.steps {
-            end += s.duration_s;
-            // A step ends at its end time exactly (half-open intervals).
-            if elapsed_s < end - 1e-9 {
-                return Some(s);
+    /// The step at `elapsed_s` since the start and the time it ends, searched
+    /// from step `from` on (steps are half-open intervals); `None` once every
+    /// step is over.
+    pub fn step_at(&self, elapsed_s: f64, from: usize) -> Option<(usize, f64)> {
+        let mut end_s: f64 = self.steps[..from.min(self.steps.len())]
+            .iter()
+            .map(|s| s.duration_s)
+            .sum();
+        for (i, s) in self.steps.iter().enumerate().skip(from) {
+            end_s += s.duration_s;
+            if elapsed_s < end_s - 1e-9 {
+                return Some((i, end_s));
             }
         }
         None
     }
 }
 
-/// Plays an experiment on engine time: the control core asks it at every tick.
+/// Plays an experiment on engine time: the control core asks it at every
+/// tick. It keeps its place, so a tick costs a comparison, not a search.
 #[derive(Debug, Clone)]
 pub struct Player {
     experiment: Experiment,
     start_t_s: Option<f64>,
+    /// The current step and when it ends (elapsed seconds).
+    current: Option<(usize, f64)>,
 }
 
 impl Player {
@@ -251,14 +264,21 @@ impl Player {
         Player {
             experiment,
             start_t_s: None,
+            current: None,
         }
     }
 
-    /// The directive for the tick at `t_s` (the first call starts the clock);
-    /// `None`: the experiment is over.
+    /// The directive for the tick at `t_s` (the first call starts the clock;
+    /// time only moves forward); `None`: the experiment is over.
     pub fn at(&mut self, t_s: f64) -> Option<Directive> {
-        let start = *self.start_t_s.get_or_insert(t_s);
-        self.experiment.at(t_s - start).map(Step::directive)
+        let elapsed_s = t_s - *self.start_t_s.get_or_insert(t_s);
+        let (index, end_s) = match self.current {
+            Some((i, end_s)) if elapsed_s < end_s - 1e-9 => (i, end_s),
+            Some((i, _)) => self.experiment.step_at(elapsed_s, i + 1)?,
+            None => self.experiment.step_at(elapsed_s, 0)?,
+        };
+        self.current = Some((index, end_s));
+        Some(self.experiment.steps[index].directive())
     }
 
     pub fn experiment(&self) -> &Experiment {
@@ -287,6 +307,12 @@ mod tests {
         assert_eq!(p.at(112.0), Some(Directive::Hold(Action::FAN_ON)));
         assert_eq!(p.at(113.0), None);
         assert_eq!(sample().duration_s(), 13.0);
+        // A tick that jumps over a whole step lands in the right one.
+        let mut q = Player::new(sample());
+        assert_eq!(q.at(0.0), Some(Directive::Setpoint(40.0)));
+        assert_eq!(q.at(12.5), Some(Directive::Hold(Action::FAN_ON)));
+        assert_eq!(q.at(13.0), None);
+        assert_eq!(sample().step_at(11.0, 0), Some((1, 12.0)));
     }
 
     #[test]

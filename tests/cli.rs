@@ -204,8 +204,7 @@ fn excite_writes_an_experiment_that_run_and_synth_play() {
     assert!(text.contains("# radiation: steady states"), "{text}");
     let experiment = smagrip::experiment::Experiment::load(
         std::path::Path::new(&path("experiment.toml")),
-        25.0,
-        80.0,
+        &smagrip::safety::SafetyConfig::default(),
     )
     .unwrap();
     let duration_s = experiment.duration_s();

@@ -74,8 +74,7 @@ pub fn run(args: ExciteArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!(!effects.is_empty(), "no effect to excite");
     let experiment = experiment_for(&effects);
-    let safety = SafetyConfig::default();
-    experiment.validate(safety.min_temp_c, safety.max_temp_c)?;
+    experiment.validate_for(&SafetyConfig::default())?;
     let mut text = String::from(
         "# An identification experiment written by `smagrip excite`.\n\
          # Play it: smagrip run --schedule THIS_FILE --record experiment.csv  (then smagrip sysid on the CSV)\n\

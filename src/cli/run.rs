@@ -67,7 +67,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let experiment = args
         .schedule
         .as_ref()
-        .map(|path| Experiment::load(path, safety.min_temp_c, safety.max_temp_c))
+        .map(|path| Experiment::load(path, &safety))
         .transpose()?;
     // An experiment ends the run when its last step does.
     let stop_after_s = match &experiment {

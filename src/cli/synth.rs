@@ -47,7 +47,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     let experiment = args
         .schedule
         .as_ref()
-        .map(|p| Experiment::load(p, safety.min_temp_c, safety.max_temp_c))
+        .map(|p| Experiment::load(p, &safety))
         .transpose()?;
     let cfg = SynthConfig {
         session: args.session,

@@ -221,9 +221,7 @@ fn jitter_base_effects<R: Rng>(
     let shifts: [f64; 2] = std::array::from_fn(|_| shift(0.0));
     // The room's cycle is kept as identified, without a draw of its own (so that
     // training on plants without one stays exactly as it was).
-    if base.room_cycle.is_some() {
-        out.room_cycle = base.room_cycle;
-    }
+    out.room_cycle = base.room_cycle.or(out.room_cycle);
     if let Some(e) = base.sensor_lag {
         out.sensor_lag = Some(SensorLag {
             tau_s: e.tau_s * scaled[0],

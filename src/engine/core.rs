@@ -171,8 +171,7 @@ impl ControlCore {
     /// already set is replaced by the experiment's steps; idle when it ends).
     /// Refused when a setpoint of it is outside the supervisor's envelope.
     pub fn start_experiment(&mut self, experiment: Experiment) -> Result<(), ExperimentError> {
-        let c = self.supervisor.config();
-        experiment.validate(c.min_temp_c, c.max_temp_c)?;
+        experiment.validate_for(self.supervisor.config())?;
         self.setpoint_c = None;
         self.open_loop = None;
         self.program = Some(Player::new(experiment));

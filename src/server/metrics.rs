@@ -7,7 +7,7 @@
 //! telemetry broadcast on its own task; if it lags, it loses samples (counted
 //! in `smagrip_telemetry_samples_lost_total`) and the loop never waits.
 
-use crate::actions::{ACTION_COUNT, Action};
+use crate::actions::ACTION_COUNT;
 use crate::engine::{EngineEvent, EngineState, TelemetrySample};
 use crate::safety::FaultKind;
 use prometheus::{
@@ -278,7 +278,8 @@ impl Default for Metrics {
 pub struct MetricsUpdater {
     metrics: Metrics,
     window_s: f64,
-    recent: VecDeque<(f64, f64, Action)>,
+    /// (engine time, temperature) over the metrics window.
+    recent: VecDeque<(f64, f64)>,
     setpoint_since_s: f64,
     last: Option<TelemetrySample>,
     above: bool,
@@ -338,11 +339,11 @@ impl MetricsUpdater {
         }
         self.above = above;
 
-        self.recent.push_back((s.t_s, s.temp_c, s.action));
+        self.recent.push_back((s.t_s, s.temp_c));
         while self
             .recent
             .front()
-            .is_some_and(|(t, _, _)| *t < s.t_s - self.window_s)
+            .is_some_and(|(t, _)| *t < s.t_s - self.window_s)
         {
             self.recent.pop_front();
         }
@@ -362,6 +363,7 @@ impl MetricsUpdater {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::actions::Action;
     use crate::control::ControllerKind;
 
     fn sample(t_s: f64, temp_c: f64, action: usize) -> TelemetrySample {

@@ -147,25 +147,18 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
 
 /// The experiment's step at `t_s`, as a segment that lasts to the step's end.
 fn scheduled_segment(experiment: &Experiment, t_s: f64) -> Segment {
-    let mut end_s = 0.0;
-    for step in &experiment.steps {
-        end_s += step.duration_s;
-        if t_s < end_s - 1e-9 {
-            return match step.directive() {
-                Directive::Setpoint(setpoint_c) => Segment::Track {
-                    setpoint_c,
-                    until_s: end_s,
-                },
-                Directive::Hold(action) => Segment::Hold {
-                    action,
-                    until_s: end_s,
-                },
-            };
-        }
-    }
-    Segment::Hold {
-        action: Action::OFF,
-        until_s: f64::INFINITY,
+    let Some((index, until_s)) = experiment.step_at(t_s, 0) else {
+        return Segment::Hold {
+            action: Action::OFF,
+            until_s: f64::INFINITY,
+        };
+    };
+    match experiment.steps[index].directive() {
+        Directive::Setpoint(setpoint_c) => Segment::Track {
+            setpoint_c,
+            until_s,
+        },
+        Directive::Hold(action) => Segment::Hold { action, until_s },
     }
 }
 
