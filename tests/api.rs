@@ -212,6 +212,20 @@ async fn bad_input_is_a_json_4xx_naming_the_field_and_changes_nothing() {
         (r#"{"object": {"name": "grape"}, "start_c": 20}"#, "start_c"),
         (r#"{"object": {"name": "grape"}, "hold_s": -1}"#, "hold_s"),
         (r#"{"object": {"name": "grape"}, "step_c": 0}"#, "step_c"),
+        (r#"{"object": "grape"}"#, "object"),
+        // A misspelt property is not silently the catalog grape.
+        (
+            r#"{"object": {"name": "grape", "crush_force": 2}}"#,
+            "object",
+        ),
+        (
+            r#"{"object": {"name": "grape", "crush_force_n": 2}}"#,
+            "object",
+        ),
+        (
+            r#"{"object": {"name": "grape"}, "after_job": "drop"}"#,
+            "after_job",
+        ),
     ] {
         let r = s
             .http
@@ -222,11 +236,21 @@ async fn bad_input_is_a_json_4xx_naming_the_field_and_changes_nothing() {
             .await
             .unwrap();
         assert_eq!(r.status(), 422, "{body}");
-        assert_eq!(
-            r.json::<Value>().await.unwrap()["error"]["field"],
-            field,
-            "{body}"
+        let err: Value = r.json().await.unwrap();
+        // The field, or a path inside it (`object.crush_force`).
+        let named = err["error"]["field"].as_str().unwrap_or_default();
+        assert!(named.split('.').next() == Some(field), "{body}: {err}");
+        let message = err["error"]["message"].as_str().unwrap();
+        assert!(
+            !message.contains("untagged") && !message.contains("did not match any variant"),
+            "{body}: {message}"
         );
+        if body.contains("crush_force\"") {
+            assert!(message.contains("crush_force"), "{message}");
+        }
+        if body.contains("crush_force_n") {
+            assert!(message.contains("mass_g and friction"), "{message}");
+        }
     }
     // Nothing changed.
     let status = s.get_json("/api/v1/status").await;
@@ -336,7 +360,7 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
         let req = s.http.post(s.url("/api/v1/grasp-jobs")).json(&body);
         async move { req.send().await.unwrap() }
     };
-    let r = post(json!({"object": {"name": "plug_socket"}, "start_c": 40, "step_c": 1, "hold_s": 20, "max_c": 60})).await;
+    let r = post(json!({"object": {"name": "plug_socket"}, "start_c": 40, "step_c": 1, "hold_s": 20, "max_c": 60, "after_job": "hold"})).await;
     assert_eq!(r.status(), 202);
     let job: Value = r.json().await.unwrap();
     let id = job["id"].as_i64().unwrap();
@@ -381,8 +405,9 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
     );
     let final_c = job["final_temp_c"].as_f64().unwrap();
     assert!((42.0..=44.0).contains(&final_c), "{final_c}");
-    // Holding the object: the setpoint stays at the grasp temperature.
+    // `after_job: hold`: the setpoint stays at the grasp temperature.
     assert_eq!(s.get_json("/api/v1/status").await["setpoint_c"], final_c);
+    assert_eq!(job["after_job"], "hold");
     let metrics = s
         .http
         .get(s.url("/metrics"))
@@ -403,6 +428,181 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
         .await
         .unwrap();
     assert_eq!(r.status(), 409);
+    s.daemon.stop().await;
+}
+
+/// `t_s` (first column) of each data row of a canonical CSV, and the rows themselves.
+fn csv_rows(csv: &str) -> (String, Vec<(f64, String)>) {
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap_or_default().to_owned();
+    let rows = lines
+        .map(|l| (l.split(',').next().unwrap().parse().unwrap(), l.to_owned()))
+        .collect();
+    (header, rows)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_jobs_recording_is_exactly_its_rows_of_a_run_shared_with_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 100.0)).await;
+    // A person regulates by hand first: the run starts before any job.
+    assert_eq!(
+        put(&s, "/api/v1/setpoint", r#"{"temp_c": 36}"#).await.0,
+        200
+    );
+    s.wait_status("regulating", |v| v["state"] == "regulating")
+        .await;
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    // Job 1 keeps its object (the run goes on into job 2); job 2 releases it.
+    let submit = |body: Value| {
+        let req = s.http.post(s.url("/api/v1/grasp-jobs")).json(&body);
+        async move {
+            let r = req.send().await.unwrap();
+            assert_eq!(r.status(), 202);
+            r.json::<Value>().await.unwrap()["id"].as_i64().unwrap()
+        }
+    };
+    let first = submit(json!({"object": {"name": "thread_spool"}, "start_c": 38, "hold_s": 10, "after_job": "hold"})).await;
+    let second =
+        submit(json!({"object": {"name": "plug_socket"}, "start_c": 40, "hold_s": 10})).await;
+    let wait = |id: i64| {
+        let url = s.url(&format!("/api/v1/grasp-jobs/{id}?wait_s=120"));
+        let http = s.http.clone();
+        async move {
+            http.get(url)
+                .send()
+                .await
+                .unwrap()
+                .json::<Value>()
+                .await
+                .unwrap()
+        }
+    };
+    let job1 = wait(first).await;
+    let job2 = wait(second).await;
+    assert_eq!(
+        job1["state"], "succeeded",
+        "the long-poll answers when final: {job1}"
+    );
+    assert_eq!(job2["state"], "succeeded", "{job2}");
+    // Default `after_job = "idle"`: the gripper lets go.
+    assert_eq!(job2["after_job"], "idle");
+    s.wait_status("idle after the job", |v| v["setpoint_c"].is_null())
+        .await;
+
+    let run = job1["run_id"].as_i64().expect("job 1 records its run");
+    assert_eq!(
+        job2["run_id"], run,
+        "one run spans the manual setpoint and both jobs"
+    );
+    // The job's CSV is served once its last row is stored; the run's, as stored so far.
+    let mut job_csvs = Vec::new();
+    for job in [&job1, &job2] {
+        let id = job["id"].as_i64().unwrap();
+        let r = s
+            .http
+            .get(s.url(&format!("/api/v1/grasp-jobs/{id}/recording.csv")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        job_csvs.push(r.text().await.unwrap());
+    }
+    let run_csv = s
+        .http
+        .get(s.url(&format!("/api/v1/runs/{run}/recording.csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let (header, run_rows) = csv_rows(&run_csv);
+    let mut windows = Vec::new();
+    for (job, csv) in [&job1, &job2].into_iter().zip(&job_csvs) {
+        let id = job["id"].as_i64().unwrap();
+        let (job_header, rows) = csv_rows(csv);
+        assert_eq!(job_header, header);
+        let t0 = job["run_t0_s"].as_f64().unwrap();
+        let (start, end) = (
+            job["started_t_s"].as_f64().unwrap(),
+            job["finished_t_s"].as_f64().unwrap(),
+        );
+        // Exactly the run's rows inside the job's engine-time window, none missing.
+        let expected: Vec<&(f64, String)> = run_rows
+            .iter()
+            .filter(|(t, _)| *t + t0 >= start - 1e-6 && *t + t0 <= end + 1e-6)
+            .collect();
+        assert_eq!(rows.iter().collect::<Vec<_>>(), expected, "job {id}");
+        assert!(
+            (rows[0].0 + t0 - start).abs() < 1e-6,
+            "first row = first attempt's start"
+        );
+        assert!(
+            (rows.last().unwrap().0 + t0 - end).abs() < 1e-6,
+            "last row = the verdict"
+        );
+        let period = rows[1].0 - rows[0].0;
+        assert_eq!(
+            rows.len(),
+            ((end - start) / period).round() as usize + 1,
+            "no row missing"
+        );
+        // Every row is at one of the job's attempt temperatures, in order.
+        let temps: Vec<f64> = job["attempts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["temp_c"].as_f64().unwrap())
+            .collect();
+        let setpoint = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+        assert_eq!(setpoint(&rows[0].1), temps[0]);
+        assert!(
+            rows.iter().all(|(_, l)| temps.contains(&setpoint(l))),
+            "job {id}"
+        );
+        for a in job["attempts"].as_array().unwrap() {
+            let (a0, a1) = (
+                a["started_t_s"].as_f64().unwrap(),
+                a["ended_t_s"].as_f64().unwrap(),
+            );
+            assert!(start - 1e-6 <= a0 && a0 < a1 && a1 <= end + 1e-6, "{a}");
+            assert!(
+                a["started_at"].is_string() && a["ended_at"].is_string(),
+                "{a}"
+            );
+        }
+        windows.push((start, end));
+    }
+    assert!(
+        windows[0].1 < windows[1].0,
+        "the jobs' windows do not overlap"
+    );
+    assert!(
+        run_rows.len() > windows.len(),
+        "the run holds more than the jobs' rows"
+    );
+    assert!(
+        run_rows[0].0 + job1["run_t0_s"].as_f64().unwrap() < windows[0].0,
+        "the manual part is not job 1's"
+    );
+
+    // Waiting on a job that does not exist, and a wait out of range.
+    let r = s
+        .http
+        .get(s.url("/api/v1/grasp-jobs/999?wait_s=1"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 404);
+    let r = s
+        .http
+        .get(s.url(&format!("/api/v1/grasp-jobs/{first}?wait_s=301")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 422);
+    assert_eq!(r.json::<Value>().await.unwrap()["error"]["field"], "wait_s");
     s.daemon.stop().await;
 }
 

@@ -341,6 +341,7 @@ impl ControlCore {
                 tick_latency_s,
                 tick_lateness_s: 0.0,
                 faults: self.supervisor.faults().to_vec(),
+                run: self.in_run().then_some(self.run_seq),
             },
             row,
             new_faults,

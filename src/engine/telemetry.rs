@@ -38,6 +38,11 @@ pub struct TelemetrySample {
     pub tick_lateness_s: f64,
     /// Latched faults (empty unless `state` is `fault`).
     pub faults: Vec<Fault>,
+    /// The engine's number of the run this tick belongs to (internal: the
+    /// recorder maps it to the database's run id).
+    #[serde(skip)]
+    #[schema(ignore)]
+    pub run: Option<u64>,
 }
 
 /// Everything on the broadcast channel.

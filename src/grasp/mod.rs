@@ -10,4 +10,4 @@
 pub mod model;
 pub mod procedure;
 
-pub use model::{GraspModel, GraspObject, ObjectSpec, Verdict, catalog};
+pub use model::{GraspModel, GraspObject, ObjectFields, ObjectSpec, Verdict, catalog};

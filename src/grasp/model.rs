@@ -54,14 +54,72 @@ pub struct GraspObject {
 }
 
 /// How a job names its object: a catalog entry, or every property spelled out.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(untagged)]
+/// On the wire it is one object ([`ObjectFields`]): `name` alone picks the
+/// catalog entry; `mass_g` and `friction` (and optionally `crush_force_n`)
+/// with it describe a custom object. Anything else is refused by name.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ObjectFields", into = "ObjectFields")]
 pub enum ObjectSpec {
     Custom(GraspObject),
-    Catalog {
-        /// One of: grape, small_pastry, thread_spool, plug_socket, metal_adhesive_bottle, acetone_bottle.
-        name: String,
-    },
+    Catalog { name: String },
+}
+
+/// A grasp job's `object`, as sent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectFields {
+    /// A catalog name (grape, small_pastry, thread_spool, plug_socket,
+    /// metal_adhesive_bottle, acetone_bottle) alone, or a custom object's name.
+    pub name: String,
+    /// Custom object: mass in grams, (0, 1000].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_g: Option<f64>,
+    /// Custom object: friction coefficient between jaw pads and the object, (0, 2].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<f64>,
+    /// Custom object: jaw force in newtons that damages it; omit for sturdy objects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crush_force_n: Option<f64>,
+}
+
+impl TryFrom<ObjectFields> for ObjectSpec {
+    type Error = String;
+
+    fn try_from(f: ObjectFields) -> Result<Self, String> {
+        match (f.mass_g, f.friction) {
+            (None, None) if f.crush_force_n.is_none() => Ok(ObjectSpec::Catalog { name: f.name }),
+            (Some(mass_g), Some(friction)) => Ok(ObjectSpec::Custom(GraspObject {
+                name: f.name,
+                mass_g,
+                friction,
+                crush_force_n: f.crush_force_n,
+            })),
+            _ => Err(format!(
+                "a custom object needs both mass_g and friction (crush_force_n is optional); \
+                 to pick {:?} from the catalog send only its name",
+                f.name
+            )),
+        }
+    }
+}
+
+impl From<ObjectSpec> for ObjectFields {
+    fn from(s: ObjectSpec) -> Self {
+        match s {
+            ObjectSpec::Catalog { name } => ObjectFields {
+                name,
+                mass_g: None,
+                friction: None,
+                crush_force_n: None,
+            },
+            ObjectSpec::Custom(o) => ObjectFields {
+                name: o.name,
+                mass_g: Some(o.mass_g),
+                friction: Some(o.friction),
+                crush_force_n: o.crush_force_n,
+            },
+        }
+    }
 }
 
 /// The outcome of holding an object at a temperature.

@@ -240,16 +240,99 @@ pub async fn list_jobs(
     Ok(Json(s.jobs.list(q.page()?)))
 }
 
-#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
-    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody)))]
+/// `?wait_s=` on `GET /grasp-jobs/{id}`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct WaitQuery {
+    /// Long-poll: answer as soon as the job is final (succeeded, failed,
+    /// cancelled, interrupted), or after this many wall seconds with the job as
+    /// it is then (0–300, default 0: at once).
+    pub wait_s: Option<f64>,
+}
+
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path), WaitQuery),
+    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn get_job(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<WaitQuery>,
 ) -> Result<Json<GraspJob>, ApiError> {
-    s.jobs
-        .get(id)
-        .map(Json)
+    let wait_s = q.wait_s.unwrap_or(0.0);
+    if !(wait_s.is_finite() && (0.0..=super::jobs::MAX_WAIT_S).contains(&wait_s)) {
+        return Err(ApiError::unprocessable(
+            "out_of_range",
+            "wait_s",
+            format!("wait_s {wait_s} is outside 0–{} s", super::jobs::MAX_WAIT_S),
+        ));
+    }
+    let job = if wait_s > 0.0 {
+        let mut stopping = s.stopping.clone();
+        tokio::select! {
+            job = s.jobs.wait_final(id, std::time::Duration::from_secs_f64(wait_s)) => job,
+            // A stopping daemon answers with the job as it is.
+            _ = stopping.wait_for(|stop| *stop) => s.jobs.get(id),
+        }
+    } else {
+        s.jobs.get(id)
+    };
+    job.map(Json)
         .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))
+}
+
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path)),
+    responses((status = 200, content_type = "text/csv", body = String, description = "the job's rows of its run (`run_id`), from its first attempt's first sample to its end (so far, while it runs), in the canonical format (proto/recording.md); `t_s` counts from the run's start (engine time = `t_s` + the job's `run_t0_s`)"),
+        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
+        (status = 503, body = ErrorBody, description = "the job's last rows are not stored yet (the database is failing); retry")))]
+pub async fn job_recording(
+    State(s): Shared,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Response, ApiError> {
+    let job = s
+        .jobs
+        .get(id)
+        .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))?;
+    let Some((run, from, to)) = job.recording_window() else {
+        return Err(ApiError::conflict(format!(
+            "grasp job {id} has no recording: it is {} and {}",
+            job.state.as_str(),
+            if job.started_t_s.is_none() {
+                "never started an attempt"
+            } else {
+                "its run was not recorded (see /readyz)"
+            }
+        )));
+    };
+    if to.is_finite() {
+        // The recorder stores rows once a second: wait until it has the job's last one.
+        let mut runs = s.runs.clone();
+        let stored = tokio::time::timeout(
+            std::time::Duration::from_secs(5),
+            runs.wait_for(|runs| {
+                runs.values()
+                    .find(|r| r.id == run)
+                    .is_none_or(|r| r.stored_through_s.is_some_and(|t| t >= to - 1e-6))
+            }),
+        )
+        .await
+        // (consumed here: the directory's lock is not held past this line)
+        .is_ok_and(|found| found.is_ok());
+        if !stored {
+            return Err(ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "not_stored",
+                format!(
+                    "grasp job {id}'s last rows are not in the database yet (see /readyz); retry"
+                ),
+            ));
+        }
+    }
+    let rows = s
+        .store
+        .call(move |c| store::run_rows_between(c, run, from, to))
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?;
+    csv_response(&rows)
 }
 
 #[utoipa::path(delete, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
@@ -321,6 +404,11 @@ pub async fn run_recording(
         .await
         .map_err(|e| ApiError::internal(e.to_string()))?
         .ok_or_else(|| ApiError::not_found(format!("no run {id}")))?;
+    csv_response(&rows)
+}
+
+/// Rows as the canonical CSV (proto/recording.md).
+fn csv_response(rows: &[crate::recording::RecordingRow]) -> Result<Response, ApiError> {
     let extras = ExtraColumns {
         ambient_c: rows.iter().any(|r| r.ambient_c.is_some()),
         true_temp_c: rows.iter().any(|r| r.true_temp_c.is_some()),
@@ -328,7 +416,7 @@ pub async fn run_recording(
     let mut buf = Vec::new();
     let mut write = || -> std::io::Result<()> {
         let mut w = RecordingWriter::new(&mut buf, extras)?;
-        for r in &rows {
+        for r in rows {
             w.write_row(r)?;
         }
         w.finish()

@@ -80,6 +80,11 @@ pub struct ServeConfig {
     pub grasp_settle_timeout_s: f64,
     /// Most grasp jobs waiting to run (429 beyond).
     pub max_queued_jobs: usize,
+    /// Once a grasp job holds its object: `idle` (heater off, the object is
+    /// released) or `hold` (the grasp temperature is kept until `DELETE
+    /// /setpoint`). A job's `after_job` overrides it. Failed or cancelled jobs
+    /// always return to idle.
+    pub after_job: super::jobs::AfterJob,
     /// Cap on the database file (SQLite `max_page_count`); beyond it writes fail
     /// like a full disk: loudly (`/readyz`, metrics, an event). `None`: no cap.
     pub store_max_bytes: Option<u64>,
@@ -124,6 +129,7 @@ impl Default for ServeConfig {
             grasp_verdict_timeout_s: 120.0,
             grasp_settle_timeout_s: 180.0,
             max_queued_jobs: 100,
+            after_job: super::jobs::AfterJob::Idle,
             store_max_bytes: None,
             realtime_priority: 10,
             web_dir: None,

@@ -4,40 +4,77 @@
 //! One job runs at a time, in FIFO order; the procedure heats, holds and asks
 //! for verdicts — on hardware from an observer
 //! (`POST /api/v1/grasp-jobs/{id}/verdict`) — and this module records each
-//! attempt it reports, owns cancellation and the queue. A held
-//! object stays held at its grasp temperature; a failed, cancelled or faulted
-//! job returns the gripper to idle. Every state change is persisted and
+//! attempt it reports (wall and engine time), the run its rows are in, owns
+//! cancellation and the queue. A held object is released (`after_job =
+//! "idle"`, the default) or stays held at its grasp temperature (`"hold"`); a
+//! failed, cancelled or faulted job always returns the gripper to idle. Every state change is persisted and
 //! announced on the event stream. At most `max_queued` jobs wait (429
 //! beyond). When the daemon stops, the runner records its running and queued
 //! jobs as `interrupted` itself; jobs a crashed process left unfinished are
 //! marked `interrupted` at the next start — the daemon never starts heating
 //! on its own after a restart.
 
+use super::recorder::RunDirectory;
 use super::shutdown::Shutdown;
 use super::store::{self, Store};
 use crate::engine::EngineHandle;
 pub use crate::grasp::procedure::VerdictSource;
-use crate::grasp::procedure::{Outcome, Procedure, Progress};
-use crate::grasp::{GraspObject, ObjectSpec, Verdict};
+use crate::grasp::procedure::{self, GraspRun, Outcome, Procedure, Progress};
+use crate::grasp::{GraspObject, ObjectFields, ObjectSpec, Verdict};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 use tokio::sync::{Notify, broadcast, oneshot, watch};
 use utoipa::ToSchema;
+
+/// What the gripper does once a job has held its object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum AfterJob {
+    /// Back to idle: heater off, fan until cool — the object is released.
+    #[default]
+    Idle,
+    /// Keep the grasp temperature (the object stays held) until `DELETE /setpoint`.
+    Hold,
+}
+
+impl AfterJob {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AfterJob::Idle => "idle",
+            AfterJob::Hold => "hold",
+        }
+    }
+}
+
+/// Longest `?wait_s=` a client may ask of `GET /grasp-jobs/{id}`.
+pub const MAX_WAIT_S: f64 = 300.0;
 
 /// `POST /api/v1/grasp-jobs`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct GraspJobSpec {
+    /// A catalog entry (`{"name": "grape"}`, see `GET /grasp-objects`) or a
+    /// custom object with every property (`name`, `mass_g`, `friction`, optional `crush_force_n`).
+    #[schema(value_type = ObjectFields)]
     pub object: ObjectSpec,
+    /// First attempt's temperature, °C (default 35).
     #[serde(default = "default_start")]
     pub start_c: f64,
+    /// Added after each slip, °C (default 1, the paper's step; 0.1–10).
     #[serde(default = "default_step")]
     pub step_c: f64,
+    /// Hold per attempt, in **engine** seconds (default 60; 1–3600): at
+    /// `speed` × real time this takes `hold_s / speed` wall seconds.
     #[serde(default = "default_hold")]
     pub hold_s: f64,
+    /// No attempt above this, °C (default 75).
     #[serde(default = "default_max")]
     pub max_c: f64,
+    /// Once held: `idle` (release) or `hold`; default: the daemon's `after_job` setting.
+    #[serde(default)]
+    pub after_job: Option<AfterJob>,
 }
 
 fn default_start() -> f64 {
@@ -90,6 +127,18 @@ pub struct Attempt {
     /// Mean measured temperature during the hold.
     pub mean_temp_c: Option<f64>,
     pub note: Option<String>,
+    /// Wall time (RFC 3339) of the first sample at this attempt's setpoint.
+    #[serde(default)]
+    pub started_at: Option<String>,
+    /// Engine time of that sample (the clock of telemetry `t_s`).
+    #[serde(default)]
+    pub started_t_s: Option<f64>,
+    /// Wall time the verdict was reached.
+    #[serde(default)]
+    pub ended_at: Option<String>,
+    /// Engine time the verdict was reached.
+    #[serde(default)]
+    pub ended_t_s: Option<f64>,
 }
 
 /// A grasp job as the API shows it.
@@ -99,6 +148,9 @@ pub struct GraspJob {
     pub state: JobState,
     pub spec: GraspJobSpec,
     pub object: GraspObject,
+    /// What happens once the object is held (the spec's, or the daemon's default).
+    #[serde(default)]
+    pub after_job: AfterJob,
     pub attempts: Vec<Attempt>,
     /// The temperature at which the object was held.
     pub final_temp_c: Option<f64>,
@@ -107,7 +159,33 @@ pub struct GraspJob {
     pub awaiting_verdict: bool,
     pub error: Option<String>,
     pub created_at: String,
+    /// Wall time the first attempt began (its first sample at `start_c`).
+    #[serde(default)]
+    pub started_at: Option<String>,
     pub finished_at: Option<String>,
+    /// The run (`GET /runs/{run_id}/recording.csv`) whose rows this job's
+    /// heating is in; the job's own rows: `GET /grasp-jobs/{id}/recording.csv`.
+    #[serde(default)]
+    pub run_id: Option<i64>,
+    /// Engine time of that run's `t_s = 0`: engine time = recording `t_s` + `run_t0_s`.
+    #[serde(default)]
+    pub run_t0_s: Option<f64>,
+    /// Engine time of the job's first row (its first attempt's first sample).
+    #[serde(default)]
+    pub started_t_s: Option<f64>,
+    /// Engine time of its last row (the final verdict, the fault, the cancellation).
+    #[serde(default)]
+    pub finished_t_s: Option<f64>,
+}
+
+impl GraspJob {
+    /// The job's rows within its run, as run-relative `t_s` bounds (inclusive;
+    /// no upper bound while it runs). `None` before the job has a run.
+    pub fn recording_window(&self) -> Option<(i64, f64, f64)> {
+        let (run, t0, start) = (self.run_id?, self.run_t0_s?, self.started_t_s?);
+        let end = self.finished_t_s.map_or(f64::INFINITY, |t| t - t0);
+        Some((run, start - t0, end))
+    }
 }
 
 /// Announced on the event stream.
@@ -182,6 +260,17 @@ pub struct Jobs {
     events: broadcast::Sender<ServerEvent>,
     on_finished: Arc<dyn Fn(JobState) + Send + Sync>,
     max_queued: usize,
+    after_job: AfterJob,
+}
+
+/// What the runner needs besides the queue.
+pub struct Runner {
+    pub engine: EngineHandle,
+    pub source: VerdictSource,
+    /// Engine seconds an attempt may take to settle.
+    pub settle_timeout_s: f64,
+    /// Where the recorder put each engine run.
+    pub runs: RunDirectory,
 }
 
 /// A page of `GET /grasp-jobs` or `GET /runs`: newest first, `limit` items with ids below `before`.
@@ -218,6 +307,7 @@ impl Jobs {
         events: broadcast::Sender<ServerEvent>,
         on_finished: Arc<dyn Fn(JobState) + Send + Sync>,
         max_queued: usize,
+        after_job: AfterJob,
     ) -> Result<Jobs, store::StoreError> {
         let records = store.call_sync(store::list_jobs)?;
         let mut inner = Inner::default();
@@ -244,6 +334,7 @@ impl Jobs {
             events,
             on_finished,
             max_queued,
+            after_job,
         })
     }
 
@@ -264,6 +355,28 @@ impl Jobs {
 
     pub fn get(&self, id: i64) -> Option<GraspJob> {
         lock(&self.inner).jobs.get(&id).cloned()
+    }
+
+    /// The job once it is final, or as it is after `wait` (long-poll).
+    pub async fn wait_final(&self, id: i64, wait: Duration) -> Option<GraspJob> {
+        // Subscribed before looking, so a change in between is not missed.
+        let mut events = self.events.subscribe();
+        let deadline = tokio::time::Instant::now() + wait;
+        loop {
+            let job = self.get(id)?;
+            if job.state.is_final() {
+                return Some(job);
+            }
+            loop {
+                match tokio::time::timeout_at(deadline, events.recv()).await {
+                    Err(_) => return self.get(id),
+                    Ok(Ok(ServerEvent::Job { job })) if job.id == id => break,
+                    Ok(Ok(_)) => {}
+                    Ok(Err(broadcast::error::RecvError::Lagged(_))) => break,
+                    Ok(Err(broadcast::error::RecvError::Closed)) => return self.get(id),
+                }
+            }
+        }
     }
 
     pub fn running(&self) -> Option<i64> {
@@ -306,17 +419,24 @@ impl Jobs {
             }
             inner.reserved += 1;
         }
+        let after_job = spec.after_job.unwrap_or(self.after_job);
         let mut job = GraspJob {
             id: 0,
             state: JobState::Queued,
             spec,
             object,
+            after_job,
             attempts: Vec::new(),
             final_temp_c: None,
             awaiting_verdict: false,
             error: None,
             created_at: store::now_rfc3339(),
+            started_at: None,
             finished_at: None,
+            run_id: None,
+            run_t0_s: None,
+            started_t_s: None,
+            finished_t_s: None,
         };
         let stored = match serde_json::to_string(&job) {
             Ok(json) => self
@@ -397,13 +517,8 @@ impl Jobs {
 
     /// The runner: one job at a time until `shutdown`, then every unfinished
     /// job is recorded as interrupted through the normal persistence path.
-    pub async fn run(
-        self,
-        engine: EngineHandle,
-        source: VerdictSource,
-        settle_timeout_s: f64,
-        mut shutdown: Shutdown,
-    ) {
+    pub async fn run(self, runner: Runner, mut shutdown: Shutdown) {
+        let engine = &runner.engine;
         loop {
             if shutdown.is_shutdown() {
                 break;
@@ -429,35 +544,44 @@ impl Jobs {
                 step_c: job.spec.step_c,
                 hold_s: job.spec.hold_s,
                 max_c: job.spec.max_c,
-                settle_timeout_s,
+                settle_timeout_s: runner.settle_timeout_s,
             };
-            let mut progress = JobProgress { jobs: &self, id };
+            let (run, first) = GraspRun::start(procedure, job.object.clone(), runner.source);
+            let mut progress = JobProgress {
+                jobs: &self,
+                id,
+                runs: runner.runs.clone(),
+            };
             let outcome = tokio::select! {
-                o = procedure.run(&job.object, &engine, source, &mut progress, cancel_rx) => Some(o),
+                o = procedure::drive(run, first, engine, &mut progress, cancel_rx) => Some(o),
                 _ = shutdown.recv() => None,
             };
             lock(&self.inner).cancel = None;
             lock(&self.inner).verdicts.remove(&id);
-            let (state, final_temp, error) = match outcome {
-                Some(Outcome::Held(t)) => (JobState::Succeeded, Some(t), None),
-                Some(Outcome::Failed(why)) => (JobState::Failed, None, Some(why)),
-                Some(Outcome::Cancelled) => (JobState::Cancelled, None, None),
+            let now_t_s = engine.latest().map(|s| s.t_s);
+            let (state, final_temp, error, last_t_s) = match outcome {
+                Some((Outcome::Held(t), last)) => (JobState::Succeeded, Some(t), None, last),
+                Some((Outcome::Failed(why), last)) => (JobState::Failed, None, Some(why), last),
+                Some((Outcome::Cancelled, _)) => (JobState::Cancelled, None, None, now_t_s),
                 None => (
                     JobState::Interrupted,
                     None,
                     Some("the daemon stopped while this job was running".into()),
+                    now_t_s,
                 ),
             };
-            if state != JobState::Succeeded
-                && let Err(e) = engine.set_setpoint(None).await
-            {
+            let release = state != JobState::Succeeded || job.after_job == AfterJob::Idle;
+            if release && let Err(e) = engine.set_setpoint(None).await {
                 tracing::error!("grasp job {id}: could not return to idle: {e}");
             }
             if let Some(job) = self.update(id, |j| {
                 j.state = state;
                 j.final_temp_c = final_temp;
                 j.error = error;
+                j.awaiting_verdict = false;
                 j.finished_at = Some(store::now_rfc3339());
+                // A job that never started an attempt has no rows.
+                j.finished_t_s = j.started_t_s.and(last_t_s.or(now_t_s));
             }) && let Err(e) = self.persist(&job).await
             {
                 tracing::error!("grasp job {id}: {e}");
@@ -482,7 +606,11 @@ impl Jobs {
 struct JobProgress<'a> {
     jobs: &'a Jobs,
     id: i64,
+    runs: RunDirectory,
 }
+
+/// How long an attempt waits for the recorder to have stored its run's start.
+const RUN_LOOKUP: Duration = Duration::from_secs(5);
 
 impl JobProgress<'_> {
     async fn change(&self, f: impl FnOnce(&mut GraspJob)) {
@@ -495,13 +623,47 @@ impl JobProgress<'_> {
 }
 
 impl Progress for JobProgress<'_> {
-    async fn attempt_started(&mut self, temp_c: f64) {
+    async fn attempt_started(&mut self, temp_c: f64, t_s: f64, run: Option<u64>) {
+        let known = self.jobs.get(self.id).and_then(|j| j.run_id).is_some();
+        let recorded = match run {
+            Some(run) if !known => {
+                let found = tokio::time::timeout(
+                    RUN_LOOKUP,
+                    self.runs.wait_for(|runs| runs.contains_key(&run)),
+                )
+                .await;
+                match found {
+                    Ok(Ok(runs)) => runs.get(&run).copied(),
+                    _ => {
+                        tracing::warn!(
+                            "grasp job {}: its run was not recorded (is the database failing?)",
+                            self.id
+                        );
+                        None
+                    }
+                }
+            }
+            _ => None,
+        };
+        let now = store::now_rfc3339();
         self.change(|j| {
+            if let Some(r) = recorded {
+                j.run_id = Some(r.id);
+                j.run_t0_s = Some(r.t0_s);
+            }
+            if j.started_t_s.is_none() {
+                j.started_t_s = Some(t_s);
+                j.started_at = Some(now.clone());
+            }
             j.attempts.push(Attempt {
                 temp_c,
                 verdict: None,
                 mean_temp_c: None,
                 note: None,
+                started_at: Some(now),
+                started_t_s: Some(t_s),
+                ended_at: None,
+                ended_t_s: None,
             })
         })
         .await;
@@ -514,13 +676,21 @@ impl Progress for JobProgress<'_> {
         rx
     }
 
-    async fn attempt_finished(&mut self, verdict: Option<Verdict>, mean_temp_c: Option<f64>) {
+    async fn attempt_finished(
+        &mut self,
+        verdict: Option<Verdict>,
+        mean_temp_c: Option<f64>,
+        t_s: f64,
+    ) {
         lock(&self.jobs.inner).verdicts.remove(&self.id);
+        let now = store::now_rfc3339();
         self.change(|j| {
             j.awaiting_verdict = false;
             if let Some(a) = j.attempts.last_mut() {
                 a.verdict = verdict;
                 a.mean_temp_c = mean_temp_c;
+                a.ended_at = Some(now);
+                a.ended_t_s = Some(t_s);
                 if verdict.is_none() {
                     a.note = Some("no verdict before the timeout".into());
                 }

@@ -380,6 +380,7 @@ mod tests {
             tick_latency_s: 1e-5,
             tick_lateness_s: 0.0,
             faults: Vec::new(),
+            run: None,
         }
     }
 

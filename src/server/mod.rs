@@ -48,7 +48,7 @@ use crate::engine::{
 use crate::grasp::GraspModel;
 use crate::plant::PlantParams;
 use axum::Router;
-use axum::routing::{get, post, put};
+use axum::routing::{delete, get, post, put};
 use jobs::{JobState, Jobs, ServerEvent, VerdictSource};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -75,6 +75,8 @@ pub struct AppState {
     pub serial: Option<Arc<crate::engine::serial_backend::LinkShared>>,
     pub plant_name: String,
     pub verdicts_simulated: bool,
+    /// Where the recorder put each recent run, and how far it has stored it.
+    pub runs: recorder::RunDirectory,
     /// Turns true when the daemon stops; long-lived handlers (WebSocket
     /// clients) close on it instead of holding the shutdown up.
     pub stopping: tokio::sync::watch::Receiver<bool>,
@@ -264,6 +266,7 @@ impl Daemon {
             Some(Arc::new(TickMetrics(metrics.clone()))),
         )
         .map_err(ServeError::Engine)?;
+        let (run_directory, runs) = tokio::sync::watch::channel(Default::default());
         let recorder = tokio::spawn(recorder::record_runs(
             rows_rx,
             store.clone(),
@@ -272,6 +275,7 @@ impl Daemon {
                 plant: plant.name.clone(),
             },
             metrics.samples_dropped.clone(),
+            run_directory,
         ));
 
         let (server_events, _) = broadcast::channel(256);
@@ -281,6 +285,7 @@ impl Daemon {
             server_events.clone(),
             Arc::new(move |s: JobState| grasp_metrics.with_label_values(&[s.as_str()]).inc()),
             config.max_queued_jobs,
+            config.after_job,
         )?;
         let shutdown = shutdown::Coordinator::default();
         let state = Arc::new(AppState {
@@ -299,6 +304,7 @@ impl Daemon {
             serial,
             plant_name: plant.name.clone(),
             verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
+            runs: runs.clone(),
             config: config.clone(),
         });
         tokio::spawn(telemetry::follow_engine(
@@ -310,14 +316,17 @@ impl Daemon {
             shutdown.subscribe(),
         ));
         tokio::spawn(jobs.run(
-            engine.handle.clone(),
-            match config.grasp_verdicts {
-                VerdictChoice::Model => VerdictSource::Simulated(GraspModel::default()),
-                VerdictChoice::Observer => VerdictSource::Observer {
-                    timeout_s: config.grasp_verdict_timeout_s,
+            jobs::Runner {
+                engine: engine.handle.clone(),
+                source: match config.grasp_verdicts {
+                    VerdictChoice::Model => VerdictSource::Simulated(GraspModel::default()),
+                    VerdictChoice::Observer => VerdictSource::Observer {
+                        timeout_s: config.grasp_verdict_timeout_s,
+                    },
                 },
+                settle_timeout_s: config.grasp_settle_timeout_s,
+                runs,
             },
-            config.grasp_settle_timeout_s,
             shutdown.subscribe(),
         ));
 
@@ -401,11 +410,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/controller", put(api::put_controller))
         .route("/faults/clear", post(api::clear_faults))
         .route("/grasp-jobs", post(api::create_job).get(api::list_jobs))
-        .route(
-            "/grasp-jobs/{id}",
-            get(api::get_job).delete(api::cancel_job),
-        )
+        .route("/grasp-jobs/{id}", delete(api::cancel_job))
         .route("/grasp-jobs/{id}/verdict", post(api::post_verdict))
+        .route("/grasp-jobs/{id}/recording.csv", get(api::job_recording))
         .route("/grasp-objects", get(api::grasp_objects))
         .route("/runs", get(api::list_runs))
         .route("/runs/{id}/recording.csv", get(api::run_recording))
@@ -423,6 +430,14 @@ pub fn router(state: Arc<AppState>) -> Router {
             Duration::from_secs_f64(state.config.request_timeout_s),
             error::time_limit,
         ))
+        // A long-poll (`?wait_s=`) may take up to MAX_WAIT_S on top of the usual budget.
+        .route(
+            "/grasp-jobs/{id}",
+            get(api::get_job).layer(axum::middleware::from_fn_with_state(
+                Duration::from_secs_f64(state.config.request_timeout_s + jobs::MAX_WAIT_S),
+                error::time_limit,
+            )),
+        )
         .route("/telemetry/ws", get(telemetry::ws_upgrade))
         .method_not_allowed_fallback(error::method_not_allowed);
     let guard = Arc::new(guard::Guard::new(

@@ -25,6 +25,7 @@ use utoipa::{Modify, OpenApi};
         api::get_job,
         api::cancel_job,
         api::post_verdict,
+        api::job_recording,
         api::grasp_objects,
         api::list_runs,
         api::run_recording,

@@ -11,8 +11,26 @@
 use super::store::{self, Store};
 use crate::engine::RunEvent;
 use crate::recording::RecordingRow;
-use std::collections::HashMap;
-use tokio::sync::mpsc;
+use std::collections::{BTreeMap, HashMap};
+use tokio::sync::{mpsc, watch};
+
+/// Where an engine run landed in the database.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordedRun {
+    /// The run's id (`GET /runs/{id}`).
+    pub id: i64,
+    /// Engine time of the recording's `t_s = 0`.
+    pub t0_s: f64,
+    /// The last row stored in the database (its run-relative `t_s`).
+    pub stored_through_s: Option<f64>,
+}
+
+/// The most recent runs the recorder has stored, by engine run number (the
+/// grasp job runner looks its run up here).
+pub type RunDirectory = watch::Receiver<BTreeMap<u64, RecordedRun>>;
+
+/// How many runs [`RunDirectory`] remembers.
+const DIRECTORY_RUNS: usize = 16;
 
 /// What the recorder needs to label a run.
 #[derive(Debug, Clone)]
@@ -29,6 +47,7 @@ pub async fn record_runs(
     store: Store,
     labels: RunLabels,
     dropped: prometheus::IntCounter,
+    directory: watch::Sender<BTreeMap<u64, RecordedRun>>,
 ) {
     // Engine run number → (database id, engine time of the run's start).
     let mut ids: HashMap<u64, (i64, f64)> = HashMap::new();
@@ -43,12 +62,12 @@ pub async fn record_runs(
         let event = tokio::select! {
             e = rx.recv() => e,
             _ = flush_every.tick() => {
-                failing = !flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped, &directory).await;
                 continue;
             }
         };
         let Some(event) = event else {
-            flush(&store, &mut pending, &dropped).await;
+            flush(&store, &mut pending, &dropped, &directory).await;
             break;
         };
         match event {
@@ -58,7 +77,7 @@ pub async fn record_runs(
                 setpoint_c,
                 controller,
             } => {
-                failing = !flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped, &directory).await;
                 let (backend, plant, ctl) = (
                     labels.backend.clone(),
                     labels.plant.clone(),
@@ -72,6 +91,19 @@ pub async fn record_runs(
                 {
                     Ok(id) => {
                         ids.insert(run, (id, t_s));
+                        directory.send_modify(|runs| {
+                            runs.insert(
+                                run,
+                                RecordedRun {
+                                    id,
+                                    t0_s: t_s,
+                                    stored_through_s: None,
+                                },
+                            );
+                            while runs.len() > DIRECTORY_RUNS {
+                                runs.pop_first();
+                            }
+                        });
                     }
                     // Its rows have nowhere to go: each is counted as dropped below.
                     Err(e) => tracing::error!("cannot record run: {e}"),
@@ -83,14 +115,14 @@ pub async fn record_runs(
                     row.t_s -= start_s;
                     pending.push((id, row));
                     if pending.len() >= 64 && !failing {
-                        failing = !flush(&store, &mut pending, &dropped).await;
+                        failing = !flush(&store, &mut pending, &dropped, &directory).await;
                     }
                 } else {
                     dropped.inc();
                 }
             }
             RunEvent::Ended { run, .. } => {
-                failing = !flush(&store, &mut pending, &dropped).await;
+                failing = !flush(&store, &mut pending, &dropped, &directory).await;
                 if let Some((id, _)) = ids.remove(&run)
                     && let Err(e) = store
                         .write("run", move |c| store::end_run(c, id, "ended"))
@@ -109,6 +141,7 @@ async fn flush(
     store: &Store,
     pending: &mut Vec<(i64, RecordingRow)>,
     dropped: &prometheus::IntCounter,
+    directory: &watch::Sender<BTreeMap<u64, RecordedRun>>,
 ) -> bool {
     if pending.is_empty() {
         return true;
@@ -126,6 +159,14 @@ async fn flush(
         .await;
     match result {
         Ok(()) => {
+            directory.send_modify(|runs| {
+                for run in runs.values_mut() {
+                    let last = pending.iter().rev().find(|(id, _)| *id == run.id);
+                    if let Some((_, row)) = last {
+                        run.stored_through_s = Some(row.t_s);
+                    }
+                }
+            });
             pending.clear();
             true
         }

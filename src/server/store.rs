@@ -446,22 +446,47 @@ pub fn run_rows(conn: &mut Connection, run_id: i64) -> rusqlite::Result<Option<V
         "SELECT t_s, setpoint_c, action, duty_pct, fan, temp_c, ambient_c, true_temp_c FROM samples WHERE run_id = ?1 ORDER BY rowid",
     )?;
     let rows = stmt
-        .query_map(params![run_id], |r| {
-            let action: Option<i64> = r.get(2)?;
-            let temp: Option<f64> = r.get(5)?;
-            Ok(RecordingRow {
-                t_s: r.get(0)?,
-                setpoint_c: r.get(1)?,
-                action: action.and_then(|a| Action::try_from(a).ok()),
-                duty_pct: r.get(3)?,
-                fan: r.get(4)?,
-                temp_c: temp.unwrap_or(f64::NAN),
-                ambient_c: r.get(6)?,
-                true_temp_c: r.get(7)?,
-            })
-        })?
+        .query_map(params![run_id], row_of)?
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Some(rows))
+}
+
+/// Rows of a run with `from_s ≤ t_s ≤ to_s` (run-relative), in order.
+pub fn run_rows_between(
+    conn: &mut Connection,
+    run_id: i64,
+    from_s: f64,
+    to_s: f64,
+) -> rusqlite::Result<Vec<RecordingRow>> {
+    // The bounds are computed the way the recorder computed each row's t_s;
+    // the margin only absorbs rounding, far below any control period.
+    const EPS: f64 = 1e-6;
+    let mut stmt = conn.prepare(
+        "SELECT t_s, setpoint_c, action, duty_pct, fan, temp_c, ambient_c, true_temp_c FROM samples
+         WHERE run_id = ?1 AND t_s >= ?2 AND t_s <= ?3 ORDER BY rowid",
+    )?;
+    let to = if to_s.is_finite() {
+        to_s + EPS
+    } else {
+        f64::MAX
+    };
+    stmt.query_map(params![run_id, from_s - EPS, to], row_of)?
+        .collect()
+}
+
+fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<RecordingRow> {
+    let action: Option<i64> = r.get(2)?;
+    let temp: Option<f64> = r.get(5)?;
+    Ok(RecordingRow {
+        t_s: r.get(0)?,
+        setpoint_c: r.get(1)?,
+        action: action.and_then(|a| Action::try_from(a).ok()),
+        duty_pct: r.get(3)?,
+        fan: r.get(4)?,
+        temp_c: temp.unwrap_or(f64::NAN),
+        ambient_c: r.get(6)?,
+        true_temp_c: r.get(7)?,
+    })
 }
 
 pub fn insert_job(conn: &mut Connection, state: &str, json: &str) -> rusqlite::Result<i64> {
