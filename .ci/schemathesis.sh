@@ -28,6 +28,6 @@ for _ in $(seq 100); do
   sleep 0.1
 done
 # Deterministic and bounded: a fixed seed, 100 examples per operation (about half a minute).
-st --no-color run "http://127.0.0.1:$port/api/v1/openapi.json" \
+st --config-file .ci/schemathesis.toml --no-color run "http://127.0.0.1:$port/api/v1/openapi.json" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance \
   --max-examples 100 --seed 13 --generation-database none --workers 1 --request-timeout 15

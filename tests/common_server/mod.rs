@@ -92,6 +92,7 @@ impl TestServer {
     }
 
     /// `PUT /api/v1/setpoint`, asserting success.
+    #[allow(dead_code)]
     pub async fn set_setpoint(&self, temp_c: f64) {
         let r = self
             .http

@@ -1,0 +1,241 @@
+//! The Python client (`clients/python`) and the lab examples (`examples/`) against the real
+//! daemon on a loopback port, at `speed` × real time.
+//!
+//! Needs `python3` with the client's dependencies (`pip install ./clients/python`, which
+//! `.ci/run` does). The client's code is taken from this checkout (PYTHONPATH), never from
+//! an installed copy. Set `SMAGRIP_TEST_NO_PYTHON=1` to skip these tests explicitly.
+
+mod common_server;
+
+use common_server::{TestServer, config, start};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn skipped() -> bool {
+    if std::env::var_os("SMAGRIP_TEST_NO_PYTHON").is_some() {
+        eprintln!("SMAGRIP_TEST_NO_PYTHON is set: Python client tests skipped");
+        return true;
+    }
+    false
+}
+
+/// `python3 ARGS` with the checkout's client on the path and the daemon in $SMAGRIP_URL.
+async fn python(s: &TestServer, args: &[&str]) -> Output {
+    let mut cmd = Command::new("python3");
+    cmd.args(args)
+        .current_dir(repo())
+        .env("PYTHONPATH", repo().join("clients/python"))
+        .env("SMAGRIP_URL", &s.base)
+        .env_remove("SMAGRIP_TOKEN");
+    let out = tokio::task::spawn_blocking(move || cmd.output())
+        .await
+        .unwrap()
+        .expect("python3 runs");
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let hint = if stderr.contains("ModuleNotFoundError") {
+            "\n(install the client's dependencies: python3 -m pip install ./clients/python, or set SMAGRIP_TEST_NO_PYTHON=1)"
+        } else {
+            ""
+        };
+        panic!(
+            "python3 {args:?} failed ({}):\n{}\n{stderr}{hint}",
+            out.status,
+            String::from_utf8_lossy(&out.stdout)
+        );
+    }
+    out
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Data rows of a canonical CSV, keyed by their `t_s`.
+fn data_rows(csv: &str) -> (String, Vec<(f64, String)>) {
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap_or_default().to_owned();
+    let rows = lines
+        .map(|l| (l.split(',').next().unwrap().parse().unwrap(), l.to_owned()))
+        .collect();
+    (header, rows)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_grasp_sweep_saves_exactly_each_jobs_rows() {
+    if skipped() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 100.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let out = dir.path().join("sweep");
+    let o = python(
+        &s,
+        &[
+            "examples/grasp_sweep.py",
+            "--out",
+            out.to_str().unwrap(),
+            "--objects",
+            "grape,plug_socket,thread_spool",
+            "--start-c",
+            "38",
+            "--hold-s",
+            "10",
+        ],
+    )
+    .await;
+    let printed = stdout(&o);
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let lines: Vec<&str> = summary.lines().collect();
+    assert_eq!(
+        lines[0],
+        "object,state,grasp_temp_c,attempts,job_id,run_id,recording"
+    );
+    assert_eq!(lines.len(), 4, "{summary}\n{printed}");
+    for line in &lines[1..] {
+        let f: Vec<&str> = line.split(',').collect();
+        let (object, state, job_id, file) = (f[0], f[1], f[4], f[6]);
+        assert!(
+            printed.contains(object),
+            "the sweep prints each object: {printed}"
+        );
+        let job = s.get_json(&format!("/api/v1/grasp-jobs/{job_id}")).await;
+        assert_eq!(job["state"], state, "{job}");
+        assert_eq!(job["object"]["name"], object);
+        // The saved file is exactly the job's rows of its run: nothing before the job's
+        // first attempt, nothing after its end, none missing.
+        let saved = std::fs::read_to_string(out.join(file)).unwrap();
+        let (header, rows) = data_rows(&saved);
+        let run = job["run_id"].as_i64().unwrap();
+        let run_csv = s
+            .http
+            .get(s.url(&format!("/api/v1/runs/{run}/recording.csv")))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let (run_header, run_rows) = data_rows(&run_csv);
+        assert_eq!(header, run_header);
+        let t0 = job["run_t0_s"].as_f64().unwrap();
+        let (start, end) = (
+            job["started_t_s"].as_f64().unwrap(),
+            job["finished_t_s"].as_f64().unwrap(),
+        );
+        let expected: Vec<&(f64, String)> = run_rows
+            .iter()
+            .filter(|(t, _)| *t + t0 >= start - 1e-6 && *t + t0 <= end + 1e-6)
+            .collect();
+        assert!(!rows.is_empty(), "{object}");
+        assert_eq!(rows.iter().collect::<Vec<_>>(), expected, "{object}");
+        assert!((rows[0].0 + t0 - start).abs() < 1e-6);
+        assert!((rows.last().unwrap().0 + t0 - end).abs() < 1e-6);
+        let setpoint = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+        assert_eq!(
+            setpoint(&rows[0].1),
+            38.0,
+            "{object}: the job's first row is at start_c"
+        );
+    }
+    // `--after-job idle` (the default): nothing is left heating.
+    s.wait_status("idle after the sweep", |v| v["setpoint_c"].is_null())
+        .await;
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn set_and_wait_and_the_telemetry_logger_and_errors() {
+    if skipped() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 50.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let o = python(&s, &["examples/setpoint_and_wait.py", "44"]).await;
+    let printed = stdout(&o);
+    assert!(printed.starts_with("settled at 4"), "{printed}");
+    // Settled means five samples within ±0.5 °C: the daemon agrees it is close.
+    let status = s.get_json("/api/v1/status").await;
+    assert_eq!(status["setpoint_c"], 44.0);
+    assert!(
+        (status["temp_c"].as_f64().unwrap() - 44.0).abs() < 1.5,
+        "{status}"
+    );
+
+    let csv = dir.path().join("telemetry.csv");
+    let o = python(
+        &s,
+        &[
+            "examples/telemetry_to_csv.py",
+            "--out",
+            csv.to_str().unwrap(),
+            "--seconds",
+            "1",
+        ],
+    )
+    .await;
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    // 1 s at 50× and a 0.5 s period is about 100 ticks; a loaded CI machine may deliver fewer.
+    assert!(rows.len() > 10, "{} rows: {}", rows.len(), stdout(&o));
+    let t: Vec<f64> = rows
+        .iter()
+        .map(|r| r.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        t.windows(2).all(|w| w[1] > w[0]),
+        "engine time increases row by row"
+    );
+    assert!(rows.iter().all(|r| r.split(',').nth(2) == Some("44.0")));
+
+    // Errors reach a script as SmagripError naming the field.
+    let o = python(
+        &s,
+        &[
+            "-c",
+            "from smagrip_client import Client, SmagripError\n\
+             c = Client()\n\
+             try:\n    c.set_setpoint(120)\nexcept SmagripError as e:\n    print(e.status, e.field)\n\
+             try:\n    c.submit_grasp_job({'name': 'grape', 'crush_force': 1})\nexcept SmagripError as e:\n    print(e.status, e.field)\n\
+             try:\n    c.grasp_job(999)\nexcept SmagripError as e:\n    print(e.status, e.code)\n\
+             print(c.status().setpoint_c, len(c.telemetry(5)) > 0, c.runs()[0].status)\n",
+        ],
+    )
+    .await;
+    assert_eq!(
+        stdout(&o),
+        "422 temp_c\n422 object.crush_force\n404 not_found\n44.0 True active\n"
+    );
+    s.daemon.stop().await;
+}
+
+#[test]
+fn every_example_says_how_to_run_it() {
+    for e in std::fs::read_dir(repo().join("examples")).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().and_then(|x| x.to_str()) != Some("py") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let name = path.file_name().unwrap().to_str().unwrap();
+        assert!(
+            text.contains(&format!("python3 examples/{name}")),
+            "{}: its docstring shows the command",
+            Path::new(name).display()
+        );
+        assert!(
+            std::fs::read_to_string(repo().join("tests/python_examples.rs"))
+                .unwrap()
+                .contains(&format!("examples/{name}\"")),
+            "{name} is run by this test file"
+        );
+    }
+}
