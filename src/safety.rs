@@ -33,21 +33,31 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Limits and windows. Defaults are the paper's envelope and the nominal plant's time scales.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
+    /// Hard limit: a reading above it latches `over_temperature` (heater off, fan on).
     pub max_temp_c: f64,
+    /// Setpoints below this are refused and the fan does not cool the spring below it, °C (not a fault).
     pub min_temp_c: f64,
-    /// Readings outside this range cannot be a spring in a room: sensor fault.
+    /// Readings below this cannot be a spring in a room: sensor fault (open thermistor).
     pub sensor_min_c: f64,
+    /// Readings above this: sensor fault (shorted thermistor).
     pub sensor_max_c: f64,
+    /// A reading bit-for-bit unchanged this long while the heater or fan works: sensor stuck.
     pub stuck_window_s: f64,
+    /// No valid sample for this long: stale data (MCU or link silent).
     pub stale_after_s: f64,
+    /// Heater runaway: over this window, heating at `runaway_min_duty_pct` or more must raise
+    /// the reading by `runaway_min_rise_c` (a heater or sensor that came loose).
     pub runaway_window_s: f64,
+    /// Duty that counts as heating for the runaway check, %.
     pub runaway_min_duty_pct: f64,
+    /// Rise the runaway check expects over its window, °C.
     pub runaway_min_rise_c: f64,
     /// Runaway is only checked this far below the setpoint (near it, a flat trace is the goal).
     pub runaway_margin_c: f64,
+    /// Uncommanded heating: a rise of this much with the heater off latches a fault (a stuck MOSFET).
     pub uncommanded_rise_c: f64,
     /// Time after the heater switches off before uncommanded heating is watched
     /// (thermal lag may still raise the sensor briefly).
@@ -156,9 +166,11 @@ impl fmt::Display for FaultKind {
 /// A latched fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Fault {
+    /// What tripped.
     pub kind: FaultKind,
     /// Engine time when it latched.
     pub t_s: f64,
+    /// The evidence, for a person.
     pub detail: String,
 }
 

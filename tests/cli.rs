@@ -320,3 +320,45 @@ fn serve_check_config_prints_the_effective_configuration_or_the_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("HOST:PORT"));
 }
+
+/// docs/api-reference.md and docs/config.md are generated from the code; a change to an
+/// endpoint, a setting, a default, a flag or a doc comment must regenerate them.
+#[test]
+fn committed_reference_pages_match_the_code() {
+    for (what, page) in [
+        ("api", "docs/api-reference.md"),
+        ("config", "docs/config.md"),
+    ] {
+        let out = smagrip(&["reference", what]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let committed =
+            std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(page))
+                .unwrap();
+        assert!(
+            String::from_utf8_lossy(&out.stdout) == committed,
+            "{page} is stale: regenerate it with `cargo run --release -- reference {what} > {page}`"
+        );
+    }
+    // Every ServeConfig field is in the page, with its default.
+    let page = String::from_utf8_lossy(&smagrip(&["reference", "config"]).stdout).into_owned();
+    let defaults = serde_json::to_value(smagrip::server::ServeConfig::default()).unwrap();
+    for (key, value) in defaults.as_object().unwrap() {
+        if value.is_object() {
+            for sub in value.as_object().unwrap().keys() {
+                assert!(page.contains(&format!("`{sub}`")), "{key}.{sub} missing");
+            }
+        } else {
+            assert!(page.contains(&format!("| `{key}` |")), "{key} missing");
+        }
+    }
+    assert!(page.contains("| `max_temp_c` | number | `80.0` |"));
+    assert!(
+        page.contains(
+            "| `listen` | string | `\"127.0.0.1:8080\"` | `SMAGRIP_LISTEN` | `--listen` |"
+        )
+    );
+}

@@ -7,6 +7,7 @@ mod eval;
 mod excite;
 mod mcu_emulator;
 mod plant;
+mod reference;
 mod run;
 mod serve;
 mod synth;
@@ -58,6 +59,11 @@ pub enum Command {
     McuEmulator(mcu_emulator::McuEmulatorArgs),
     /// Print the OpenAPI document of the daemon's API.
     Openapi,
+    /// Print a generated reference page (docs/api-reference.md, docs/config.md).
+    Reference {
+        #[command(subcommand)]
+        what: reference::Reference,
+    },
     /// Run the paper's evaluation protocol on the simulator (lockstep, seconds).
     Eval(eval::EvalArgs),
     /// Train the DQN in the simulator and export it as ONNX with its model card.
@@ -252,6 +258,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::McuEmulator(a) => mcu_emulator::run(a),
         Command::Openapi => {
             print!("{}", smagrip::server::openapi::openapi_json());
+            Ok(())
+        }
+        Command::Reference { what } => {
+            print!("{}", reference::run(&what));
             Ok(())
         }
         Command::Eval(a) => eval::run(a),

@@ -9,13 +9,14 @@ use super::{Controller, ControllerKind, Observation};
 use crate::actions::Action;
 use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BangBangConfig {
     /// Half-width of the hysteresis band.
     pub band_c: f64,
     /// Duty while heating.
     pub heat_duty_pct: f64,
+    /// The fan comes on this far above the setpoint, °C.
     pub fan_above_c: f64,
 }
 

@@ -148,7 +148,7 @@ impl fmt::Display for ControllerKind {
 }
 
 /// Tuning of every controller, as one table in a config file.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSettings {
     pub pid: PidConfig,

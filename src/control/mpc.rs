@@ -25,7 +25,7 @@ use crate::plant::{Plant, PlantInput, PlantParams};
 use serde::{Deserialize, Serialize};
 
 /// Tuning of the model-predictive controller (`[mpc]` in the controller config).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcConfig {
     /// How far ahead plans are simulated.
@@ -37,6 +37,7 @@ pub struct MpcConfig {
     pub switch_cost: f64,
     /// Extra cost weight on predicted error above `setpoint + overshoot_margin_c`.
     pub overshoot_weight: f64,
+    /// Predicted temperatures more than this above the setpoint cost `overshoot_weight` extra, °C.
     pub overshoot_margin_c: f64,
     /// Integral trim of the target: time constant (0 turns it off).
     pub integral_time_s: f64,
@@ -44,6 +45,7 @@ pub struct MpcConfig {
     pub integral_band_c: f64,
     /// The trim never moves the target further than this.
     pub integral_limit_c: f64,
+    /// The state estimator the MPC predicts from.
     pub observer: ObserverConfig,
 }
 

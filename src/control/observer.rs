@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 /// Tuning of the filter. Noise figures are standard deviations per √s (the
 /// random walk a state may take that the model does not explain).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserverConfig {
     /// Spring temperature, °C/√s.

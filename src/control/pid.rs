@@ -20,15 +20,20 @@ use crate::actions::Action;
 use serde::{Deserialize, Serialize};
 
 /// PID gains and the fan rule.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PidConfig {
+    /// Proportional gain, % duty per °C of error.
     pub kp_pct_per_c: f64,
+    /// Integral gain, % duty per °C·s.
     pub ki_pct_per_c_s: f64,
+    /// Derivative gain, % duty per °C/s.
     pub kd_pct_s_per_c: f64,
     /// Time constant of the derivative's low-pass filter.
     pub derivative_filter_s: f64,
+    /// The fan comes on when the reading is this far above the setpoint, °C.
     pub fan_above_c: f64,
+    /// …and goes off again within this of the setpoint, °C.
     pub fan_release_c: f64,
 }
 

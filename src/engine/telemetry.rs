@@ -22,15 +22,20 @@ pub enum EngineState {
 pub struct TelemetrySample {
     /// Engine seconds since start (plant time for a simulator).
     pub t_s: f64,
+    /// °C; `null` while idle or during an open-loop experiment step.
     pub setpoint_c: Option<f64>,
     /// Measured temperature; non-finite on a sensor fault (null in JSON).
     pub temp_c: f64,
     /// 0–10: PWM 0–100 %, 11: fan on.
     #[schema(value_type = u8)]
     pub action: Action,
+    /// Heater PWM duty applied after this sample, %.
     pub duty_pct: f64,
+    /// Fan on after this sample.
     pub fan: bool,
+    /// The controller that decided.
     pub controller: ControllerKind,
+    /// `idle`, `regulating` or `fault`.
     pub state: EngineState,
     /// Wall time from the start of the tick until the command was handed to the backend.
     pub tick_latency_s: f64,

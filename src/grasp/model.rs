@@ -46,6 +46,7 @@ impl Default for GraspModel {
 #[serde(deny_unknown_fields)]
 pub struct GraspObject {
     pub name: String,
+    /// Mass, grams.
     pub mass_g: f64,
     /// Friction coefficient between jaw pads and the object.
     pub friction: f64,

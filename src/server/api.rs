@@ -24,29 +24,42 @@ type Shared = State<Arc<AppState>>;
 pub struct Status {
     /// `idle`, `regulating`, `grasping` or `fault`.
     pub state: String,
+    /// Measured spring temperature, °C; `null` on a sensor fault or before the first tick.
     pub temp_c: Option<f64>,
     /// The accepted setpoint (it reaches the loop at the next tick).
     pub setpoint_c: Option<f64>,
     /// 0–10: PWM 0–100 %, 11: fan on.
     pub action: Option<u8>,
+    /// Heater PWM duty applied, %.
     pub duty_pct: Option<f64>,
+    /// Fan on.
     pub fan: Option<bool>,
+    /// The controller in charge.
     pub controller: Option<ControllerKind>,
     /// `onnxruntime` or `tract` while the DQN is loaded.
     pub inference_backend: Option<String>,
     /// `sim` or `serial`.
     pub backend: String,
+    /// The plant file's name (what the simulator, the MPC and the emulator model).
     pub plant: String,
+    /// Latched faults: while any is latched the heater is off and the fan on.
     pub faults: Vec<Fault>,
+    /// Wall seconds since the daemon started.
     pub uptime_s: f64,
     /// Engine time of the latest tick (plant time in simulation).
     pub engine_time_s: Option<f64>,
+    /// Engine seconds per wall second (1 on hardware).
     pub speed: f64,
     /// The grasp job running now, if any.
     pub grasp_job: Option<i64>,
 }
 
-#[utoipa::path(get, path = "/api/v1/status", tag = "control", responses((status = 200, body = Status)))]
+/// The loop's state now.
+///
+/// Temperature, setpoint, the action applied (duty and fan), the controller and inference
+/// backend, backend and plant, the state (`idle`, `regulating`, `grasping`, `fault`) with the
+/// latched faults, the engine clock and the speed.
+#[utoipa::path(get, path = "/api/v1/status", tag = "control", responses((status = 200, body = Status, description = "the state now")))]
 pub async fn status(State(s): Shared) -> Json<Status> {
     let latest = s.engine.latest();
     let job = s.jobs.running();
@@ -82,16 +95,23 @@ pub async fn status(State(s): Shared) -> Json<Status> {
 #[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SetpointRequest {
+    /// Required. °C, within `setpoint_min_c`–`setpoint_max_c` (default 30–75).
     pub temp_c: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct SetpointResponse {
+    /// The accepted setpoint, °C; `null` after `DELETE` (idle).
     pub setpoint_c: Option<f64>,
 }
 
+/// Regulate at a temperature.
+///
+/// Takes effect at the next control tick. From idle this starts a new run (a recording).
+/// Refused with 422 naming `temp_c` outside `setpoint_min_c`–`setpoint_max_c` (30–75 °C by
+/// default), 409 while a grasp job owns the setpoint.
 #[utoipa::path(put, path = "/api/v1/setpoint", tag = "control", request_body = SetpointRequest,
-    responses((status = 200, body = SetpointResponse), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint"), (status = 422, body = ErrorBody)))]
+    responses((status = 200, body = SetpointResponse, description = "accepted; the loop applies it at its next tick"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint"), (status = 422, body = ErrorBody, description = "`temp_c` is missing or outside the allowed range")))]
 pub async fn put_setpoint(
     State(s): Shared,
     ApiJson(req): ApiJson<SetpointRequest>,
@@ -118,8 +138,12 @@ pub async fn put_setpoint(
     }))
 }
 
+/// Go idle.
+///
+/// Heater off, fan on until the spring is below 30 °C; the run ends. 409 while a grasp job owns
+/// the setpoint (cancel it first).
 #[utoipa::path(delete, path = "/api/v1/setpoint", tag = "control",
-    responses((status = 200, body = SetpointResponse, description = "idle: heater off, fan until cool"), (status = 409, body = ErrorBody)))]
+    responses((status = 200, body = SetpointResponse, description = "idle: heater off, fan until cool"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint")))]
 pub async fn delete_setpoint(State(s): Shared) -> Result<Json<SetpointResponse>, ApiError> {
     if let Some(job) = s.jobs.running() {
         return Err(ApiError::conflict(format!(
@@ -134,17 +158,25 @@ pub async fn delete_setpoint(State(s): Shared) -> Result<Json<SetpointResponse>,
 #[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerRequest {
+    /// Required. `dqn`, `mpc`, `pid` or `bangbang`.
     pub kind: ControllerKind,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct ControllerResponse {
+    /// The controller now in charge.
     pub controller: ControllerKind,
+    /// `onnxruntime` or `tract` for the DQN; `null` otherwise.
     pub inference_backend: Option<String>,
 }
 
+/// Switch the controller, live and bumpless.
+///
+/// `dqn`, `mpc`, `pid` or `bangbang`. PID's integrator is seeded from the last applied duty, the
+/// DQN's action history and the MPC's last action with the last applied action. 409 naming
+/// `kind` when the DQN has no model loaded.
 #[utoipa::path(put, path = "/api/v1/controller", tag = "control", request_body = ControllerRequest,
-    responses((status = 200, body = ControllerResponse), (status = 409, body = ErrorBody, description = "no DQN model loaded"), (status = 422, body = ErrorBody)))]
+    responses((status = 200, body = ControllerResponse, description = "switched; the new controller decides from the next tick"), (status = 409, body = ErrorBody, description = "no DQN model loaded"), (status = 422, body = ErrorBody, description = "`kind` is not a controller")))]
 pub async fn put_controller(
     State(s): Shared,
     ApiJson(req): ApiJson<ControllerRequest>,
@@ -172,19 +204,31 @@ pub async fn put_controller(
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct ClearedResponse {
+    /// The faults that were latched and are now cleared.
     pub cleared: Vec<Fault>,
 }
 
+/// Clear latched faults.
+///
+/// They latch again at once if their condition persists. 409 (nothing cleared) while the backend
+/// is unhealthy: the MCU link down, no fresh valid sample, the MCU still reporting a fault flag.
+/// No body.
 #[utoipa::path(post, path = "/api/v1/faults/clear", tag = "control",
-    responses((status = 200, body = ClearedResponse), (status = 409, body = ErrorBody, description = "the backend is not healthy (MCU link down, no valid sample): faults stay latched")))]
+    responses((status = 200, body = ClearedResponse, description = "the faults that were cleared (empty when none were latched)"), (status = 409, body = ErrorBody, description = "the backend is not healthy (MCU link down, no valid sample): faults stay latched")))]
 pub async fn clear_faults(State(s): Shared) -> Result<Json<ClearedResponse>, ApiError> {
     Ok(Json(ClearedResponse {
         cleared: s.engine.clear_faults().await?,
     }))
 }
 
+/// Queue a grasp job: the paper's procedure for one object.
+///
+/// Heat to `start_c`, wait until five consecutive samples are within ±0.5 °C, hold `hold_s`
+/// (engine seconds), verdict; not held → `+step_c` and again, up to `max_c`. Jobs run one at a
+/// time, in order. 202 with the job as queued; wait for it with `GET /grasp-jobs/{id}?wait_s=`
+/// or the WebSocket's `job` events. 429 when `max_queued_jobs` are waiting.
 #[utoipa::path(post, path = "/api/v1/grasp-jobs", tag = "grasp", request_body = GraspJobSpec,
-    responses((status = 202, body = GraspJob), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody, description = "max_queued_jobs jobs are already waiting")))]
+    responses((status = 202, body = GraspJob, description = "queued: the job with its id"), (status = 422, body = ErrorBody, description = "a field is missing, unknown, of the wrong type or out of range (named in `field`)"), (status = 429, body = ErrorBody, description = "max_queued_jobs jobs are already waiting")))]
 pub async fn create_job(
     State(s): Shared,
     ApiJson(spec): ApiJson<GraspJobSpec>,
@@ -195,9 +239,11 @@ pub async fn create_job(
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }
 
-/// The object catalog a job can name (`{"object": {"name": …}}`), so clients
-/// such as the dashboard need not hard-code it.
-#[utoipa::path(get, path = "/api/v1/grasp-objects", tag = "grasp", responses((status = 200, body = Vec<crate::grasp::GraspObject>)))]
+/// The object catalog a job can name.
+///
+/// `{"object": {"name": …}}` picks one; each with its mass, friction and crush force (the
+/// dashboard's job form lists it).
+#[utoipa::path(get, path = "/api/v1/grasp-objects", tag = "grasp", responses((status = 200, body = Vec<crate::grasp::GraspObject>, description = "the catalog")))]
 pub async fn grasp_objects() -> Json<Vec<crate::grasp::GraspObject>> {
     Json(crate::grasp::catalog())
 }
@@ -231,6 +277,7 @@ impl PageQuery {
     }
 }
 
+/// List grasp jobs, newest first.
 #[utoipa::path(get, path = "/api/v1/grasp-jobs", tag = "grasp", params(PageQuery),
     responses((status = 200, body = Vec<GraspJob>, description = "newest first")))]
 pub async fn list_jobs(
@@ -251,8 +298,12 @@ pub struct WaitQuery {
     pub wait_s: Option<f64>,
 }
 
-#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path), WaitQuery),
-    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+/// One grasp job; with `wait_s`, a long-poll until it is final.
+///
+/// The job's state, every attempt (temperature, verdict, mean temperature, wall and engine start
+/// and end), the grasp temperature, its run (`run_id`, `run_t0_s`) and engine-time window.
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id"), WaitQuery),
+    responses((status = 200, body = GraspJob, description = "the job (final, or as it is when `wait_s` ran out)"), (status = 404, body = ErrorBody, description = "no such job"), (status = 422, body = ErrorBody, description = "`wait_s` is outside 0–300")))]
 pub async fn get_job(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
@@ -280,9 +331,14 @@ pub async fn get_job(
         .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))
 }
 
-#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path)),
+/// The job's own rows of its run, as CSV.
+///
+/// Exactly the rows from the job's first attempt's first sample to its end (its final verdict,
+/// fault or cancellation); while the job runs, the rows so far. Served once the job's last row is
+/// stored.
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id")),
     responses((status = 200, content_type = "text/csv", body = String, description = "the job's rows of its run (`run_id`), from its first attempt's first sample to its end (so far, while it runs), in the canonical format (proto/recording.md); `t_s` counts from the run's start (engine time = `t_s` + the job's `run_t0_s`)"),
-        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
+        (status = 404, body = ErrorBody, description = "no such job"), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
         (status = 503, body = ErrorBody, description = "the job's last rows are not stored yet (the database is failing); retry")))]
 pub async fn job_recording(
     State(s): Shared,
@@ -335,8 +391,11 @@ pub async fn job_recording(
     csv_response(&rows)
 }
 
-#[utoipa::path(delete, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path)),
-    responses((status = 200, body = GraspJob), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+/// Cancel a queued or running job.
+///
+/// A running job stops heating (the gripper goes idle); 409 when the job is already final.
+#[utoipa::path(delete, path = "/api/v1/grasp-jobs/{id}", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id")),
+    responses((status = 200, body = GraspJob, description = "the job: `cancelled` if it was queued; a running job reports `cancelled` once the runner has stopped it"), (status = 404, body = ErrorBody, description = "no such job"), (status = 409, body = ErrorBody, description = "the job is already final")))]
 pub async fn cancel_job(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
@@ -348,11 +407,18 @@ pub async fn cancel_job(
 #[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VerdictRequest {
+    /// Required. `true`: the object is held (the job succeeds at this temperature); `false`: it
+    /// slipped (the next attempt is `step_c` hotter).
     pub held: bool,
 }
 
-#[utoipa::path(post, path = "/api/v1/grasp-jobs/{id}/verdict", tag = "grasp", params(("id" = i64, Path)), request_body = VerdictRequest,
-    responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+/// An observer's verdict on the running attempt.
+///
+/// With `grasp_verdicts = "observer"` (always on hardware): after each hold the job shows
+/// `"awaiting_verdict": true` and waits up to `grasp_verdict_timeout_s` wall seconds for this.
+/// 409 when the grasp model decides (simulation) or no verdict is pending.
+#[utoipa::path(post, path = "/api/v1/grasp-jobs/{id}/verdict", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id")), request_body = VerdictRequest,
+    responses((status = 204, description = "taken: the attempt ends with this verdict"), (status = 404, body = ErrorBody, description = "no such job"), (status = 409, body = ErrorBody, description = "verdicts come from the grasp model, or none is pending")))]
 pub async fn post_verdict(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
@@ -378,6 +444,9 @@ fn job_error(e: JobError) -> ApiError {
     }
 }
 
+/// List recorded runs, newest first.
+///
+/// A run is one regulation session: from a setpoint set while idle until idle again.
 #[utoipa::path(get, path = "/api/v1/runs", tag = "runs", params(PageQuery),
     responses((status = 200, body = Vec<RunInfo>, description = "newest first")))]
 pub async fn list_runs(
@@ -392,8 +461,12 @@ pub async fn list_runs(
         .map_err(|e| ApiError::internal(e.to_string()))
 }
 
-#[utoipa::path(get, path = "/api/v1/runs/{id}/recording.csv", tag = "runs", params(("id" = i64, Path)),
-    responses((status = 200, content_type = "text/csv", body = String, description = "the canonical recording (proto/recording.md)"), (status = 404, body = ErrorBody)))]
+/// A run's recording, as CSV.
+///
+/// The canonical format of proto/recording.md, `t_s` from the run's start; an active run's rows
+/// as stored so far (the recorder writes once a second).
+#[utoipa::path(get, path = "/api/v1/runs/{id}/recording.csv", tag = "runs", params(("id" = i64, Path, description = "the run's id (`GET /runs`, or a job's `run_id`)")),
+    responses((status = 200, content_type = "text/csv", body = String, description = "the canonical recording (proto/recording.md)"), (status = 404, body = ErrorBody, description = "no such run")))]
 pub async fn run_recording(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
@@ -425,8 +498,12 @@ fn csv_response(rows: &[crate::recording::RecordingRow]) -> Result<Response, Api
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], buf).into_response())
 }
 
+/// Recent telemetry samples, oldest first.
+///
+/// One per control tick, at most `telemetry_history_s` back: to fill a chart on load. The live
+/// stream is the WebSocket `/api/v1/telemetry/ws`.
 #[utoipa::path(get, path = "/api/v1/telemetry", tag = "telemetry", params(HistoryQuery),
-    responses((status = 200, body = Vec<TelemetrySample>), (status = 422, body = ErrorBody)))]
+    responses((status = 200, body = Vec<TelemetrySample>, description = "oldest first"), (status = 422, body = ErrorBody, description = "`seconds` is negative or not a number")))]
 pub async fn telemetry_history(
     State(s): Shared,
     ApiQuery(q): ApiQuery<HistoryQuery>,
@@ -452,7 +529,8 @@ pub struct Health {
     pub reasons: Vec<String>,
 }
 
-#[utoipa::path(get, path = "/healthz", tag = "health", responses((status = 200, body = Health)))]
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", tag = "health", responses((status = 200, body = Health, description = "`ok`")))]
 pub async fn healthz() -> Json<Health> {
     Json(Health {
         status: "ok".into(),
@@ -460,7 +538,11 @@ pub async fn healthz() -> Json<Health> {
     })
 }
 
-#[utoipa::path(get, path = "/readyz", tag = "health", responses((status = 200, body = Health), (status = 503, body = Health)))]
+/// Readiness: ticking, a valid temperature, no latched fault, database writes succeeding.
+///
+/// 503 with the reasons otherwise: `not_ready` (the loop), `degraded` (the loop is fine, the
+/// database refuses writes).
+#[utoipa::path(get, path = "/readyz", tag = "health", responses((status = 200, body = Health, description = "`ready`"), (status = 503, body = Health, description = "`not_ready` or `degraded`, with the reasons")))]
 pub async fn readyz(State(s): Shared) -> Response {
     let mut reasons = Vec::new();
     match s.engine.latest() {

@@ -8,7 +8,9 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 /// Which plant the daemon drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum BackendChoice {
     Sim,
@@ -16,18 +18,23 @@ pub enum BackendChoice {
 }
 
 /// Source of grasp verdicts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum VerdictChoice {
     Model,
     Observer,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// `smagrip serve`'s settings: every field is optional in the file (defaults
+/// below); docs/config.md is generated from these comments (`smagrip reference config`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServeConfig {
+    /// Address to listen on, `HOST:PORT`; off loopback a token is required.
+    #[schema(value_type = String)]
     pub listen: SocketAddr,
-    /// SQLite database and anything else the daemon keeps.
+    /// SQLite database and the daemon's lock; one daemon per directory.
+    #[schema(value_type = String)]
     pub data_dir: PathBuf,
     /// Bearer token for mutating endpoints and the WebSocket; required off loopback.
     pub token: Option<String>,
@@ -48,31 +55,48 @@ pub struct ServeConfig {
     pub idle_timeout_s: f64,
     /// Most simultaneous telemetry WebSocket clients (503 beyond).
     pub max_websocket_clients: usize,
+    /// `sim` (the simulated plant) or `serial` (the MCU; implied by `serial_port`).
+    #[schema(inline)]
     pub backend: BackendChoice,
     /// Serial device of the MCU (serial backend), e.g. /dev/ttyACM0.
+    #[schema(value_type = Option<String>)]
     pub serial_port: Option<PathBuf>,
+    /// Baud rate of the MCU link.
     pub serial_baud: u32,
     /// `framed` (proto/mcu.proto) or `minimal` (the paper's text lines).
+    #[schema(inline)]
     pub serial_protocol: crate::engine::serial_backend::SerialProtocol,
-    /// Simulated plant acceleration (sim only).
+    /// Simulated plant acceleration: engine seconds per wall second (sim only; 1 on hardware).
     pub speed: f64,
+    /// Control period, s (the paper's 0.5 s).
     pub period_s: f64,
+    /// Seed of the simulated plant's sensor noise.
     pub seed: u64,
+    /// Plant file (TOML, docs/plant.md): what the simulator, the MPC and the emulator model; default: the nominal plant.
+    #[schema(value_type = Option<String>)]
     pub plant: Option<PathBuf>,
+    /// DQN model (ONNX with its card); default: the embedded models/dqn.onnx.
+    #[schema(value_type = Option<String>)]
     pub model: Option<PathBuf>,
+    /// Controller at start: `dqn`, `mpc`, `pid` or `bangbang` (falls back to PID when the model cannot be loaded).
+    #[schema(inline)]
     pub controller: ControllerKind,
-    /// Setpoints the API accepts (inside the safety envelope).
+    /// Lowest setpoint the API accepts, °C (inside the safety envelope).
     pub setpoint_min_c: f64,
+    /// Highest setpoint the API accepts, °C (below `safety.max_temp_c`).
     pub setpoint_max_c: f64,
     /// Window of the rolling steady-state-error and switching-rate metrics.
     pub metrics_window_s: f64,
     /// How much telemetry `GET /api/v1/telemetry` can return.
     pub telemetry_history_s: f64,
+    /// A request that takes longer is answered 408 (long-polls get `wait_s` on top).
     pub request_timeout_s: f64,
+    /// Largest request body (413 beyond).
     pub body_limit_bytes: usize,
     /// Where grasp verdicts come from: `model` (the simulated grasp model;
     /// sim only) or `observer` (`POST …/verdict` from a person, camera or scale
     /// script — the only choice on hardware).
+    #[schema(inline)]
     pub grasp_verdicts: VerdictChoice,
     /// How long a grasp job waits for an observer's verdict.
     pub grasp_verdict_timeout_s: f64,
@@ -84,6 +108,7 @@ pub struct ServeConfig {
     /// released) or `hold` (the grasp temperature is kept until `DELETE
     /// /setpoint`). A job's `after_job` overrides it. Failed or cancelled jobs
     /// always return to idle.
+    #[schema(inline)]
     pub after_job: super::jobs::AfterJob,
     /// Cap on the database file (SQLite `max_page_count`); beyond it writes fail
     /// like a full disk: loudly (`/readyz`, metrics, an event). `None`: no cap.
@@ -92,8 +117,11 @@ pub struct ServeConfig {
     pub realtime_priority: i32,
     /// Serve the dashboard from this directory (e.g. web/dist) instead of the
     /// copy embedded in the binary: for developing the page (docs/dashboard.md).
+    #[schema(value_type = Option<String>)]
     pub web_dir: Option<PathBuf>,
+    /// The supervisor's limits (independent of the controller).
     pub safety: SafetyConfig,
+    /// Tuning of each controller.
     pub controllers: ControllerSettings,
 }
 

@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 /// The error body.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct ErrorBody {
+    /// What was wrong.
     pub error: ErrorDetail,
 }
 
@@ -20,6 +21,7 @@ pub struct ErrorBody {
 pub struct ErrorDetail {
     /// Machine-readable: `invalid_json`, `invalid_field`, `out_of_range`, `unauthorized`, …
     pub code: String,
+    /// For a person: what was wrong and what is allowed.
     pub message: String,
     /// The request field at fault, when there is one.
     #[serde(skip_serializing_if = "Option::is_none")]

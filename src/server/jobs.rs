@@ -61,19 +61,24 @@ pub struct GraspJobSpec {
     pub object: ObjectSpec,
     /// First attempt's temperature, °C (default 35).
     #[serde(default = "default_start")]
+    #[schema(default = 35.0)]
     pub start_c: f64,
     /// Added after each slip, °C (default 1, the paper's step; 0.1–10).
     #[serde(default = "default_step")]
+    #[schema(default = 1.0)]
     pub step_c: f64,
     /// Hold per attempt, in **engine** seconds (default 60; 1–3600): at
     /// `speed` × real time this takes `hold_s / speed` wall seconds.
     #[serde(default = "default_hold")]
+    #[schema(default = 60.0)]
     pub hold_s: f64,
     /// No attempt above this, °C (default 75).
     #[serde(default = "default_max")]
+    #[schema(default = 75.0)]
     pub max_c: f64,
     /// Once held: `idle` (release) or `hold`; default: the daemon's `after_job` setting.
     #[serde(default)]
+    #[schema(inline)]
     pub after_job: Option<AfterJob>,
 }
 
@@ -121,11 +126,13 @@ impl JobState {
 /// One attempt at one temperature.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Attempt {
+    /// The attempt's setpoint, °C.
     pub temp_c: f64,
     /// `held`, `slipped`, `crushed`; `null` while running or when the verdict timed out.
     pub verdict: Option<Verdict>,
     /// Mean measured temperature during the hold.
     pub mean_temp_c: Option<f64>,
+    /// Why the attempt has no verdict, when it has none.
     pub note: Option<String>,
     /// Wall time (RFC 3339) of the first sample at this attempt's setpoint.
     #[serde(default)]
@@ -145,23 +152,30 @@ pub struct Attempt {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct GraspJob {
     pub id: i64,
+    /// `queued`, `running`, then one of `succeeded`, `failed`, `cancelled`, `interrupted`.
     pub state: JobState,
+    /// The job as submitted.
     pub spec: GraspJobSpec,
+    /// The object, resolved (a catalog entry's properties).
     pub object: GraspObject,
     /// What happens once the object is held (the spec's, or the daemon's default).
     #[serde(default)]
     pub after_job: AfterJob,
+    /// One per temperature tried, in order.
     pub attempts: Vec<Attempt>,
     /// The temperature at which the object was held.
     pub final_temp_c: Option<f64>,
     /// True while the running attempt waits for `POST …/verdict`.
     #[serde(default)]
     pub awaiting_verdict: bool,
+    /// Why it failed or was interrupted.
     pub error: Option<String>,
+    /// Wall time (RFC 3339) it was submitted.
     pub created_at: String,
     /// Wall time the first attempt began (its first sample at `start_c`).
     #[serde(default)]
     pub started_at: Option<String>,
+    /// Wall time it became final.
     pub finished_at: Option<String>,
     /// The run (`GET /runs/{run_id}/recording.csv`) whose rows this job's
     /// heating is in; the job's own rows: `GET /grasp-jobs/{id}/recording.csv`.

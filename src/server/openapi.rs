@@ -10,6 +10,7 @@ use utoipa::{Modify, OpenApi};
 
 #[derive(OpenApi)]
 #[openapi(
+    servers((url = "/", description = "the daemon serving this document (by default http://127.0.0.1:8080)")),
     info(
         title = "smagrip",
         description = "Temperature control of SMA-spring grippers: setpoints, controllers, grasp jobs, runs, telemetry. Mutating endpoints and the WebSocket need `Authorization: Bearer <token>` when a token is configured; the WebSocket also accepts `?token=` (percent-encoded). Every request that changes something must send `content-type: application/json` (even without a body) and, from a browser, come from the daemon's own origin or a configured CORS origin; the daemon answers only to its own Host names (docs/api.md, Security). Every error is `{\"error\": {\"code\", \"message\", \"field\"}}`. GET /api/v1/telemetry/ws streams one JSON message per control tick (`{\"type\":\"sample\",…}`) plus events (`setpoint_changed`, `controller_changed`, `fault`, `faults_cleared`, `job`, and `lagged` when a slow client skipped samples). GET /metrics serves Prometheus text."

@@ -93,14 +93,21 @@ const APPLICATION_ID: i32 = 0x534d_4147;
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct RunInfo {
     pub id: i64,
+    /// Wall time (RFC 3339) regulation started.
     pub started_at: String,
+    /// Wall time it ended; `null` while active.
     pub ended_at: Option<String>,
     /// `active`, `ended` or `interrupted` (the daemon stopped without ending it).
     pub status: String,
+    /// The controller at the run's start (`dqn`, `mpc`, `pid`, `bangbang`).
     pub controller: String,
+    /// `sim` or `serial`.
     pub backend: String,
+    /// The plant file's name.
     pub plant: String,
+    /// The setpoint that started it, °C.
     pub first_setpoint_c: f64,
+    /// Rows stored so far.
     pub samples: i64,
 }
 

@@ -63,6 +63,7 @@ impl History {
 
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct HistoryQuery {
     /// How many seconds back (engine time); default 300, at most the configured history.
     pub seconds: Option<f64>,
