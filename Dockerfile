@@ -1,24 +1,32 @@
 # smagrip: the daemon in a container (docs/deploy.md).
 #
-#   deploy/seed-base-images.sh            # once: the two local base images (no registry here)
+#   docker build -t smagrip .             # anywhere with a registry: upstream Debian and Rust bases
 #   podman build --format docker --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 -t smagrip .
 #   podman run --runtime runc --ulimit nofile=1024:1024 --ulimit nproc=1024:1024 \
 #     -p 127.0.0.1:8080:8080 -e SMAGRIP_TOKEN="$(openssl rand -hex 16)" -v smagrip-data:/var/lib/smagrip smagrip
 #
 # Sim mode by default (the calibrated plant in real time, the shipped DQN on ONNX Runtime).
 # `--format docker`: the OCI image format has no HEALTHCHECK, and buildah drops it.
-# With a registry, use upstream bases instead of the seeded ones:
-#   --build-arg BASE=debian:bookworm-slim --build-arg BUILD_BASE=rust:1-bookworm
-# (BUILD_BASE needs cargo/rustc >= 1.91, a C compiler and python3 with pip.)
+# BASE is the runtime's Debian, BUILD_BASE needs cargo/rustc >= 1.91, a C compiler and apt (the
+# ONNX Runtime stage installs python3-pip when it is missing, as in rust:1-bookworm). Without a
+# registry (this project's CI), deploy/seed-base-images.sh builds local stand-ins under these
+# two names, so the same `podman build .` with no build args works there too.
 
-ARG BASE=localhost/smagrip-base:bookworm
-ARG BUILD_BASE=localhost/smagrip-build-base:bookworm
+ARG BASE=docker.io/library/debian:bookworm-slim
+ARG BUILD_BASE=docker.io/library/rust:1-bookworm
 
 # --- ONNX Runtime's shared library, from PyPI's wheel (deploy/fetch-onnxruntime.sh) ----------
 FROM ${BUILD_BASE} AS onnxruntime
 ARG ONNXRUNTIME_VERSION=1.24.4
 COPY deploy/fetch-onnxruntime.sh /usr/local/bin/fetch-onnxruntime
-RUN ONNXRUNTIME_VERSION="${ONNXRUNTIME_VERSION}" fetch-onnxruntime /opt/onnxruntime/lib
+# pip downloads the wheel (PyPI, or the index PIP_INDEX_URL names); the rust image has none.
+# hadolint ignore=DL3008
+RUN if ! python3 -m pip --version >/dev/null 2>&1; then \
+      apt-get update -qq \
+      && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends python3-pip >/dev/null \
+      && rm -rf /var/lib/apt/lists/*; \
+    fi \
+    && ONNXRUNTIME_VERSION="${ONNXRUNTIME_VERSION}" fetch-onnxruntime /opt/onnxruntime/lib
 
 # --- the release binary ----------------------------------------------------------------------
 FROM ${BUILD_BASE} AS build

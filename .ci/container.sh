@@ -108,7 +108,7 @@ promtool test rules deploy/prometheus/alerts.test.yml
 
 step "compose and Kubernetes manifests (schemas, cross-references)"
 check-jsonschema --builtin-schema vendor.compose-spec deploy/docker-compose.yml
-kubernetes-validate --strict --quiet deploy/k8s/namespace.yaml deploy/k8s/secret.yaml \
+kubernetes-validate --strict --quiet deploy/k8s/namespace.yaml \
   deploy/k8s/configmap.yaml deploy/k8s/gripper-g0.yaml
 python3 -c 'import sys, yaml; [list(yaml.safe_load_all(open(f))) for f in sys.argv[1:]]' deploy/k8s/*.yaml \
   deploy/grafana/provisioning/*/*.yml

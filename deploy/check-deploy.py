@@ -47,6 +47,19 @@ def check_k8s() -> None:
             err(f"k8s/kustomization.yaml: resource {res} does not exist")
             continue
         docs += [(res, d) for d in load_all(p)]
+    # Objects kustomize generates: the Secret from a file the operator writes (git-ignored).
+    ns_all = kust.get("namespace")
+    for g in kust.get("secretGenerator", []):
+        keys = [f.split("=", 1)[0] for f in g.get("files", [])] + [l.split("=", 1)[0] for l in g.get("literals", [])]
+        if not (kust.get("generatorOptions", {}).get("disableNameSuffixHash") or g.get("options", {}).get("disableNameSuffixHash")):
+            err(f"k8s/kustomization.yaml: secretGenerator {g['name']} needs disableNameSuffixHash (the pods name it)")
+        docs.append(("kustomization.yaml", {"kind": "Secret", "metadata": {"name": g["name"], "namespace": ns_all}, "data": {k: "" for k in keys}}))
+    if any(d["kind"] == "Secret" and d.get("stringData", {}).get("token") == "" for _, d in docs):
+        err("k8s: an empty token Secret would overwrite the operator's token at every apply")
+    # Every gripper file is applied.
+    for g in sorted(k8s.glob("gripper-*.yaml")):
+        if g.name not in kust["resources"]:
+            err(f"k8s/{g.name} is not listed under resources in kustomization.yaml")
     defined = {(d["kind"], d["metadata"].get("namespace"), d["metadata"]["name"]): d for _, d in docs}
     namespaces = {d["metadata"]["name"] for _, d in docs if d["kind"] == "Namespace"}
     pods = []

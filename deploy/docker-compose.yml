@@ -8,10 +8,15 @@
 # admin on first login, then the "smagrip" dashboard). Every port is published on 127.0.0.1
 # only; put a reverse proxy with TLS in front to reach them from the lab network.
 #
-# The image needs the seeded base images where no registry is reachable
-# (deploy/seed-base-images.sh), or BASE / BUILD_BASE build args where one is. Prometheus and
-# Grafana are pulled from a registry: this file is validated (YAML, the files it mounts), not
-# run, in CI, which has none.
+# Build variables (environment of `docker compose`, all optional):
+#   SMAGRIP_BASE        runtime base image  (default docker.io/library/debian:bookworm-slim)
+#   SMAGRIP_BUILD_BASE  build base image    (default docker.io/library/rust:1-bookworm;
+#                       needs cargo/rustc >= 1.91, a C compiler and apt or pip)
+#   SMAGRIP_REVISION    git revision shown by smagrip_build_info (default unknown), e.g.
+#                       SMAGRIP_REVISION=$(git rev-parse HEAD) docker compose ... up --build
+# Without a registry, deploy/seed-base-images.sh makes local stand-ins under the default names.
+# Prometheus and Grafana are pulled from a registry: this file is validated (YAML, the files it
+# mounts), not run, in CI, which has none.
 name: smagrip
 
 services:
@@ -20,8 +25,9 @@ services:
       context: ..
       dockerfile: Dockerfile
       args:
-        BASE: ${SMAGRIP_BASE:-localhost/smagrip-base:bookworm}
-        BUILD_BASE: ${SMAGRIP_BUILD_BASE:-localhost/smagrip-build-base:bookworm}
+        BASE: ${SMAGRIP_BASE:-docker.io/library/debian:bookworm-slim}
+        BUILD_BASE: ${SMAGRIP_BUILD_BASE:-docker.io/library/rust:1-bookworm}
+        REVISION: ${SMAGRIP_REVISION:-unknown}
     image: localhost/smagrip:latest
     restart: unless-stopped
     environment:

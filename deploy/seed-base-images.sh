@@ -2,20 +2,21 @@
 # Seed the two base images the Dockerfile builds FROM, without any container registry.
 #
 # This workplace (and CI) reaches Debian's apt mirror, crates.io and PyPI but no image registry,
-# so `FROM debian:bookworm-slim` cannot be pulled. This script makes the equivalents locally:
+# so `FROM docker.io/library/debian:bookworm-slim` cannot be pulled. This script makes local
+# stand-ins and tags them with the upstream names the Dockerfile defaults to, so `podman build .`
+# runs with no build args here exactly as it does on a machine with a registry:
 #
 #   localhost/smagrip-base:bookworm        debootstrap --variant=minbase bookworm (+ updates and
-#                                          security fixes), apt caches and docs removed: the
-#                                          runtime stage's base
-#   localhost/smagrip-build-base:bookworm  the same + gcc, libc6-dev, pkg-config, ca-certificates,
-#                                          python3-pip (deploy/fetch-onnxruntime.sh), and this
-#                                          machine's Rust toolchain (`rustc --print sysroot`)
-#                                          copied to /opt/rust: no toolchain can be downloaded
-#                                          here and Debian's rustc is too old for edition 2024
+#     = docker.io/library/debian:bookworm-slim   security fixes), apt caches and docs removed
+#   localhost/smagrip-build-base:bookworm  the same + gcc, libc6-dev, pkg-config, ca-certificates
+#     = docker.io/library/rust:1-bookworm  and this machine's Rust toolchain (`rustc --print
+#                                          sysroot`) copied to /opt/rust: no toolchain can be
+#                                          downloaded here and Debian's rustc is too old for
+#                                          edition 2024. No pip, as in the real rust image: the
+#                                          Dockerfile's ONNX Runtime stage installs it itself.
 #
 # Idempotent: an image that exists is kept (the build base is re-seeded when its Rust toolchain
-# differs from this machine's). A lab with a registry needs none of this (docs/deploy.md:
-# --build-arg BASE=debian:bookworm-slim --build-arg BUILD_BASE=rust:1-bookworm).
+# differs from this machine's). A lab with a registry needs none of this (docs/deploy.md).
 #
 # Usage: deploy/seed-base-images.sh [--force]
 # Environment: SEED_MIRROR (default http://deb.debian.org/debian), SEED_SUITE (bookworm),
@@ -57,8 +58,18 @@ if podman image exists "$build_image"; then
 else
   need_build=1
 fi
+# The names the Dockerfile builds FROM by default (UPSTREAM_BASE / UPSTREAM_BUILD_BASE).
+upstream_base="${UPSTREAM_BASE:-docker.io/library/debian:$suite-slim}"
+upstream_build="${UPSTREAM_BUILD_BASE:-docker.io/library/rust:1-$suite}"
+tag_upstream() {
+  podman tag "$base_image" "$upstream_base"
+  podman tag "$build_image" "$upstream_build"
+  log "tagged $base_image as $upstream_base, $build_image as $upstream_build"
+}
+
 if [ "$need_base" = 0 ] && [ "$need_build" = 0 ]; then
   log "$base_image and $build_image exist (rustc $rust_version); nothing to do (--force re-seeds)"
+  tag_upstream
   exit 0
 fi
 
@@ -155,8 +166,8 @@ common=(
 if [ "$need_build" = 1 ]; then
   build="$work/build-rootfs"
   cp -a "$rootfs" "$build"
-  log "build base: gcc libc6-dev pkg-config ca-certificates python3-pip"
-  chroot_run "$build" apt-get install -y -qq gcc libc6-dev pkg-config ca-certificates python3-pip \
+  log "build base: gcc libc6-dev pkg-config ca-certificates"
+  chroot_run "$build" apt-get install -y -qq gcc libc6-dev pkg-config ca-certificates \
   >"$work/apt-build.log" 2>&1 || { tail -30 "$work/apt-build.log" >&2; exit 1; }
   slim "$build"
   # Only what compiling needs: bin/, lib/ (rustc's libLLVM and the std rlibs), libexec/; not
@@ -177,4 +188,5 @@ if [ "$need_base" = 1 ]; then
   slim "$rootfs"
   import "$rootfs" "$base_image" "${common[@]}" "ENV PATH=$path"
 fi
+tag_upstream
 log "done in $((SECONDS - t0)) s"
