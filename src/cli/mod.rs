@@ -40,8 +40,14 @@ pub struct LogArgs {
     /// Log format on stderr.
     #[arg(long, global = true, value_enum, default_value_t = LogFormat::Human, env = "SMAGRIP_LOG_FORMAT")]
     pub log_format: LogFormat,
-    /// Log filter (tracing EnvFilter syntax), e.g. `info` or `smagrip=debug`.
-    #[arg(long, global = true, default_value = "info", env = "SMAGRIP_LOG")]
+    /// Log filter (tracing EnvFilter syntax), e.g. `info` or `smagrip=debug`; default
+    /// `info,ort=warn` (ONNX Runtime's own session log is dozens of lines at info).
+    #[arg(
+        long,
+        global = true,
+        default_value = "info,ort=warn",
+        env = "SMAGRIP_LOG"
+    )]
     pub log: String,
 }
 

@@ -3,7 +3,11 @@
 //! - **ONNX Runtime** itself, loaded at run time from a shared library
 //!   (`libonnxruntime.so.*`, which ships inside PyPI's `onnxruntime` wheel;
 //!   `deploy/fetch-onnxruntime.sh` extracts it). Its path comes from
-//!   `--onnxruntime-lib`, `SMAGRIP_ONNXRUNTIME_LIB` or `ORT_DYLIB_PATH`.
+//!   `--onnxruntime-lib`, `SMAGRIP_ONNXRUNTIME_LIB` or `ORT_DYLIB_PATH`; without
+//!   one, `auto` looks where the fetch script and the image put it
+//!   ([`discover_library`]): `target/onnxruntime/` beside the binary of a
+//!   `cargo build`, the working directory's `target/onnxruntime/`,
+//!   `/opt/onnxruntime/lib`, `/usr/local/lib`, `/usr/lib`.
 //! - **ort-tract**, the pure-Rust tract engine behind the same `ort` API: the
 //!   zero-setup fallback, so a fresh build runs the DQN with no native library.
 //!
@@ -107,6 +111,47 @@ fn library_from_env() -> Option<PathBuf> {
         .map(PathBuf::from)
 }
 
+/// Where `auto` looks for `libonnxruntime.so.*` when no path is given.
+pub fn library_search_dirs() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    // target/release/smagrip → target/onnxruntime (deploy/fetch-onnxruntime.sh's default).
+    if let Some(profile_dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
+        dirs.push(profile_dir.join("../onnxruntime"));
+    }
+    dirs.push(PathBuf::from("target/onnxruntime"));
+    for d in ["/opt/onnxruntime/lib", "/usr/local/lib", "/usr/lib"] {
+        dirs.push(PathBuf::from(d));
+    }
+    dirs
+}
+
+/// The newest `libonnxruntime.so.<version>` (or `libonnxruntime.so`) in the first of
+/// `dirs` that has one.
+pub fn discover_library(dirs: &[PathBuf]) -> Option<PathBuf> {
+    let version_of = |name: &str| -> Option<Vec<u64>> {
+        let v = name.strip_prefix("libonnxruntime.so")?;
+        let v = v.strip_prefix('.').unwrap_or(v);
+        v.split('.')
+            .filter(|p| !p.is_empty())
+            .map(|p| p.parse().ok())
+            .collect()
+    };
+    dirs.iter().find_map(|dir| {
+        std::fs::read_dir(dir)
+            .ok()?
+            .filter_map(Result::ok)
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                Some((version_of(&name)?, e.path()))
+            })
+            .max()
+            .map(|(_, path)| path)
+    })
+}
+
 /// Load ONNX Runtime's C API from a shared library and hand it to `ort`.
 fn load_onnxruntime(path: &Path) -> Result<(), InferenceError> {
     let fail = |reason: String| InferenceError::Load {
@@ -177,7 +222,12 @@ pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, Infere
             InferenceBackend::OnnxRuntime
         }
         BackendRequest::Auto { onnxruntime_lib } => {
-            match onnxruntime_lib.clone().or_else(library_from_env) {
+            let dirs = library_search_dirs();
+            let found = onnxruntime_lib
+                .clone()
+                .or_else(library_from_env)
+                .or_else(|| discover_library(&dirs));
+            match found {
                 Some(path) => match load_onnxruntime(&path) {
                     Ok(()) => InferenceBackend::OnnxRuntime,
                     Err(e) => {
@@ -187,6 +237,13 @@ pub fn init_runtime(request: &BackendRequest) -> Result<InferenceBackend, Infere
                     }
                 },
                 None => {
+                    tracing::warn!(
+                        "ONNX Runtime not found (looked in {}): the DQN runs on ort-tract; for ONNX Runtime run deploy/fetch-onnxruntime.sh (found in target/onnxruntime) or set SMAGRIP_ONNXRUNTIME_LIB",
+                        dirs.iter()
+                            .map(|d| d.display().to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    );
                     ort::set_api(ort_tract::api());
                     InferenceBackend::Tract
                 }
@@ -412,5 +469,42 @@ impl Controller for DqnController {
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {
         self.features.seed(previous);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn discovery_takes_the_newest_library_of_the_first_directory_that_has_one() {
+        let empty = tempfile::tempdir().unwrap();
+        let a = tempfile::tempdir().unwrap();
+        let b = tempfile::tempdir().unwrap();
+        for name in [
+            "libonnxruntime.so.1.9.0",
+            "libonnxruntime.so.1.24.4",
+            "libonnxruntime.so.1.24.10",
+            "libonnxruntime_providers_shared.so",
+            "README",
+        ] {
+            std::fs::write(a.path().join(name), b"").unwrap();
+        }
+        std::fs::write(b.path().join("libonnxruntime.so"), b"").unwrap();
+        let dirs = vec![
+            empty.path().to_path_buf(),
+            PathBuf::from("/nonexistent/onnxruntime"),
+            a.path().to_path_buf(),
+            b.path().to_path_buf(),
+        ];
+        assert_eq!(
+            discover_library(&dirs),
+            Some(a.path().join("libonnxruntime.so.1.24.10"))
+        );
+        assert_eq!(
+            discover_library(&dirs[3..]),
+            Some(b.path().join("libonnxruntime.so"))
+        );
+        assert_eq!(discover_library(&dirs[..2]), None);
     }
 }
