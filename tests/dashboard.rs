@@ -12,6 +12,7 @@
 //! Chromium and web/node_modules are prerequisites, not options: without them
 //! the test fails and says how to install them (`bash .ci/run` does).
 
+mod common_emulator;
 #[allow(dead_code)] // shared helpers: this test sets the setpoint from the page, not through them
 mod common_server;
 
@@ -247,6 +248,11 @@ async fn the_dashboard_drives_the_daemon_in_a_real_browser() {
     page.expect("runs").await;
     let shot = page.expect("screenshot").await;
     assert_eq!(shot["path"], screenshot.display().to_string());
+    let narrow = page.expect("narrow").await;
+    assert!(
+        narrow["page"].as_f64() <= Some(390.0) && narrow["jobs"].as_u64() >= Some(1),
+        "{narrow}"
+    );
 
     // Restart the daemon behind the page, on the same port and data.
     page.expect("restart").await;
@@ -325,5 +331,53 @@ async fn with_a_token_the_page_asks_for_it_and_keeps_it() {
     page.expect("done").await;
     let status = page.wait().await;
     assert!(status.success(), "driver: {status}");
+    s.daemon.stop().await;
+}
+
+/// A real fault — the emulated MCU's thermistor opens — shows as a banner across the top
+/// and a red FAULT in the header; once the sensor is back, the banner's Clear button clears
+/// the latch, for the daemon too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_latched_fault_is_a_banner_that_cannot_be_missed() {
+    check_prerequisites();
+    let _one = ONE_BROWSER.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let emu = common_emulator::Emulator::start(dir.path(), &[]);
+    let mut cfg = config(&dir.path().join("data"), 1.0);
+    cfg.backend = smagrip::server::BackendChoice::Serial;
+    cfg.serial_port = Some(emu.link.clone());
+    cfg.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
+    let s = start(cfg).await;
+    s.wait_status("the link up", |v| v["temp_c"].is_number())
+        .await;
+    let shot = root().join("target/test-artifacts/dashboard-fault.png");
+    let mut page = Driver::spawn(&format!("{}/", s.base), &shot, "fault", None);
+    page.expect("healthy").await;
+    emu.control("sensor open");
+    s.wait_status("the sensor fault latched", |v| v["state"] == "fault")
+        .await;
+    page.ok();
+    let shown = page.expect("fault").await;
+    assert!(
+        shown["text"].as_str().unwrap().contains("sensor"),
+        "{shown}"
+    );
+    let status = s.get_json("/api/v1/status").await;
+    let kind = status["faults"][0]["kind"].as_str().unwrap().to_owned();
+    assert!(
+        shown["text"].as_str().unwrap().contains(&kind),
+        "the banner names the daemon's fault {kind}: {shown}"
+    );
+    emu.control("sensor ok");
+    // The link must deliver a valid sample again before a clear is accepted.
+    s.wait_status("a valid reading", |v| v["temp_c"].is_number())
+        .await;
+    page.ok();
+    page.expect("cleared").await;
+    let status = s.get_json("/api/v1/status").await;
+    assert_eq!(status["faults"], serde_json::json!([]), "{status}");
+    page.ok();
+    page.expect("done").await;
+    assert!(page.wait().await.success());
     s.daemon.stop().await;
 }

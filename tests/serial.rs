@@ -1,72 +1,17 @@
 //! The hardware path without hardware: `smagrip serve --backend serial` against
 //! `smagrip mcu-emulator` on a real pseudo-terminal.
 
+mod common_emulator;
 mod common_server;
+
+use common_emulator::Emulator;
 
 use prost::Message;
 use smagrip::mcu::frame::{Decoder, encode_message};
 use smagrip::mcu::{fault_flags, link, pb};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::path::Path;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
-struct Emulator {
-    child: Child,
-    link: PathBuf,
-    control: PathBuf,
-}
-
-impl Emulator {
-    fn start(dir: &Path, extra: &[&str]) -> Emulator {
-        let link = dir.join("ttyMCU");
-        let control = dir.join("mcu.ctl");
-        let _ = std::fs::remove_file(&link);
-        let child = Command::new(env!("CARGO_BIN_EXE_smagrip"))
-            .args([
-                "mcu-emulator",
-                "--link",
-                link.to_str().unwrap(),
-                "--control",
-                control.to_str().unwrap(),
-            ])
-            .args(extra)
-            .env("SMAGRIP_LOG", "warn")
-            .spawn()
-            .expect("start the emulator");
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while !(link.exists() && control.exists()) {
-            assert!(Instant::now() < deadline, "emulator did not create its pty");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        Emulator {
-            child,
-            link,
-            control,
-        }
-    }
-
-    fn control(&self, line: &str) {
-        use std::io::Write;
-        let mut s = std::os::unix::net::UnixStream::connect(&self.control).unwrap();
-        writeln!(s, "{line}").unwrap();
-    }
-
-    /// Unplug: the process dies and, as udev removes /dev/ttyACM0, its device
-    /// link goes too (otherwise the freed /dev/pts number could be handed to
-    /// another test's emulator and the host would reconnect to the wrong MCU).
-    fn kill(&mut self) {
-        let _ = self.child.kill();
-        let _ = std::fs::remove_file(&self.link);
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        self.kill();
-    }
-}
 
 fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     let mut c = common_server::config(&dir.join("data"), 1.0);

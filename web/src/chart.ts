@@ -1,5 +1,6 @@
-// The live chart: temperature and setpoint (°C, left axis), heater duty
-// (%, right axis), fan-on periods shaded behind the traces. uPlot draws from
+// The live chart: temperature and setpoint (°C, left axis), heater duty as
+// its 5 s mean (%, right axis: the controller switches every tick, which drawn
+// raw is a solid bar at any speed), fan-on periods shaded behind the traces. uPlot draws from
 // column arrays; samples are appended as they arrive and the chart is redrawn
 // at most once per animation frame, however fast the (accelerated) daemon
 // sends them.
@@ -17,13 +18,18 @@ const COLORS = {
   fan: 'rgba(0, 121, 191, 0.14)',
 };
 
-/** Engine seconds as m:ss, or h:mm:ss from an hour on. */
-function mmss(t: number): string {
+/** Engine seconds of the duty trace's running mean. */
+export const DUTY_MEAN_S = 5;
+
+/** Elapsed engine time with its units: `45 s`, `2 min 15 s`, `2 h 02 min`. */
+export function elapsed(t: number): string {
   const s = Math.max(0, Math.round(t));
-  const two = (n: number) => String(n).padStart(2, '0');
   const h = Math.floor(s / 3600);
   const m = Math.floor((s % 3600) / 60);
-  return h ? `${h}:${two(m)}:${two(s % 60)}` : `${m}:${two(s % 60)}`;
+  const sec = s % 60;
+  if (h) return `${h} h ${String(m).padStart(2, '0')} min${sec ? ` ${sec} s` : ''}`;
+  if (m) return `${m} min${sec ? ` ${sec} s` : ''}`;
+  return `${sec} s`;
 }
 
 export class Chart {
@@ -31,6 +37,8 @@ export class Chart {
   private temp: (number | null)[] = [];
   private setpoint: (number | null)[] = [];
   private duty: number[] = [];
+  /** Mean duty over the last DUTY_MEAN_S engine seconds (what is drawn). */
+  private dutyMean: number[] = [];
   private fan: number[] = [];
   private plot: uPlot;
   private pending = false;
@@ -86,10 +94,11 @@ export class Chart {
       },
       axes: [
         {
-          values: (_u, ticks) => ticks.map(mmss),
+          values: (_u, ticks) => ticks.map(elapsed),
           incrs: [1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600],
-          label: 'engine time',
+          label: 'engine time since start',
           labelSize: 20,
+          space: 70,
         },
         { scale: 'C', label: '°C', labelSize: 20, values: (_u, ticks) => ticks.map((v) => v.toFixed(0)) },
         { scale: 'pct', side: 1, label: 'duty %', labelSize: 20, grid: { show: false } },
@@ -115,11 +124,11 @@ export class Chart {
           value: (_u, v) => (v == null ? 'idle' : `${v.toFixed(1)} °C`),
         },
         {
-          label: 'duty',
+          label: `duty (${DUTY_MEAN_S} s mean)`,
           scale: 'pct',
           stroke: COLORS.duty,
-          width: 1,
-          paths: stepped,
+          fill: 'rgba(237, 174, 73, 0.18)',
+          width: 1.5,
           points: { show: false },
           value: (_u, v) => (v == null ? '–' : `${v.toFixed(0)} %`),
         },
@@ -144,7 +153,7 @@ export class Chart {
   }
 
   private data(): uPlot.AlignedData {
-    return [this.t, this.temp, this.setpoint, this.duty, this.fan];
+    return [this.t, this.temp, this.setpoint, this.dutyMean, this.fan];
   }
 
   /** Number of points held. */
@@ -158,13 +167,27 @@ export class Chart {
   }
 
   /** The chart's columns, for the browser test. */
-  columns(): { t: number[]; temp: (number | null)[]; setpoint: (number | null)[]; duty: number[]; fan: number[] } {
-    return { t: [...this.t], temp: [...this.temp], setpoint: [...this.setpoint], duty: [...this.duty], fan: [...this.fan] };
+  columns(): {
+    t: number[];
+    temp: (number | null)[];
+    setpoint: (number | null)[];
+    duty: number[];
+    dutyMean: number[];
+    fan: number[];
+  } {
+    return {
+      t: [...this.t],
+      temp: [...this.temp],
+      setpoint: [...this.setpoint],
+      duty: [...this.duty],
+      dutyMean: [...this.dutyMean],
+      fan: [...this.fan],
+    };
   }
 
   /** Replace everything (history on load, or a restarted daemon). */
   replace(samples: Sample[]): void {
-    for (const col of [this.t, this.temp, this.setpoint, this.duty, this.fan]) col.length = 0;
+    for (const col of [this.t, this.temp, this.setpoint, this.duty, this.dutyMean, this.fan]) col.length = 0;
     for (const s of samples) this.append(s);
     this.redraw();
   }
@@ -180,11 +203,27 @@ export class Chart {
     this.temp.push(typeof s.temp_c === 'number' && Number.isFinite(s.temp_c) ? s.temp_c : null);
     this.setpoint.push(s.setpoint_c ?? null);
     this.duty.push(s.duty_pct);
+    this.dutyMean.push(this.meanDuty());
     this.fan.push(s.fan ? 1 : 0);
     const excess = this.t.length - MAX_POINTS;
     if (excess > 0) {
-      for (const col of [this.t, this.temp, this.setpoint, this.duty, this.fan]) col.splice(0, excess);
+      for (const col of [this.t, this.temp, this.setpoint, this.duty, this.dutyMean, this.fan]) col.splice(0, excess);
     }
+  }
+
+  /** Time-weighted mean duty over the last DUTY_MEAN_S engine seconds (each sample's duty
+   * holds until the next sample). */
+  private meanDuty(): number {
+    const n = this.t.length;
+    const now = this.t[n - 1];
+    let sum = 0;
+    let span = 0;
+    for (let i = n - 1; i > 0 && now - this.t[i] < DUTY_MEAN_S; i--) {
+      const dt = this.t[i] - this.t[i - 1];
+      sum += this.duty[i - 1] * dt;
+      span += dt;
+    }
+    return span > 0 ? sum / span : this.duty[n - 1];
   }
 
   setWindow(seconds: number): void {

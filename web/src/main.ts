@@ -223,8 +223,7 @@ class Dashboard {
       return; // the connection indicator tells
     }
     const st = this.status;
-    $('st-state').textContent = st.state;
-    $('st-state').dataset.state = st.state;
+    this.showState(st.state);
     $('st-plant').textContent = `${st.backend} · ${st.plant}${st.backend === 'sim' && st.speed !== 1 ? ` · ${st.speed}×` : ''}`;
     this.showController(st.controller);
     this.renderFaults(st.faults);
@@ -240,8 +239,16 @@ class Dashboard {
     $('st-actuation').textContent = `${s.duty_pct.toFixed(0)} % · fan ${s.fan ? 'on' : 'off'}`;
     $('st-time').textContent = fmt(s.t_s, 1, 's');
     const state = this.status?.state === 'grasping' && s.state === 'regulating' ? 'grasping' : s.state;
-    $('st-state').textContent = state;
-    $('st-state').dataset.state = state;
+    this.showState(state);
+  }
+
+  /** The loop's state, in the state panel and in the header (red for a fault). */
+  private showState(state: string): void {
+    for (const id of ['st-state', 'hdr-state']) {
+      $(id).textContent = id === 'hdr-state' && state === 'fault' ? 'FAULT' : state;
+      $(id).dataset.state = state;
+    }
+    document.body.dataset.fault = String(state === 'fault');
   }
 
   private showController(kind: ControllerKind | null): void {
@@ -261,6 +268,11 @@ class Dashboard {
         : [h('li', { class: 'none' }, 'none')]),
     );
     $<HTMLButtonElement>('clear-faults').disabled = faults.length === 0;
+    // The banner: above everything, as long as any fault is latched.
+    const banner = $('fault-banner');
+    banner.hidden = faults.length === 0;
+    $('fault-summary').textContent = faults.map((f) => `${f.kind} at ${f.t_s.toFixed(1)} s: ${f.detail}`).join(' · ');
+    if (faults.length) this.showState('fault');
   }
 
   // ---- grasp jobs ----
@@ -314,7 +326,7 @@ class Dashboard {
         h('td', {}, String(j.id)),
         h('td', {}, j.object.name.replaceAll('_', ' ')),
         h('td', {}, h('span', { class: 'badge', 'data-state': j.state, title: j.error ?? '' }, j.state)),
-        h('td', { class: 'attempts' }, attempts || '–'),
+        h('td', { class: 'attempts wide' }, attempts || '–'),
         h('td', {}, fmt(j.final_temp_c, 1, '°C')),
         actions,
       );
@@ -345,11 +357,11 @@ class Dashboard {
         'tr',
         { 'data-run': String(r.id) },
         h('td', {}, String(r.id)),
-        h('td', {}, new Date(r.started_at).toLocaleString()),
+        h('td', { class: 'wide' }, new Date(r.started_at).toLocaleString()),
         h('td', {}, h('span', { class: 'badge', 'data-state': r.status }, r.status)),
-        h('td', {}, r.controller),
+        h('td', { class: 'wide' }, r.controller),
         h('td', {}, fmt(r.first_setpoint_c, 1, '°C')),
-        h('td', {}, String(r.samples)),
+        h('td', { class: 'wide' }, String(r.samples)),
         h('td', {}, h('a', { href: `/api/v1/runs/${r.id}/recording.csv`, download: `smagrip-run-${r.id}.csv` }, 'CSV')),
       ),
     );
@@ -400,6 +412,7 @@ class Dashboard {
       b.addEventListener('click', () => void this.call('PUT', '/api/v1/controller', { kind: b.dataset.kind }));
     }
     $('clear-faults').addEventListener('click', () => void this.call('POST', '/api/v1/faults/clear'));
+    $('fault-clear').addEventListener('click', () => void this.call('POST', '/api/v1/faults/clear'));
     $('job-form').addEventListener('submit', (ev) => {
       ev.preventDefault();
       const num = (id: string) => $<HTMLInputElement>(id).valueAsNumber;

@@ -1,7 +1,7 @@
 // The dashboard in a real headless browser: Debian's /usr/bin/chromium driven
 // by playwright-core (which never downloads a browser of its own).
 //
-//   node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone] [--scenario=token]
+//   node tests/dashboard.e2e.mjs URL SCREENSHOT_PATH [--standalone] [--scenario=token|fault]
 //
 // Normally run by tests/dashboard.rs, the referee: each step prints one JSON
 // line on stdout ({"step": …}) and, where the referee must check the daemon
@@ -9,8 +9,9 @@
 // else fails the step). --standalone (or a terminal on stdin) runs the page
 // checks alone against any daemon with a sim plant, without the restart.
 // --scenario=token checks the token handling instead, against a daemon whose
-// token is in SMAGRIP_E2E_TOKEN. Diagnostics go to stderr. Exit code 0 =
-// every step passed.
+// token is in SMAGRIP_E2E_TOKEN. --scenario=fault checks the fault banner: the
+// referee latches a real fault (an emulated MCU's thermistor opens) and later
+// repairs it. Diagnostics go to stderr. Exit code 0 = every step passed.
 
 import { chromium } from 'playwright-core';
 import { mkdtemp, mkdir, rm } from 'node:fs/promises';
@@ -132,6 +133,23 @@ async function mainScenario(page, fail) {
   await page.screenshot({ path: screenshot, fullPage: true });
   emit('screenshot', { path: screenshot });
 
+  // 4b. A phone (390 px wide): nothing wider than the screen, the lists still there.
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => setTimeout(r, 300))));
+  const narrow = await page.evaluate(() => ({
+    viewport: window.innerWidth,
+    page: document.documentElement.scrollWidth,
+    widest: Math.max(...[...document.querySelectorAll('body *')].map((e) => e.getBoundingClientRect().right)),
+    jobs: document.querySelectorAll('#jobs tr').length,
+    runs: document.querySelectorAll('#runs tr').length,
+  }));
+  if (narrow.page > narrow.viewport || narrow.widest > narrow.viewport + 0.5) {
+    throw new Error(`sideways overflow at 390 px: ${JSON.stringify(narrow)}`);
+  }
+  await page.screenshot({ path: screenshot.replace(/\.png$/, '-390.png'), fullPage: true });
+  emit('narrow', narrow);
+  await page.setViewportSize({ width: 1280, height: 1000 });
+
   // 5. The daemon restarts behind the page: it reconnects by itself.
   if (!standalone) {
     const before = await page.evaluate(() => ({ connects: window.__smagrip.connects, t: window.__smagrip.lastSample.t_s }));
@@ -193,6 +211,51 @@ async function tokenScenario(page, base) {
   await referee('stopped');
 }
 
+// The fault banner: unmissable while a fault is latched, the header says so, and
+// its Clear button works once the cause is gone.
+async function faultScenario(page, base) {
+  await page.goto(base, { waitUntil: 'load' });
+  await waitFor(page, 'the live feed', () => window.__smagrip?.conn === 'live');
+  const before = await page.evaluate(() => ({
+    banner: document.getElementById('fault-banner').hidden,
+    header: document.getElementById('hdr-state').textContent,
+  }));
+  if (!before.banner) throw new Error('a fault banner without a fault');
+  await referee('healthy', before);
+  await waitFor(page, 'the fault banner', () => !document.getElementById('fault-banner').hidden, undefined, 30_000);
+  const shown = await page.evaluate(() => {
+    const b = document.getElementById('fault-banner');
+    const r = b.getBoundingClientRect();
+    return {
+      text: b.textContent,
+      top: r.top,
+      width: r.width,
+      viewport: window.innerWidth,
+      background: getComputedStyle(b).backgroundColor,
+      header: document.getElementById('hdr-state').textContent,
+      headerBackground: getComputedStyle(document.querySelector('.top')).backgroundColor,
+      role: b.getAttribute('role'),
+    };
+  });
+  if (!/sensor|thermistor/.test(shown.text)) throw new Error(`the banner does not name the fault: ${shown.text}`);
+  if (shown.top > 150 || shown.width < 0.95 * shown.viewport) throw new Error(`the banner is not across the top: ${JSON.stringify(shown)}`);
+  if (shown.header !== 'FAULT') throw new Error(`the header says ${shown.header}`);
+  if (shown.role !== 'alert') throw new Error('the banner is not an alert');
+  await mkdir(dirname(screenshot), { recursive: true });
+  await page.screenshot({ path: screenshot, fullPage: false });
+  await referee('fault', shown);
+  // The referee repaired the sensor: clear from the banner.
+  // A clear is refused (409, the notice says why) until the link has a fresh valid sample.
+  const deadline = Date.now() + 30_000;
+  while (!(await page.evaluate(() => document.getElementById('fault-banner').hidden))) {
+    if (Date.now() > deadline) throw new Error(`the banner stayed: ${await page.textContent('#notice')}`);
+    await page.click('#fault-clear');
+    await page.evaluate(() => new Promise((r) => setTimeout(r, 1000)));
+  }
+  await waitFor(page, 'the header to leave FAULT', () => document.getElementById('hdr-state').textContent !== 'FAULT');
+  await referee('cleared', { header: await page.textContent('#hdr-state') });
+}
+
 const profile = await mkdtemp(join(tmpdir(), 'smagrip-chromium-'));
 let context;
 const problems = [];
@@ -220,6 +283,7 @@ try {
 
   const started = Date.now();
   if (scenario === 'token') await tokenScenario(page, url);
+  else if (scenario === 'fault') await faultScenario(page, url);
   else await mainScenario(page, fail);
   fail();
   emit('done', { seconds: (Date.now() - started) / 1000 });
