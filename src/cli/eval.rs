@@ -4,7 +4,7 @@ use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
 use smagrip::engine::{Backend, ExternalBackend};
-use smagrip::eval::{PlantFailure, Protocol, evaluate, evaluate_on, robustness};
+use smagrip::eval::{PlantFailure, Protocol, evaluate, evaluate_on, perturbed_plants, robustness};
 use smagrip::plant::EffectKind;
 use smagrip::synth::{TruthSpec, truth_backend};
 use std::path::PathBuf;
@@ -45,14 +45,38 @@ pub struct EvalArgs {
     pub external_plant: Option<String>,
 }
 
+/// A bar on a terminal (one step per test: 8 setpoints and the tracking run per plant);
+/// nothing when stderr is redirected.
+fn progress(tests: u64) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    let bar = indicatif::ProgressBar::new(tests);
+    if std::io::stderr().is_terminal() {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "evaluating {elapsed_precise} [{bar:30}] {pos}/{len} tests",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar
+}
+
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let plant = args.plant.load()?;
     let factory = args.controller.factory(&plant)?;
     let kind = args.controller.controller;
+    // Every test builds a fresh controller: that is where the bar moves.
+    let tests_per_plant = Protocol::default().setpoints_c.len() as u64 + 1;
     if args.robustness {
+        let bar = progress(tests_per_plant * perturbed_plants(&plant).len() as u64);
         let report = robustness(&plant, args.seed, &Protocol::default(), || {
+            bar.inc(1);
             factory.build(kind)
         })?;
+        bar.finish_and_clear();
         if args.json {
             println!("{}", serde_json::to_string_pretty(&report)?);
         } else {
@@ -62,7 +86,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let started = std::time::Instant::now();
     let protocol = Protocol::default();
-    let build = || factory.build(kind).map_err(anyhow::Error::from);
+    let bar = progress(tests_per_plant);
+    let build = || {
+        bar.inc(1);
+        factory.build(kind).map_err(anyhow::Error::from)
+    };
     let (report, recordings) = match (&args.synth_effects, &args.external_plant) {
         (Some(list), _) => {
             let effects = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
@@ -95,6 +123,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         }
         (None, None) => evaluate(&plant, args.seed, &protocol, build)?,
     };
+    bar.finish_and_clear();
     tracing::info!(
         elapsed_s = started.elapsed().as_secs_f64(),
         "evaluation finished"
