@@ -43,6 +43,8 @@ WORKDIR /src
 # targets are missing).
 COPY Cargo.toml Cargo.lock build.rs ./
 COPY proto/ proto/
+# The link's framing and messages (a path dependency, shared with the firmware).
+COPY firmware/core/ firmware/core/
 RUN --mount=type=cache,target=/usr/local/cargo/registry \
     mkdir -p src \
     && echo 'fn main() {}' > src/main.rs \

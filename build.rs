@@ -1,8 +1,7 @@
-//! Compiles `proto/mcu.proto` into Rust with prost, parsing it with protox so no
-//! `protoc` binary is needed on the machine.
+//! Build information for `smagrip_build_info` (the git revision). The MCU protocol's
+//! messages are compiled by `firmware/core`'s build script, shared with the firmware.
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    println!("cargo:rerun-if-changed=proto/mcu.proto");
     // The git revision for `smagrip_build_info` (SMAGRIP_GIT_REVISION from the
     // environment wins: a container build has no .git; `unknown` without either).
     println!("cargo:rerun-if-env-changed=SMAGRIP_GIT_REVISION");
@@ -24,7 +23,5 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "cargo:rustc-env=SMAGRIP_GIT_REVISION={}",
         revision.unwrap_or_else(|| "unknown".into())
     );
-    let descriptors = protox::compile(["proto/mcu.proto"], ["proto"])?;
-    prost_build::Config::new().compile_fds(descriptors)?;
     Ok(())
 }

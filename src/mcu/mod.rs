@@ -7,31 +7,12 @@
 //!
 //! - [`frame`]: COBS + CRC-16 framing with resynchronisation on the next delimiter;
 //! - [`pb`]: the protobuf messages generated from `proto/mcu.proto` (prost, via protox).
+//!
+//! Both come from `firmware/core` (`smagrip-mcu-core`, `no_std`): one implementation for the
+//! host and the board, not a copy.
 
 pub mod emulator;
-pub mod frame;
 pub mod link;
 pub mod pty;
 
-/// Messages generated from `proto/mcu.proto`.
-#[allow(clippy::all, missing_docs)]
-pub mod pb {
-    include!(concat!(env!("OUT_DIR"), "/smagrip.mcu.v1.rs"));
-}
-
-/// The protocol version this host speaks.
-pub const PROTOCOL_VERSION: u32 = 1;
-
-/// `fault_flags` bits.
-pub mod fault_flags {
-    pub const DEADMAN: u32 = 1 << 0;
-    pub const OVER_TEMPERATURE: u32 = 1 << 1;
-    pub const SENSOR_OPEN: u32 = 1 << 2;
-    pub const SENSOR_SHORT: u32 = 1 << 3;
-}
-
-/// `capabilities` bits.
-pub mod capabilities {
-    pub const DUTY_FAN: u32 = 1 << 0;
-    pub const FAN: u32 = 1 << 1;
-}
+pub use smagrip_mcu_core::{PROTOCOL_VERSION, capabilities, fault_flags, frame, pb};

@@ -6,6 +6,7 @@
 //! at the next delimiter. Frames longer than [`MAX_FRAME`] are dropped whole,
 //! so line noise can never grow the buffer without bound.
 
+use alloc::vec::Vec;
 use crc::{CRC_16_IBM_3740, Crc};
 use prost::Message;
 
@@ -111,8 +112,10 @@ pub fn decode_frame(encoded: &[u8]) -> Result<Vec<u8>, FrameError> {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
-    use crate::mcu::pb;
+    use crate::pb;
+    use alloc::vec;
     use proptest::prelude::*;
 
     fn decode_all(bytes: &[u8]) -> Vec<Result<Vec<u8>, FrameError>> {

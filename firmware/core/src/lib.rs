@@ -1,0 +1,37 @@
+//! The MCU side of the smagrip host ↔ MCU link, `no_std`: the code the host tests is the code
+//! the board runs (Klipper's rule).
+//!
+//! - [`frame`]: COBS + CRC-16 framing with resynchronisation on the next delimiter — the one
+//!   implementation, used by the host's serial backend and emulator as well;
+//! - [`pb`]: the protobuf messages generated from `proto/mcu.proto`.
+//!
+//! Needs `alloc` (prost's messages own their bytes); the board gives it a small heap.
+
+#![no_std]
+
+extern crate alloc;
+
+pub mod frame;
+
+/// Messages generated from `proto/mcu.proto`.
+#[allow(clippy::all, missing_docs)]
+pub mod pb {
+    include!(concat!(env!("OUT_DIR"), "/smagrip.mcu.v1.rs"));
+}
+
+/// The protocol version this code speaks.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// `fault_flags` bits.
+pub mod fault_flags {
+    pub const DEADMAN: u32 = 1 << 0;
+    pub const OVER_TEMPERATURE: u32 = 1 << 1;
+    pub const SENSOR_OPEN: u32 = 1 << 2;
+    pub const SENSOR_SHORT: u32 = 1 << 3;
+}
+
+/// `capabilities` bits.
+pub mod capabilities {
+    pub const DUTY_FAN: u32 = 1 << 0;
+    pub const FAN: u32 = 1 << 1;
+}
