@@ -1,26 +1,24 @@
-//! The MCU emulator: firmware behaviour of `proto/README.md` on the shared
-//! plant model, behind a pseudo-terminal, so the whole serial path runs
-//! without the board.
+//! The MCU emulator: **the firmware's own core** (`firmware/core`, the code the
+//! board runs) on a host board — the shared plant model behind a
+//! pseudo-terminal — so every serial test exercises the firmware's logic.
 //!
-//! The physics is [`crate::plant::Plant`] (the same model as the simulator);
-//! the sensor chain is the firmware's (ADC counts → Beta conversion, open
-//! thermistor = full scale, short = 0). The dead-man timer, the firmware
-//! over-temperature cutoff and the reset behaviour are implemented as the
-//! specification demands. A control socket switches fault injection at run
+//! The physics is [`crate::plant::Plant`] (the same model as the simulator):
+//! the board's outputs drive it, its ADC reads the plant's thermistor chain.
+//! The dead-man timer, the over-temperature cutoff, the thermistor faults and
+//! the sample timing are the firmware's ([`smagrip_mcu_core::firmware`]); a
+//! reset boots it afresh. A control socket switches fault injection at run
 //! time (one command per line): `drop P`, `corrupt P` (per outgoing byte),
 //! `mute on|off` (stop answering), `sensor ok|open|short`, `reset`,
 //! `cutoff C` (move the firmware's over-temperature cutoff to C °C),
 //! `freeze on|off` (the firmware acknowledges commands but stops applying
 //! them, as a hung PWM timer would).
 
-use super::frame::{Decoder, encode_message};
-use super::link::command_actuation;
+use super::PROTOCOL_VERSION;
 use super::pty::Pty;
-use super::{PROTOCOL_VERSION, capabilities, fault_flags, pb};
 use crate::actions::Actuation;
 use crate::plant::{Plant, PlantParams};
-use prost::Message;
 use rand::{Rng, SeedableRng};
+use smagrip_mcu_core::firmware::{self, Board, Firmware};
 use std::io::{BufRead, Read, Write};
 use std::os::unix::net::UnixListener;
 use std::path::PathBuf;
@@ -79,29 +77,65 @@ struct Injection {
     freeze: bool,
 }
 
-struct Firmware {
+/// The host board: the plant, the injected faults on its sensor and its line,
+/// the bytes waiting for the pty.
+struct HostBoard {
     plant: Plant,
-    applied: Actuation,
-    command_seq: u32,
-    deadman: Option<(Instant, Duration)>,
-    flags: u32,
+    /// What the heater and fan do (what a frozen PWM timer keeps doing).
+    outputs: (u16, bool),
     boot: Instant,
+    inj: Injection,
+    full_scale: u32,
+    out: Vec<u8>,
 }
 
-impl Firmware {
-    fn new(cfg: &EmulatorConfig) -> Firmware {
-        let mut plant = Plant::new(cfg.plant.clone(), cfg.seed);
-        if let Some(t) = cfg.start_c {
-            plant.set_temperature(t);
+impl Board for HostBoard {
+    fn now_ms(&self) -> u32 {
+        self.boot.elapsed().as_millis() as u32
+    }
+
+    fn apply(&mut self, duty_permille: u16, fan: bool) {
+        if !self.inj.freeze {
+            self.outputs = (duty_permille, fan);
         }
-        Firmware {
-            plant,
-            applied: Actuation::SAFE,
-            command_seq: 0,
-            deadman: None,
-            flags: 0,
-            boot: Instant::now(),
+    }
+
+    fn applied(&self) -> (u16, bool) {
+        self.outputs
+    }
+
+    fn read_adc(&mut self) -> u32 {
+        match self.inj.sensor {
+            SensorFault::None => self.plant.measure().adc_counts,
+            SensorFault::Open => self.full_scale,
+            SensorFault::Short => 0,
         }
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        self.out.extend_from_slice(bytes);
+    }
+}
+
+impl HostBoard {
+    fn actuation(&self) -> Actuation {
+        Actuation {
+            duty_pct: f64::from(self.outputs.0) / 10.0,
+            fan: self.outputs.1,
+        }
+    }
+}
+
+fn firmware_config(cfg: &EmulatorConfig) -> firmware::Config {
+    let sensor = &cfg.plant.sensor;
+    firmware::Config {
+        protocol_version: cfg.protocol_version,
+        firmware_version: format!("smagrip-emulator {}", env!("CARGO_PKG_VERSION")),
+        sample_period_ms: cfg.sample_period_ms,
+        default_deadman_ms: cfg.default_deadman_ms,
+        cutoff_c: cfg.cutoff_c,
+        thermistor: crate::plant::Thermistor::new(sensor).firmware(),
+        adc_bits: u32::from(sensor.adc_bits),
     }
 }
 
@@ -119,27 +153,33 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
         None => None,
     };
     let mut control_streams = Vec::new();
-    let mut inj = Injection {
-        drop: 0.0,
-        corrupt: 0.0,
-        mute: false,
-        sensor: SensorFault::None,
-        reset: false,
-        cutoff_c: None,
-        freeze: false,
+    let mut plant = Plant::new(cfg.plant.clone(), cfg.seed);
+    if let Some(t) = cfg.start_c {
+        plant.set_temperature(t);
+    }
+    let mut board = HostBoard {
+        plant,
+        outputs: firmware::SAFE,
+        boot: Instant::now(),
+        inj: Injection {
+            drop: 0.0,
+            corrupt: 0.0,
+            mute: false,
+            sensor: SensorFault::None,
+            reset: false,
+            cutoff_c: None,
+            freeze: false,
+        },
+        full_scale: (1u32 << cfg.plant.sensor.adc_bits) - 1,
+        out: Vec::new(),
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xE3);
-    let mut fw = Firmware::new(&cfg);
-    let mut decoder = Decoder::new();
-    let mut out: Vec<u8> = Vec::new();
+    // The paper's minimal text firmware has no framing and none of the safety.
+    let mut fw = (!cfg.minimal).then(|| Firmware::boot(firmware_config(&cfg), &mut board));
     let tick = Duration::from_millis(10);
     let mut last = Instant::now();
-    let mut next_sample = Instant::now();
     let mut buf = [0u8; 512];
     let mut line = Vec::new();
-    if !cfg.minimal {
-        send(&mut out, &mcu_hello(&cfg));
-    }
     loop {
         // Control commands.
         if let Some(l) = &control
@@ -154,17 +194,21 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                 if n == 0 {
                     break;
                 }
-                apply_control(line.trim(), &mut inj);
+                apply_control(line.trim(), &mut board.inj);
                 line.clear();
             }
         }
-        if inj.reset {
-            inj.reset = false;
-            let temp = fw.plant.true_temp_c();
-            fw = Firmware::new(&cfg);
-            fw.plant.set_temperature(temp);
-            decoder = Decoder::new();
-            send(&mut out, &mcu_hello(&cfg));
+        if let Some(fw) = fw.as_mut() {
+            fw.set_cutoff_c(board.inj.cutoff_c.unwrap_or(cfg.cutoff_c));
+        }
+        if board.inj.reset && !cfg.minimal {
+            // A reset: the clock restarts, the firmware boots afresh (safe, then hello).
+            board.inj.reset = false;
+            board.boot = Instant::now();
+            board.out.clear();
+            let mut booted = Firmware::boot(firmware_config(&cfg), &mut board);
+            booted.set_cutoff_c(board.inj.cutoff_c.unwrap_or(cfg.cutoff_c));
+            fw = Some(booted);
         }
 
         // Incoming bytes.
@@ -183,114 +227,40 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                         .ok()
                         .and_then(|i| crate::actions::Action::from_index(i).ok())
                     {
-                        fw.applied = a.actuation();
+                        let act = a.actuation();
+                        board.apply((act.duty_pct * 10.0).round() as u16, act.fan);
                     }
                     let t = crate::plant::Thermistor::new(&cfg.plant.sensor)
-                        .temperature_c(fw.plant.measure().adc_counts);
-                    out.extend(format!("{t:.2}\n").into_bytes());
+                        .temperature_c(board.plant.measure().adc_counts);
+                    board.out.extend(format!("{t:.2}\n").into_bytes());
                 }
             }
             Ok(n) if n > 0 => {
-                let mut frames = Vec::new();
-                decoder.feed(&buf[..n], |r| frames.push(r));
-                for payload in frames.into_iter().flatten() {
-                    if let Ok(frame) = pb::HostFrame::decode(payload.as_slice()) {
-                        let before = fw.applied;
-                        handle(&cfg, cutoff_c(&cfg, &inj), &mut fw, frame, &mut out);
-                        if inj.freeze {
-                            fw.applied = before;
-                        }
-                    }
+                if let Some(fw) = fw.as_mut() {
+                    fw.receive(&mut board, &buf[..n]);
                 }
             }
             _ => {}
         }
 
-        // Physics, then the firmware's own safety.
+        // Physics, then the firmware's periodic work (dead-man, thermistor, cutoff, samples).
         let now = Instant::now();
         let dt = (now - last).as_secs_f64() * cfg.speed;
         last = now;
-        fw.plant.step(fw.applied, dt);
-        if let Some((armed, timeout)) = fw.deadman
-            && now.duration_since(armed) > timeout
-            && fw.flags & fault_flags::DEADMAN == 0
-        {
-            fw.flags |= fault_flags::DEADMAN;
-            fw.applied = Actuation::SAFE;
-            send(
-                &mut out,
-                &fault(fw.flags, "dead-man timer expired: heater off, fan on"),
-            );
-        }
-        let reading = fw.plant.measure();
-        let full = (1u32 << cfg.plant.sensor.adc_bits) - 1;
-        let adc = match inj.sensor {
-            SensorFault::None => reading.adc_counts,
-            SensorFault::Open => full,
-            SensorFault::Short => 0,
-        };
-        let sensor_flags = if adc >= full {
-            fault_flags::SENSOR_OPEN
-        } else if adc == 0 {
-            fault_flags::SENSOR_SHORT
-        } else {
-            0
-        };
-        let thermistor = crate::plant::Thermistor::new(&cfg.plant.sensor);
-        let temp_c = thermistor.temperature_c(adc);
-        if sensor_flags != 0 && fw.flags & sensor_flags == 0 {
-            fw.flags |= sensor_flags;
-            fw.applied = Actuation::SAFE;
-            send(
-                &mut out,
-                &fault(fw.flags, "thermistor open or shorted: heater off, fan on"),
-            );
-        } else if sensor_flags == 0 {
-            fw.flags &= !(fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT);
-        }
-        if temp_c.is_finite()
-            && temp_c > cutoff_c(&cfg, &inj)
-            && fw.flags & fault_flags::OVER_TEMPERATURE == 0
-        {
-            fw.flags |= fault_flags::OVER_TEMPERATURE;
-            fw.applied = Actuation::SAFE;
-            send(
-                &mut out,
-                &fault(fw.flags, "firmware over-temperature cutoff"),
-            );
-        }
-        if now >= next_sample && !cfg.minimal {
-            next_sample = now + Duration::from_millis(u64::from(cfg.sample_period_ms));
-            let temp_centi_c = if temp_c.is_finite() {
-                (temp_c * 100.0)
-                    .round()
-                    .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
-            } else if temp_c > 0.0 {
-                i32::MAX
-            } else {
-                i32::MIN
-            };
-            let sample = pb::McuFrame {
-                body: Some(pb::mcu_frame::Body::Sample(pb::Sample {
-                    command_seq: fw.command_seq,
-                    mcu_time_ms: fw.boot.elapsed().as_millis() as u32,
-                    adc_raw: adc,
-                    temp_centi_c,
-                    duty_permille: (fw.applied.duty_pct * 10.0).round() as u32,
-                    fan: fw.applied.fan,
-                    fault_flags: fw.flags,
-                })),
-            };
-            send(&mut out, &sample);
+        let actuation = board.actuation();
+        board.plant.step(actuation, dt);
+        if let Some(fw) = fw.as_mut() {
+            fw.poll(&mut board);
         }
 
         // Outgoing bytes, through the fault injection.
-        if !out.is_empty() {
+        if !board.out.is_empty() {
+            let inj = &board.inj;
             let bytes: Vec<u8> = if inj.mute {
                 Vec::new()
             } else {
-                let mut kept = Vec::with_capacity(out.len());
-                for &b in &out {
+                let mut kept = Vec::with_capacity(board.out.len());
+                for &b in &board.out {
                     if inj.drop > 0.0 && rng.random::<f64>() < inj.drop {
                         continue;
                     }
@@ -299,85 +269,11 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                 }
                 kept
             };
-            out.clear();
+            board.out.clear();
             // A full pty buffer (no host reading) drops output, as a UART would.
             let _ = pty.master.write_all(&bytes);
         }
         std::thread::sleep(tick);
-    }
-}
-
-fn send(out: &mut Vec<u8>, frame: &pb::McuFrame) {
-    out.extend(encode_message(frame));
-}
-
-fn mcu_hello(cfg: &EmulatorConfig) -> pb::McuFrame {
-    pb::McuFrame {
-        body: Some(pb::mcu_frame::Body::Hello(pb::McuHello {
-            protocol_version: cfg.protocol_version,
-            firmware_version: format!("smagrip-emulator {}", env!("CARGO_PKG_VERSION")),
-            capabilities: capabilities::DUTY_FAN | capabilities::FAN,
-            adc_bits: u32::from(cfg.plant.sensor.adc_bits),
-            sample_period_ms: cfg.sample_period_ms,
-        })),
-    }
-}
-
-fn fault(flags: u32, detail: &str) -> pb::McuFrame {
-    pb::McuFrame {
-        body: Some(pb::mcu_frame::Body::Fault(pb::Fault {
-            fault_flags: flags,
-            detail: detail.into(),
-        })),
-    }
-}
-
-/// The over-temperature cutoff in force (the configured one unless injected).
-fn cutoff_c(cfg: &EmulatorConfig, inj: &Injection) -> f64 {
-    inj.cutoff_c.unwrap_or(cfg.cutoff_c)
-}
-
-fn handle(
-    cfg: &EmulatorConfig,
-    cutoff_c: f64,
-    fw: &mut Firmware,
-    frame: pb::HostFrame,
-    out: &mut Vec<u8>,
-) {
-    match frame.body {
-        Some(pb::host_frame::Body::Hello(_)) => send(out, &mcu_hello(cfg)),
-        Some(pb::host_frame::Body::Ping(p)) => send(
-            out,
-            &pb::McuFrame {
-                body: Some(pb::mcu_frame::Body::Pong(pb::Pong { nonce: p.nonce })),
-            },
-        ),
-        Some(pb::host_frame::Body::Command(cmd)) => {
-            let Some(actuation) = command_actuation(&cmd) else {
-                return; // invalid: ignored, dead-man not re-armed
-            };
-            let timeout = Duration::from_millis(u64::from(if cmd.deadman_ms == 0 {
-                cfg.default_deadman_ms
-            } else {
-                cmd.deadman_ms
-            }));
-            fw.deadman = Some((Instant::now(), timeout));
-            fw.command_seq = cmd.seq;
-            fw.flags &= !fault_flags::DEADMAN;
-            if fw.flags & fault_flags::OVER_TEMPERATURE != 0 {
-                let cool = fw.plant.true_temp_c() < cutoff_c - 10.0;
-                if cool && actuation.duty_pct == 0.0 {
-                    fw.flags &= !fault_flags::OVER_TEMPERATURE;
-                } else {
-                    return;
-                }
-            }
-            if fw.flags & (fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT) != 0 {
-                return;
-            }
-            fw.applied = actuation;
-        }
-        None => {}
     }
 }
 

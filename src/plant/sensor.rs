@@ -57,18 +57,20 @@ impl Thermistor {
     }
 
     /// Temperature the firmware reports for an ADC reading. 0 counts (short)
-    /// gives +∞ and full scale (open) gives −273.15 °C.
+    /// gives +∞ and full scale (open) gives −273.15 °C. The firmware's own
+    /// conversion (`firmware/core`), so the simulated and the real firmware agree.
     pub fn temperature_c(&self, counts: u32) -> f64 {
-        let full = f64::from(self.full_scale_counts);
-        let c = f64::from(counts.min(self.full_scale_counts));
-        if c <= 0.0 {
-            return f64::INFINITY;
+        self.firmware().temperature_c(counts)
+    }
+
+    /// The same divider as the firmware sees it.
+    pub fn firmware(&self) -> smagrip_mcu_core::thermistor::Thermistor {
+        smagrip_mcu_core::thermistor::Thermistor {
+            r25_ohm: self.r25_ohm,
+            beta_k: self.beta_k,
+            series_resistor_ohm: self.series_resistor_ohm,
+            full_scale_counts: self.full_scale_counts,
         }
-        if c >= full {
-            return -KELVIN_OFFSET;
-        }
-        let r = self.series_resistor_ohm * c / (full - c);
-        1.0 / (1.0 / T25_K + (r / self.r25_ohm).ln() / self.beta_k) - KELVIN_OFFSET
     }
 
     /// Temperature step of one ADC count near `temp_c`.

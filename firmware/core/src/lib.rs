@@ -3,15 +3,22 @@
 //!
 //! - [`frame`]: COBS + CRC-16 framing with resynchronisation on the next delimiter — the one
 //!   implementation, used by the host's serial backend and emulator as well;
-//! - [`pb`]: the protobuf messages generated from `proto/mcu.proto`.
+//! - [`pb`]: the protobuf messages generated from `proto/mcu.proto`;
+//! - [`firmware`]: the firmware's behaviour (commands, dead-man, cutoff, thermistor faults,
+//!   samples) behind a small [`firmware::Board`] trait — run by the board crate on the chip and
+//!   by `smagrip mcu-emulator` on the host;
+//! - [`thermistor`]: ADC counts → °C (divider + Beta), shared with the host's plant model.
 //!
-//! Needs `alloc` (prost's messages own their bytes); the board gives it a small heap.
+//! Needs `alloc` (prost's messages own their bytes); the board gives it a small heap. The `std`
+//! feature (the host's) only swaps libm for the platform's float functions.
 
 #![no_std]
 
 extern crate alloc;
 
+pub mod firmware;
 pub mod frame;
+pub mod thermistor;
 
 /// Messages generated from `proto/mcu.proto`.
 #[allow(clippy::all, missing_docs)]

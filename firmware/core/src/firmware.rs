@@ -1,0 +1,426 @@
+//! The firmware's behaviour (proto/README.md), independent of the chip: link handling,
+//! command application, the dead-man timer, the over-temperature cutoff, thermistor faults
+//! and sample timing. The chip (or the host's emulator) is a [`Board`]; the board's loop
+//! calls [`Firmware::receive`] with the bytes that arrived and [`Firmware::poll`] often
+//! (every millisecond or so).
+//!
+//! Safe state = heater off, fan on: from boot until the first valid command, when the
+//! dead-man expires, on a thermistor fault and above the cutoff.
+
+use crate::frame::{Decoder, encode_message};
+use crate::pb;
+use crate::thermistor::{Reading, Thermistor};
+use crate::{capabilities, fault_flags};
+use alloc::string::String;
+
+/// What the firmware needs of the hardware.
+pub trait Board {
+    /// Milliseconds since boot (wrapping at 2³²).
+    fn now_ms(&self) -> u32;
+    /// Drive the heater PWM (0–1000 ‰) and the fan.
+    fn apply(&mut self, duty_permille: u16, fan: bool);
+    /// What the outputs actually do (read back from the timer and the pin), reported in samples.
+    fn applied(&self) -> (u16, bool);
+    /// One thermistor ADC conversion.
+    fn read_adc(&mut self) -> u32;
+    /// Bytes to the host (dropped when the line is full, as a UART would).
+    fn write(&mut self, bytes: &[u8]);
+}
+
+/// Heater off, fan on.
+pub const SAFE: (u16, bool) = (0, true);
+
+/// Build-time settings of one firmware image.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub protocol_version: u32,
+    pub firmware_version: String,
+    pub sample_period_ms: u32,
+    /// Used when a command's `deadman_ms` is 0.
+    pub default_deadman_ms: u32,
+    /// Above this reading the firmware cuts the heater by itself.
+    pub cutoff_c: f64,
+    pub thermistor: Thermistor,
+    pub adc_bits: u32,
+}
+
+/// The firmware's state.
+#[derive(Debug)]
+pub struct Firmware {
+    cfg: Config,
+    decoder: Decoder,
+    command_seq: u32,
+    /// (armed at, timeout), milliseconds.
+    deadman: Option<(u32, u32)>,
+    flags: u32,
+    next_sample_ms: u32,
+    last_temp_c: f64,
+}
+
+/// An action index (0–10: PWM 0–100 % fan off, 11: fan on) or duty + fan, as ‰ and fan.
+pub fn command_outputs(cmd: &pb::Command) -> Option<(u16, bool)> {
+    match cmd.actuation.as_ref()? {
+        pb::command::Actuation::Action(i @ 0..=10) => Some((*i as u16 * 100, false)),
+        pb::command::Actuation::Action(11) => Some((0, true)),
+        pb::command::Actuation::Action(_) => None,
+        pb::command::Actuation::DutyFan(d) if d.duty_permille <= 1000 => {
+            Some((d.duty_permille as u16, d.fan))
+        }
+        pb::command::Actuation::DutyFan(_) => None,
+    }
+}
+
+impl Firmware {
+    /// Start after a reset: the safe state, then the hello.
+    pub fn boot(cfg: Config, board: &mut impl Board) -> Firmware {
+        board.apply(SAFE.0, SAFE.1);
+        let fw = Firmware {
+            decoder: Decoder::new(),
+            command_seq: 0,
+            deadman: None,
+            flags: 0,
+            next_sample_ms: board.now_ms(),
+            last_temp_c: f64::NAN,
+            cfg,
+        };
+        fw.send(board, &fw.hello());
+        fw
+    }
+
+    pub fn flags(&self) -> u32 {
+        self.flags
+    }
+
+    /// Move the over-temperature cutoff (the emulator's fault injection).
+    pub fn set_cutoff_c(&mut self, cutoff_c: f64) {
+        self.cfg.cutoff_c = cutoff_c;
+    }
+
+    fn hello(&self) -> pb::McuFrame {
+        pb::McuFrame {
+            body: Some(pb::mcu_frame::Body::Hello(pb::McuHello {
+                protocol_version: self.cfg.protocol_version,
+                firmware_version: self.cfg.firmware_version.clone(),
+                capabilities: capabilities::DUTY_FAN | capabilities::FAN,
+                adc_bits: self.cfg.adc_bits,
+                sample_period_ms: self.cfg.sample_period_ms,
+            })),
+        }
+    }
+
+    fn send(&self, board: &mut impl Board, frame: &pb::McuFrame) {
+        board.write(&encode_message(frame));
+    }
+
+    fn fault(&mut self, board: &mut impl Board, flag: u32, detail: &str) {
+        self.flags |= flag;
+        board.apply(SAFE.0, SAFE.1);
+        let frame = pb::McuFrame {
+            body: Some(pb::mcu_frame::Body::Fault(pb::Fault {
+                fault_flags: self.flags,
+                detail: detail.into(),
+            })),
+        };
+        self.send(board, &frame);
+    }
+
+    /// Bytes from the host.
+    pub fn receive(&mut self, board: &mut impl Board, bytes: &[u8]) {
+        let mut frames = alloc::vec::Vec::new();
+        self.decoder.feed(bytes, |r| frames.push(r));
+        for payload in frames.into_iter().flatten() {
+            if let Ok(frame) = <pb::HostFrame as prost::Message>::decode(payload.as_slice()) {
+                self.handle(board, frame);
+            }
+        }
+    }
+
+    fn handle(&mut self, board: &mut impl Board, frame: pb::HostFrame) {
+        match frame.body {
+            Some(pb::host_frame::Body::Hello(_)) => self.send(board, &self.hello()),
+            Some(pb::host_frame::Body::Ping(p)) => {
+                let pong = pb::McuFrame {
+                    body: Some(pb::mcu_frame::Body::Pong(pb::Pong { nonce: p.nonce })),
+                };
+                self.send(board, &pong);
+            }
+            Some(pb::host_frame::Body::Command(cmd)) => {
+                // An invalid command is ignored and does not re-arm the dead-man.
+                let Some((duty, fan)) = command_outputs(&cmd) else {
+                    return;
+                };
+                let timeout = match cmd.deadman_ms {
+                    0 => self.cfg.default_deadman_ms,
+                    ms => ms,
+                };
+                self.deadman = Some((board.now_ms(), timeout));
+                self.command_seq = cmd.seq;
+                self.flags &= !fault_flags::DEADMAN;
+                if self.flags & fault_flags::OVER_TEMPERATURE != 0 {
+                    // Latched until the spring has cooled well below the cutoff and the host
+                    // asks for no heat.
+                    let cool = self.last_temp_c < self.cfg.cutoff_c - 10.0;
+                    if cool && duty == 0 {
+                        self.flags &= !fault_flags::OVER_TEMPERATURE;
+                    } else {
+                        return;
+                    }
+                }
+                if self.flags & (fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT) != 0 {
+                    return;
+                }
+                board.apply(duty, fan);
+            }
+            None => {}
+        }
+    }
+
+    /// The periodic work: dead-man, and at each sample period the thermistor, its faults, the
+    /// cutoff and a sample to the host.
+    pub fn poll(&mut self, board: &mut impl Board) {
+        let now = board.now_ms();
+        if let Some((armed, timeout)) = self.deadman
+            && now.wrapping_sub(armed) > timeout
+            && self.flags & fault_flags::DEADMAN == 0
+        {
+            self.fault(
+                board,
+                fault_flags::DEADMAN,
+                "dead-man timer expired: heater off, fan on",
+            );
+        }
+        // Not yet time for a sample (wrapping-safe: "due" is at most half the clock away).
+        if now.wrapping_sub(self.next_sample_ms) > u32::MAX / 2 {
+            return;
+        }
+        self.next_sample_ms = now.wrapping_add(self.cfg.sample_period_ms);
+        let adc = board.read_adc();
+        let reading = self.cfg.thermistor.read(adc);
+        let sensor_flag = match reading {
+            Reading::Open => fault_flags::SENSOR_OPEN,
+            Reading::Short => fault_flags::SENSOR_SHORT,
+            Reading::Celsius(_) => 0,
+        };
+        let temp_c = self.cfg.thermistor.temperature_c(adc);
+        if sensor_flag != 0 && self.flags & sensor_flag == 0 {
+            self.fault(
+                board,
+                sensor_flag,
+                "thermistor open or shorted: heater off, fan on",
+            );
+        } else if sensor_flag == 0 {
+            self.flags &= !(fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT);
+            self.last_temp_c = temp_c;
+        }
+        if temp_c.is_finite()
+            && temp_c > self.cfg.cutoff_c
+            && self.flags & fault_flags::OVER_TEMPERATURE == 0
+        {
+            self.fault(
+                board,
+                fault_flags::OVER_TEMPERATURE,
+                "firmware over-temperature cutoff",
+            );
+        }
+        let temp_centi_c = if temp_c.is_finite() {
+            let centi = (temp_c * 100.0).clamp(f64::from(i32::MIN), f64::from(i32::MAX));
+            // Round half away from zero without std.
+            (if centi >= 0.0 {
+                centi + 0.5
+            } else {
+                centi - 0.5
+            }) as i32
+        } else if temp_c > 0.0 {
+            i32::MAX
+        } else {
+            i32::MIN
+        };
+        let (duty, fan) = board.applied();
+        let sample = pb::McuFrame {
+            body: Some(pb::mcu_frame::Body::Sample(pb::Sample {
+                command_seq: self.command_seq,
+                mcu_time_ms: now,
+                adc_raw: adc,
+                temp_centi_c,
+                duty_permille: u32::from(duty),
+                fan,
+                fault_flags: self.flags,
+            })),
+        };
+        self.send(board, &sample);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::frame::Decoder;
+    use alloc::vec::Vec;
+    use prost::Message;
+
+    /// A board on the bench: a clock we move, outputs we read, an ADC we set.
+    struct Bench {
+        now: u32,
+        out: (u16, bool),
+        adc: u32,
+        tx: Vec<u8>,
+    }
+
+    impl Board for Bench {
+        fn now_ms(&self) -> u32 {
+            self.now
+        }
+        fn apply(&mut self, duty: u16, fan: bool) {
+            self.out = (duty, fan);
+        }
+        fn applied(&self) -> (u16, bool) {
+            self.out
+        }
+        fn read_adc(&mut self) -> u32 {
+            self.adc
+        }
+        fn write(&mut self, bytes: &[u8]) {
+            self.tx.extend_from_slice(bytes);
+        }
+    }
+
+    fn config() -> Config {
+        Config {
+            protocol_version: 1,
+            firmware_version: "test".into(),
+            sample_period_ms: 100,
+            default_deadman_ms: 1000,
+            cutoff_c: 85.0,
+            thermistor: Thermistor::new(10_000.0, 3950.0, 10_000.0, 12),
+            adc_bits: 12,
+        }
+    }
+
+    fn frames(bench: &mut Bench) -> Vec<pb::McuFrame> {
+        let mut d = Decoder::new();
+        let mut out = Vec::new();
+        d.feed(&bench.tx, |r| {
+            out.push(pb::McuFrame::decode(r.unwrap().as_slice()).unwrap())
+        });
+        bench.tx.clear();
+        out
+    }
+
+    fn command(seq: u32, action: u32, deadman_ms: u32) -> Vec<u8> {
+        crate::frame::encode_message(&pb::HostFrame {
+            body: Some(pb::host_frame::Body::Command(pb::Command {
+                seq,
+                actuation: Some(pb::command::Actuation::Action(action)),
+                deadman_ms,
+            })),
+        })
+    }
+
+    fn bench() -> Bench {
+        // 2047 counts ≈ 25 °C.
+        Bench {
+            now: 0,
+            out: (500, false),
+            adc: 2047,
+            tx: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn boots_safe_says_hello_and_applies_the_first_valid_command() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        assert_eq!(b.out, SAFE, "heater off from reset");
+        assert!(matches!(
+            frames(&mut b)[0].body,
+            Some(pb::mcu_frame::Body::Hello(_))
+        ));
+        fw.receive(&mut b, &command(1, 12, 0));
+        assert_eq!(b.out, SAFE, "action 12 is not an action: ignored");
+        fw.receive(&mut b, &command(2, 3, 0));
+        assert_eq!(b.out, (300, false));
+        fw.poll(&mut b);
+        let Some(pb::mcu_frame::Body::Sample(s)) = frames(&mut b).pop().unwrap().body else {
+            panic!("a sample");
+        };
+        assert_eq!(
+            (s.command_seq, s.duty_permille, s.fan, s.fault_flags),
+            (2, 300, false, 0)
+        );
+        assert!((s.temp_centi_c - 2500).abs() < 10, "{}", s.temp_centi_c);
+    }
+
+    #[test]
+    fn the_dead_man_cuts_the_heater_when_commands_stop_and_a_command_rearms_it() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        fw.receive(&mut b, &command(1, 10, 500));
+        b.now = 500;
+        fw.poll(&mut b);
+        assert_eq!(b.out, (1000, false), "not yet");
+        b.now = 501;
+        fw.poll(&mut b);
+        assert_eq!(b.out, SAFE);
+        assert_eq!(fw.flags(), fault_flags::DEADMAN);
+        assert!(frames(&mut b).iter().any(|f| matches!(&f.body, Some(pb::mcu_frame::Body::Fault(x)) if x.detail.contains("dead-man"))));
+        fw.receive(&mut b, &command(2, 2, 500));
+        assert_eq!((b.out, fw.flags()), ((200, false), 0));
+    }
+
+    #[test]
+    fn an_open_or_shorted_thermistor_and_the_cutoff_latch_the_safe_state() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        fw.receive(&mut b, &command(1, 10, 0));
+        b.adc = 4095;
+        b.now = 100;
+        fw.poll(&mut b);
+        assert_eq!((b.out, fw.flags()), (SAFE, fault_flags::SENSOR_OPEN));
+        fw.receive(&mut b, &command(2, 10, 0));
+        assert_eq!(b.out, SAFE, "no heat while the sensor is open");
+        b.adc = 2047;
+        b.now = 200;
+        fw.poll(&mut b);
+        assert_eq!(fw.flags(), 0, "the sensor is back");
+        fw.receive(&mut b, &command(3, 10, 0));
+        assert_eq!(b.out, (1000, false));
+        // ≈ 105 °C: above the 85 °C cutoff.
+        b.adc = 230;
+        b.now = 300;
+        fw.poll(&mut b);
+        assert_eq!((b.out, fw.flags()), (SAFE, fault_flags::OVER_TEMPERATURE));
+        fw.receive(&mut b, &command(4, 0, 0));
+        assert_eq!(
+            fw.flags(),
+            fault_flags::OVER_TEMPERATURE,
+            "still hot: latched"
+        );
+        b.adc = 2047;
+        b.now = 400;
+        fw.poll(&mut b);
+        fw.receive(&mut b, &command(5, 5, 0));
+        assert_eq!(b.out, SAFE, "cool, but heat asked for: still latched");
+        fw.receive(&mut b, &command(6, 0, 0));
+        assert_eq!(
+            (b.out, fw.flags()),
+            ((0, false), 0),
+            "cool and no heat: cleared"
+        );
+    }
+
+    #[test]
+    fn samples_come_once_per_period_across_the_clock_wrapping() {
+        let mut b = bench();
+        b.now = u32::MAX - 150;
+        let mut fw = Firmware::boot(config(), &mut b);
+        frames(&mut b);
+        let mut samples = 0;
+        for step in 0..400u32 {
+            b.now = (u32::MAX - 150).wrapping_add(step);
+            fw.poll(&mut b);
+            samples += frames(&mut b).len();
+        }
+        assert_eq!(samples, 4, "t = 0, 100, 200, 300 ms after boot");
+    }
+}
