@@ -423,4 +423,92 @@ mod tests {
         }
         assert_eq!(samples, 4, "t = 0, 100, 200, 300 ms after boot");
     }
+
+    fn host_hello(version: u32) -> Vec<u8> {
+        crate::frame::encode_message(&pb::HostFrame {
+            body: Some(pb::host_frame::Body::Hello(pb::Hello {
+                protocol_version: version,
+            })),
+        })
+    }
+
+    #[test]
+    fn a_corrupted_command_is_ignored_and_does_not_rearm_the_dead_man() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        fw.receive(&mut b, &command(1, 2, 300));
+        let mut bad = command(2, 10, 300);
+        bad[2] ^= 0x40; // one flipped bit: the CRC (or COBS) fails
+        b.now = 200;
+        fw.receive(&mut b, &bad);
+        assert_eq!(b.out, (200, false), "the corrupted command did not apply");
+        b.now = 301;
+        fw.poll(&mut b);
+        assert_eq!(
+            fw.flags(),
+            fault_flags::DEADMAN,
+            "nor re-arm the dead-man (armed at 0)"
+        );
+        // The stream is back in step at the next frame.
+        fw.receive(&mut b, &command(3, 10, 300));
+        assert_eq!((b.out, fw.flags()), ((1000, false), 0));
+    }
+
+    #[test]
+    fn a_hello_of_another_version_is_answered_with_ours_and_changes_nothing() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        frames(&mut b);
+        fw.receive(&mut b, &host_hello(2));
+        let answers = frames(&mut b);
+        let [
+            pb::McuFrame {
+                body: Some(pb::mcu_frame::Body::Hello(h)),
+            },
+        ] = answers.as_slice()
+        else {
+            panic!("{answers:?}");
+        };
+        assert_eq!(
+            h.protocol_version, 1,
+            "the host decides; it refuses a mismatch (tests/serial.rs)"
+        );
+        assert_eq!(h.capabilities, capabilities::DUTY_FAN | capabilities::FAN);
+        assert_eq!((h.adc_bits, h.sample_period_ms), (12, 100));
+        assert_eq!(b.out, SAFE, "still safe: a hello is not a command");
+    }
+
+    #[test]
+    fn a_reset_starts_safe_with_a_hello_before_any_sample_and_a_fresh_clock() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(config(), &mut b);
+        fw.receive(&mut b, &command(7, 5, 0));
+        b.now = 1_000;
+        fw.poll(&mut b);
+        frames(&mut b);
+        // The chip resets (the watchdog, a brown-out): its clock restarts, the core boots again.
+        b.now = 0;
+        let mut fw = Firmware::boot(config(), &mut b);
+        assert_eq!(b.out, SAFE);
+        fw.poll(&mut b);
+        let seen = frames(&mut b);
+        assert!(
+            matches!(seen[0].body, Some(pb::mcu_frame::Body::Hello(_))),
+            "{seen:?}"
+        );
+        let Some(pb::mcu_frame::Body::Sample(s)) = &seen[1].body else {
+            panic!("{seen:?}");
+        };
+        assert_eq!(
+            (s.command_seq, s.mcu_time_ms, s.duty_permille),
+            (0, 0, 0),
+            "nothing survives a reset"
+        );
+        // A host hello is answered at any time (the host re-handshakes after a reset).
+        fw.receive(&mut b, &host_hello(1));
+        assert!(matches!(
+            frames(&mut b)[0].body,
+            Some(pb::mcu_frame::Body::Hello(_))
+        ));
+    }
 }
