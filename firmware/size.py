@@ -5,7 +5,7 @@ Reads the ELF's section headers itself (no binutils for ARM needed):
 flash = .vector_table + .text + .rodata + .data (its initial values live in flash),
 RAM = .data + .bss + .uninit (the stack takes what is left).
 
-Usage: firmware/size.py ELF
+Usage: firmware/size.py [--ram-kib N] ELF   (N: the part's RAM, default 20; QEMU's F100 has 8)
 """
 
 import struct
@@ -30,10 +30,14 @@ def sections(path: str) -> dict[str, int]:
     return out
 
 
-s = sections(sys.argv[1])
+args = sys.argv[1:]
+if args[:1] == ["--ram-kib"]:
+    RAM = int(args[1]) * 1024
+    args = args[2:]
+s = sections(args[0])
 flash = sum(s.get(n, 0) for n in (".vector_table", ".text", ".rodata", ".data"))
 ram = sum(s.get(n, 0) for n in (".data", ".bss", ".uninit"))
-print(f"flash {flash} B of {FLASH} ({100 * flash / FLASH:.0f} %), static RAM {ram} B of {RAM} "
-      f"({100 * ram / RAM:.0f} %; the 4 KiB heap included, the stack gets the rest)")
+print(f"{args[0]}: flash {flash} B of {FLASH} ({100 * flash / FLASH:.0f} %), static RAM {ram} B of {RAM} "
+      f"({100 * ram / RAM:.0f} %; the heap included, the stack gets the rest)")
 if flash > FLASH or ram > RAM:
-    sys.exit("does not fit the STM32F103C8")
+    sys.exit("does not fit")

@@ -1,0 +1,6 @@
+/* QEMU's stm32vldiscovery: an STM32F100RB, 128 KiB flash, 8 KiB RAM. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x08000000, LENGTH = 128K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 8K
+}
