@@ -1,7 +1,8 @@
 //! The firmware, compiled for the Cortex-M3, in QEMU (`-M stm32vldiscovery`, an STM32F100),
-//! against the real daemon over `-serial pty`: handshake, regulation, and the MCU's own
+//! against the real daemon over a serial line: handshake, regulation, and the MCU's own
 //! dead-man once the daemon is gone (firmware/qemu: USART1 and SysTick are QEMU's, the heater,
-//! fan and thermistor a simulated spring).
+//! fan and thermistor a simulated spring). QEMU's USART is on a socket the test bridges to a
+//! pty, which the daemon opens as it would open the board's /dev/ttyUSB0.
 //!
 //! Needs `qemu-system-arm` (Debian's qemu-system-arm) and the image
 //! `firmware/target/thumbv7m-none-eabi/release/smagrip-qemu` (`cd firmware && cargo build
@@ -13,11 +14,10 @@ mod common_server;
 use prost::Message;
 use smagrip::mcu::frame::Decoder;
 use smagrip::mcu::{fault_flags, pb};
-use std::io::{BufRead, BufReader};
+use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use tokio::io::AsyncReadExt;
 
 fn image() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -33,48 +33,81 @@ impl Drop for Qemu {
     }
 }
 
-/// QEMU running the image; the pty its USART1 is on.
-fn start_qemu() -> (Qemu, PathBuf) {
-    let mut child = Command::new("qemu-system-arm")
+/// QEMU running the image with its USART1 on a TCP socket it waits on (`wait=on`: the guest
+/// starts only once connected, so not a byte of the boot is lost — QEMU's own `-serial pty`
+/// drops the guest's output until it notices a client, about a second late, which would eat
+/// the handshake), bridged to a pty the daemon opens as it opens /dev/ttyUSB0. The bridge also
+/// decodes what the firmware sends and reports every sample on the channel.
+fn start_qemu(dir: &std::path::Path) -> (Qemu, PathBuf, std::sync::mpsc::Receiver<pb::Sample>) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let child = Command::new("qemu-system-arm")
         .args(["-M", "stm32vldiscovery", "-nographic", "-monitor", "none"])
-        .args(["-serial", "pty", "-kernel"])
+        .arg("-serial")
+        .arg(format!("tcp:127.0.0.1:{port},server=on,wait=on"))
+        .arg("-kernel")
         .arg(image())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
         .spawn()
         .expect("qemu-system-arm runs");
-    // "char device redirected to /dev/pts/N (label serial0)", on stderr or stdout by version.
-    let (tx, rx) = std::sync::mpsc::channel();
-    for pipe in [
-        child
-            .stdout
-            .take()
-            .map(|p| Box::new(p) as Box<dyn std::io::Read + Send>),
-        child
-            .stderr
-            .take()
-            .map(|p| Box::new(p) as Box<dyn std::io::Read + Send>),
-    ]
-    .into_iter()
-    .flatten()
-    {
-        let tx = tx.clone();
-        std::thread::spawn(move || {
-            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
-                if let Some(i) = line.find("/dev/pts/") {
-                    let path: String = line[i..]
-                        .chars()
-                        .take_while(|c| !c.is_whitespace())
-                        .collect();
-                    let _ = tx.send(PathBuf::from(path));
-                }
+    let qemu = Qemu(child);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let tcp = loop {
+        match std::net::TcpStream::connect(("127.0.0.1", port)) {
+            Ok(t) => break t,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => panic!("QEMU's serial socket: {e}"),
+        }
+    };
+    let link = dir.join("ttyQEMU");
+    let pty = smagrip::mcu::pty::Pty::open(&link).expect("a pty");
+    // The slave stays open for the test's lifetime, so the master never reads EIO.
+    std::mem::forget(pty.slave_handle().expect("the pty's slave"));
+    let (tx, samples) = std::sync::mpsc::channel();
+    let (mut from_qemu, mut to_qemu) = (tcp.try_clone().unwrap(), tcp);
+    let (mut to_host, mut from_host) = (pty.master.try_clone().unwrap(), pty.master);
+    std::thread::spawn(move || {
+        let mut decoder = Decoder::new();
+        let mut buf = [0u8; 512];
+        while let Ok(n) = from_qemu.read(&mut buf) {
+            if n == 0 {
+                break;
             }
-        });
-    }
-    let pty = rx
-        .recv_timeout(Duration::from_secs(10))
-        .expect("QEMU names its pty");
-    (Qemu(child), pty)
+            // A full pty (nobody reading) drops bytes, as a UART would.
+            let _ = to_host.write_all(&buf[..n]);
+            decoder.feed(&buf[..n], |r| {
+                if let Ok(p) = r
+                    && let Ok(f) = pb::McuFrame::decode(p.as_slice())
+                    && let Some(pb::mcu_frame::Body::Sample(s)) = f.body
+                {
+                    let _ = tx.send(s);
+                }
+            });
+        }
+    });
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        loop {
+            match from_host.read(&mut buf) {
+                Ok(0) => std::thread::sleep(Duration::from_millis(1)),
+                Ok(n) => {
+                    if to_qemu.write_all(&buf[..n]).is_err() {
+                        break;
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                // EIO while no host has the slave open: wait for one.
+                Err(_) => std::thread::sleep(Duration::from_millis(5)),
+            }
+        }
+    });
+    (qemu, link, samples)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -95,8 +128,8 @@ async fn the_firmware_in_qemu_handshakes_regulates_and_trips_its_dead_man() {
         "{} is missing: cd firmware && cargo build --release --target thumbv7m-none-eabi",
         image().display()
     );
-    let (_qemu, pty) = start_qemu();
     let dir = tempfile::tempdir().unwrap();
+    let (_qemu, pty, samples) = start_qemu(dir.path());
     let mut cfg = common_server::config(&dir.path().join("data"), 1.0);
     cfg.backend = smagrip::server::BackendChoice::Serial;
     cfg.serial_port = Some(pty.clone());
@@ -144,35 +177,14 @@ async fn the_firmware_in_qemu_handshakes_regulates_and_trips_its_dead_man() {
 
     // The daemon goes away: no more commands. The firmware's dead-man (1 s) must trip by itself.
     s.daemon.stop().await;
-    let mut port =
-        tokio_serial::SerialStream::open(&tokio_serial::new(pty.to_string_lossy(), 115_200))
-            .expect("reopen the pty");
-    let mut decoder = Decoder::new();
-    let mut buf = [0u8; 256];
+    while samples.try_recv().is_ok() {}
     let deadline = Instant::now() + Duration::from_secs(10);
     let tripped = loop {
-        assert!(
-            Instant::now() < deadline,
-            "no dead-man fault from the firmware"
-        );
-        let n = match tokio::time::timeout(Duration::from_millis(500), port.read(&mut buf)).await {
-            Ok(Ok(n)) => n,
-            _ => continue,
-        };
-        let mut samples = Vec::new();
-        decoder.feed(&buf[..n], |r| {
-            if let Ok(p) = r
-                && let Ok(f) = pb::McuFrame::decode(p.as_slice())
-                && let Some(pb::mcu_frame::Body::Sample(s)) = f.body
-            {
-                samples.push(s);
-            }
-        });
-        if let Some(s) = samples
-            .into_iter()
-            .find(|s| s.fault_flags & fault_flags::DEADMAN != 0)
-        {
-            break s;
+        let left = deadline.saturating_duration_since(Instant::now());
+        match samples.recv_timeout(left) {
+            Ok(s) if s.fault_flags & fault_flags::DEADMAN != 0 => break s,
+            Ok(_) => {}
+            Err(_) => panic!("no dead-man fault from the firmware"),
         }
     };
     assert_eq!(

@@ -345,6 +345,12 @@ async fn io_task(
                 continue;
             }
         };
+        // What the line held before this open (a board's boot hello and samples buffered by the
+        // adapter or a pty) is not an answer to our hello: it would look like a second hello,
+        // an MCU restart, once the real answer comes.
+        if let Err(e) = tokio_serial::SerialPort::clear(&port, tokio_serial::ClearBuffer::Input) {
+            tracing::debug!("could not flush {path}'s input: {e}");
+        }
         if !first {
             shared.counters.reconnects.fetch_add(1, Ordering::Relaxed);
         }

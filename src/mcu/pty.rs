@@ -20,6 +20,12 @@ fn os_err(what: &str) -> std::io::Error {
 }
 
 impl Pty {
+    /// Another handle on the slave end, for a caller that moves the master elsewhere and must
+    /// keep the slave open (a bridge in a test).
+    pub fn slave_handle(&self) -> std::io::Result<OwnedFd> {
+        self._slave.try_clone()
+    }
+
     /// Open a pty, put it in raw mode, make the master non-blocking and
     /// point `link` at the slave.
     pub fn open(link: &Path) -> std::io::Result<Pty> {

@@ -41,6 +41,16 @@ mod chip {
 
     static MILLIS: AtomicU32 = AtomicU32::new(0);
 
+    unsafe extern "C" {
+        fn DefaultHandler();
+    }
+
+    /// The STM32F100's 61 interrupt vectors (cortex-m-rt's `device` mode wants them from the
+    /// device crate; there is no PAC here): all the default handler.
+    #[unsafe(link_section = ".vector_table.interrupts")]
+    #[unsafe(no_mangle)]
+    static __INTERRUPTS: [unsafe extern "C" fn(); 61] = [DefaultHandler; 61];
+
     #[exception]
     fn SysTick() {
         MILLIS.fetch_add(1, Ordering::Relaxed);
