@@ -431,16 +431,6 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
     s.daemon.stop().await;
 }
 
-/// `t_s` (first column) of each data row of a canonical CSV, and the rows themselves.
-fn csv_rows(csv: &str) -> (String, Vec<(f64, String)>) {
-    let mut lines = csv.lines();
-    let header = lines.next().unwrap_or_default().to_owned();
-    let rows = lines
-        .map(|l| (l.split(',').next().unwrap().parse().unwrap(), l.to_owned()))
-        .collect();
-    (header, rows)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_jobs_recording_is_exactly_its_rows_of_a_run_shared_with_others() {
     let dir = tempfile::tempdir().unwrap();
@@ -495,112 +485,37 @@ async fn a_jobs_recording_is_exactly_its_rows_of_a_run_shared_with_others() {
         job2["run_id"], run,
         "one run spans the manual setpoint and both jobs"
     );
-    // The job's CSV is served once its last row is stored; the run's, as stored so far.
-    let mut job_csvs = Vec::new();
+    // Each job's CSV (served once its last row is stored) is exactly its rows of the run.
+    let mut windows = Vec::new();
     for job in [&job1, &job2] {
         let id = job["id"].as_i64().unwrap();
         let r = s
-            .http
-            .get(s.url(&format!("/api/v1/grasp-jobs/{id}/recording.csv")))
-            .send()
-            .await
-            .unwrap();
+            .get(&format!("/api/v1/grasp-jobs/{id}/recording.csv"))
+            .await;
         assert_eq!(r.status(), 200);
-        job_csvs.push(r.text().await.unwrap());
-    }
-    let run_csv = s
-        .http
-        .get(s.url(&format!("/api/v1/runs/{run}/recording.csv")))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let (header, run_rows) = csv_rows(&run_csv);
-    let mut windows = Vec::new();
-    for (job, csv) in [&job1, &job2].into_iter().zip(&job_csvs) {
-        let id = job["id"].as_i64().unwrap();
-        let (job_header, rows) = csv_rows(csv);
-        assert_eq!(job_header, header);
-        let t0 = job["run_t0_s"].as_f64().unwrap();
-        let (start, end) = (
-            job["started_t_s"].as_f64().unwrap(),
-            job["finished_t_s"].as_f64().unwrap(),
-        );
-        // Exactly the run's rows inside the job's engine-time window, none missing.
-        let expected: Vec<&(f64, String)> = run_rows
-            .iter()
-            .filter(|(t, _)| *t + t0 >= start - 1e-6 && *t + t0 <= end + 1e-6)
-            .collect();
-        assert_eq!(rows.iter().collect::<Vec<_>>(), expected, "job {id}");
-        assert!(
-            (rows[0].0 + t0 - start).abs() < 1e-6,
-            "first row = first attempt's start"
-        );
-        assert!(
-            (rows.last().unwrap().0 + t0 - end).abs() < 1e-6,
-            "last row = the verdict"
-        );
-        let period = rows[1].0 - rows[0].0;
-        assert_eq!(
-            rows.len(),
-            ((end - start) / period).round() as usize + 1,
-            "no row missing"
-        );
-        // Every row is at one of the job's attempt temperatures, in order.
-        let temps: Vec<f64> = job["attempts"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|a| a["temp_c"].as_f64().unwrap())
-            .collect();
-        let setpoint = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
-        assert_eq!(setpoint(&rows[0].1), temps[0]);
-        assert!(
-            rows.iter().all(|(_, l)| temps.contains(&setpoint(l))),
-            "job {id}"
-        );
-        for a in job["attempts"].as_array().unwrap() {
-            let (a0, a1) = (
-                a["started_t_s"].as_f64().unwrap(),
-                a["ended_t_s"].as_f64().unwrap(),
-            );
-            assert!(start - 1e-6 <= a0 && a0 < a1 && a1 <= end + 1e-6, "{a}");
-            assert!(
-                a["started_at"].is_string() && a["ended_at"].is_string(),
-                "{a}"
-            );
-        }
-        windows.push((start, end));
+        let csv = r.text().await.unwrap();
+        windows.push(s.assert_is_the_jobs_recording(job, &csv).await);
     }
     assert!(
-        windows[0].1 < windows[1].0,
+        windows[0].end_t_s < windows[1].start_t_s,
         "the jobs' windows do not overlap"
     );
+    let run_rows = &windows[1].run_rows;
     assert!(
         run_rows.len() > windows.len(),
         "the run holds more than the jobs' rows"
     );
     assert!(
-        run_rows[0].0 + job1["run_t0_s"].as_f64().unwrap() < windows[0].0,
+        run_rows[0].0 + windows[0].run_t0_s < windows[0].start_t_s,
         "the manual part is not job 1's"
     );
 
     // Waiting on a job that does not exist, and a wait out of range.
-    let r = s
-        .http
-        .get(s.url("/api/v1/grasp-jobs/999?wait_s=1"))
-        .send()
-        .await
-        .unwrap();
+    let r = s.get("/api/v1/grasp-jobs/999?wait_s=1").await;
     assert_eq!(r.status(), 404);
     let r = s
-        .http
-        .get(s.url(&format!("/api/v1/grasp-jobs/{first}?wait_s=301")))
-        .send()
-        .await
-        .unwrap();
+        .get(&format!("/api/v1/grasp-jobs/{first}?wait_s=301"))
+        .await;
     assert_eq!(r.status(), 422);
     assert_eq!(r.json::<Value>().await.unwrap()["error"]["field"], "wait_s");
     s.daemon.stop().await;

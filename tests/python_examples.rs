@@ -55,16 +55,6 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-/// Data rows of a canonical CSV, keyed by their `t_s`.
-fn data_rows(csv: &str) -> (String, Vec<(f64, String)>) {
-    let mut lines = csv.lines();
-    let header = lines.next().unwrap_or_default().to_owned();
-    let rows = lines
-        .map(|l| (l.split(',').next().unwrap().parse().unwrap(), l.to_owned()))
-        .collect();
-    (header, rows)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_grasp_sweep_saves_exactly_each_jobs_rows() {
     if skipped() {
@@ -111,37 +101,10 @@ async fn the_grasp_sweep_saves_exactly_each_jobs_rows() {
         // The saved file is exactly the job's rows of its run: nothing before the job's
         // first attempt, nothing after its end, none missing.
         let saved = std::fs::read_to_string(out.join(file)).unwrap();
-        let (header, rows) = data_rows(&saved);
-        let run = job["run_id"].as_i64().unwrap();
-        let run_csv = s
-            .http
-            .get(s.url(&format!("/api/v1/runs/{run}/recording.csv")))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
-        let (run_header, run_rows) = data_rows(&run_csv);
-        assert_eq!(header, run_header);
-        let t0 = job["run_t0_s"].as_f64().unwrap();
-        let (start, end) = (
-            job["started_t_s"].as_f64().unwrap(),
-            job["finished_t_s"].as_f64().unwrap(),
-        );
-        let expected: Vec<&(f64, String)> = run_rows
-            .iter()
-            .filter(|(t, _)| *t + t0 >= start - 1e-6 && *t + t0 <= end + 1e-6)
-            .collect();
-        assert!(!rows.is_empty(), "{object}");
-        assert_eq!(rows.iter().collect::<Vec<_>>(), expected, "{object}");
-        assert!((rows[0].0 + t0 - start).abs() < 1e-6);
-        assert!((rows.last().unwrap().0 + t0 - end).abs() < 1e-6);
-        let setpoint = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+        s.assert_is_the_jobs_recording(&job, &saved).await;
         assert_eq!(
-            setpoint(&rows[0].1),
-            38.0,
-            "{object}: the job's first row is at start_c"
+            job["attempts"][0]["temp_c"], 38.0,
+            "{object}: the first attempt at start_c"
         );
     }
     // `--after-job idle` (the default): nothing is left heating.

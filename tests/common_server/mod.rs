@@ -104,6 +104,98 @@ impl TestServer {
         assert_eq!(r.status(), 200, "setpoint {temp_c}");
     }
 
+    /// `GET path`, whatever it answers.
+    #[allow(dead_code)]
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.http.get(self.url(path)).send().await.unwrap()
+    }
+
+    /// `GET path` as text, asserting success.
+    #[allow(dead_code)]
+    pub async fn get_text(&self, path: &str) -> String {
+        let r = self.get(path).await;
+        assert!(r.status().is_success(), "GET {path}: {}", r.status());
+        r.text().await.unwrap()
+    }
+
+    /// Check that `csv` is exactly grasp job `job`'s rows of its run (`GET /runs/{run_id}`):
+    /// the run's rows inside the job's engine-time window, none missing, the first at the first
+    /// attempt's start and temperature, the last at the job's end, every row at one of its
+    /// attempts' temperatures, every attempt inside the window with its wall times. Returns the
+    /// window and the whole run's rows.
+    #[allow(dead_code)]
+    pub async fn assert_is_the_jobs_recording(
+        &self,
+        job: &serde_json::Value,
+        csv: &str,
+    ) -> JobWindow {
+        let id = &job["id"];
+        let run = job["run_id"].as_i64().expect("the job records its run");
+        let (header, rows) = csv_rows(csv);
+        let (run_header, run_rows) = csv_rows(
+            &self
+                .get_text(&format!("/api/v1/runs/{run}/recording.csv"))
+                .await,
+        );
+        assert_eq!(header, run_header, "job {id}");
+        let t0 = job["run_t0_s"].as_f64().unwrap();
+        let (start_t_s, end_t_s) = (
+            job["started_t_s"].as_f64().unwrap(),
+            job["finished_t_s"].as_f64().unwrap(),
+        );
+        let expected: Vec<&(f64, String)> = run_rows
+            .iter()
+            .filter(|(t, _)| *t + t0 >= start_t_s - 1e-6 && *t + t0 <= end_t_s + 1e-6)
+            .collect();
+        assert!(rows.len() >= 2, "job {id}: {} rows", rows.len());
+        assert_eq!(rows.iter().collect::<Vec<_>>(), expected, "job {id}");
+        assert!(
+            (rows[0].0 + t0 - start_t_s).abs() < 1e-6,
+            "job {id}: first row = first attempt's start"
+        );
+        assert!(
+            (rows.last().unwrap().0 + t0 - end_t_s).abs() < 1e-6,
+            "job {id}: last row = its end"
+        );
+        let period = rows[1].0 - rows[0].0;
+        assert_eq!(
+            rows.len(),
+            ((end_t_s - start_t_s) / period).round() as usize + 1,
+            "job {id}: no row missing"
+        );
+        let attempts = job["attempts"].as_array().unwrap();
+        let temps: Vec<f64> = attempts
+            .iter()
+            .map(|a| a["temp_c"].as_f64().unwrap())
+            .collect();
+        let setpoint = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+        assert_eq!(setpoint(&rows[0].1), temps[0], "job {id}");
+        assert!(
+            rows.iter().all(|(_, l)| temps.contains(&setpoint(l))),
+            "job {id}: a row at another setpoint"
+        );
+        for a in attempts {
+            let (a0, a1) = (
+                a["started_t_s"].as_f64().unwrap(),
+                a["ended_t_s"].as_f64().unwrap(),
+            );
+            assert!(
+                start_t_s - 1e-6 <= a0 && a0 < a1 && a1 <= end_t_s + 1e-6,
+                "job {id}: {a}"
+            );
+            assert!(
+                a["started_at"].is_string() && a["ended_at"].is_string(),
+                "{a}"
+            );
+        }
+        JobWindow {
+            run_t0_s: t0,
+            start_t_s,
+            end_t_s,
+            run_rows,
+        }
+    }
+
     /// Wait (bounded) until the status satisfies `pred`; returns the last status.
     pub async fn wait_status(
         &self,
@@ -122,6 +214,27 @@ impl TestServer {
             self.get_json("/api/v1/status").await
         );
     }
+}
+
+/// What [`TestServer::assert_is_the_jobs_recording`] found.
+#[allow(dead_code)]
+pub struct JobWindow {
+    pub run_t0_s: f64,
+    pub start_t_s: f64,
+    pub end_t_s: f64,
+    /// The whole run's rows, each with its `t_s`.
+    pub run_rows: Vec<(f64, String)>,
+}
+
+/// The header and the data rows of a canonical CSV, each row with its `t_s` (first column).
+#[allow(dead_code)]
+pub fn csv_rows(csv: &str) -> (String, Vec<(f64, String)>) {
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap_or_default().to_owned();
+    let rows = lines
+        .map(|l| (l.split(',').next().unwrap().parse().unwrap(), l.to_owned()))
+        .collect();
+    (header, rows)
 }
 
 /// One sample of an exposition by its series (`name{labels}`); NaN when absent.
