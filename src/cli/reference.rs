@@ -54,18 +54,27 @@ fn resolve<'a>(doc: &'a Value, v: &'a Value) -> &'a Value {
     }
 }
 
+/// An enum schema's values, each in backticks; empty when `v` is not an enum.
+fn enum_values(v: &Value) -> Vec<String> {
+    v.get("enum")
+        .and_then(Value::as_array)
+        .map(|values| {
+            values
+                .iter()
+                .filter_map(Value::as_str)
+                .map(|s| format!("`{s}`"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// A schema as a short type: `number`, `string | null`, `[Attempt]`, `idle \| hold`, `GraspJob`.
 fn type_of(doc: &Value, v: &Value) -> String {
     if let Some(r) = v.get("$ref").and_then(Value::as_str) {
         let name = r.rsplit('/').next().unwrap_or(r);
-        let target = resolve(doc, v);
-        if let Some(values) = target.get("enum").and_then(Value::as_array) {
-            return values
-                .iter()
-                .filter_map(Value::as_str)
-                .map(|s| format!("`{s}`"))
-                .collect::<Vec<_>>()
-                .join(" \\| ");
+        let values = enum_values(resolve(doc, v));
+        if !values.is_empty() {
+            return values.join(" \\| ");
         }
         return format!("[{name}](#{})", name.to_lowercase());
     }
@@ -78,13 +87,9 @@ fn type_of(doc: &Value, v: &Value) -> String {
                 .join(" or ");
         }
     }
-    if let Some(values) = v.get("enum").and_then(Value::as_array) {
-        return values
-            .iter()
-            .filter_map(Value::as_str)
-            .map(|s| format!("`{s}`"))
-            .collect::<Vec<_>>()
-            .join(" \\| ");
+    let values = enum_values(v);
+    if !values.is_empty() {
+        return values.join(" \\| ");
     }
     let base = |t: &str| -> String {
         if t == "array" {
@@ -251,26 +256,13 @@ fn api() -> String {
             if let Some(d) = s["description"].as_str() {
                 let _ = writeln!(out, "{}\n", d.trim());
             }
-            if let Some(values) = s["enum"].as_array() {
-                let list: Vec<String> = values
-                    .iter()
-                    .filter_map(Value::as_str)
-                    .map(|v| format!("`{v}`"))
-                    .collect();
-                let _ = writeln!(out, "One of {}.\n", list.join(", "));
+            let values = enum_values(s);
+            if !values.is_empty() {
+                let _ = writeln!(out, "One of {}.\n", values.join(", "));
             }
             if let Some(alts) = s["oneOf"].as_array() {
                 for a in alts {
-                    let values: Vec<String> = a["enum"]
-                        .as_array()
-                        .map(|v| {
-                            v.iter()
-                                .filter_map(Value::as_str)
-                                .map(|x| format!("`{x}`"))
-                                .collect()
-                        })
-                        .unwrap_or_default();
-                    let _ = writeln!(out, "- {}: {}", values.join(", "), description(a));
+                    let _ = writeln!(out, "- {}: {}", enum_values(a).join(", "), description(a));
                 }
                 out.push('\n');
             }
