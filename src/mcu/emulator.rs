@@ -134,7 +134,7 @@ fn firmware_config(cfg: &EmulatorConfig) -> firmware::Config {
         sample_period_ms: cfg.sample_period_ms,
         default_deadman_ms: cfg.default_deadman_ms,
         cutoff_c: cfg.cutoff_c,
-        thermistor: crate::plant::Thermistor::new(sensor).firmware(),
+        thermistor: crate::plant::Thermistor::from(sensor),
         adc_bits: u32::from(sensor.adc_bits),
     }
 }
@@ -230,7 +230,7 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                         let act = a.actuation();
                         board.apply((act.duty_pct * 10.0).round() as u16, act.fan);
                     }
-                    let t = crate::plant::Thermistor::new(&cfg.plant.sensor)
+                    let t = crate::plant::Thermistor::from(&cfg.plant.sensor)
                         .temperature_c(board.plant.measure().adc_counts);
                     board.out.extend(format!("{t:.2}\n").into_bytes());
                 }

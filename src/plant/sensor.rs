@@ -12,71 +12,13 @@ use super::params::SensorParams;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
-const KELVIN_OFFSET: f64 = 273.15;
-const T25_K: f64 = 25.0 + KELVIN_OFFSET;
+/// The NTC/divider/ADC conversion, without noise: the firmware's own model of its divider
+/// (`firmware/core`), so the simulated and the real firmware agree.
+pub use smagrip_mcu_core::thermistor::Thermistor;
 
-/// The NTC/divider/ADC conversion, without noise.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Thermistor {
-    r25_ohm: f64,
-    beta_k: f64,
-    series_resistor_ohm: f64,
-    full_scale_counts: u32,
-}
-
-impl Thermistor {
-    pub fn new(params: &SensorParams) -> Thermistor {
-        Thermistor {
-            r25_ohm: params.r25_ohm,
-            beta_k: params.beta_k,
-            series_resistor_ohm: params.series_resistor_ohm,
-            full_scale_counts: (1u32 << params.adc_bits) - 1,
-        }
-    }
-
-    /// Largest ADC reading.
-    pub fn full_scale_counts(&self) -> u32 {
-        self.full_scale_counts
-    }
-
-    /// NTC resistance at a temperature (Beta model).
-    pub fn resistance_ohm(&self, temp_c: f64) -> f64 {
-        let t_k = temp_c + KELVIN_OFFSET;
-        self.r25_ohm * (self.beta_k * (1.0 / t_k - 1.0 / T25_K)).exp()
-    }
-
-    /// ADC counts the divider produces at a temperature (nearest count, clamped).
-    pub fn counts(&self, temp_c: f64) -> u32 {
-        if temp_c.is_nan() {
-            return 0;
-        }
-        let r = self.resistance_ohm(temp_c);
-        let ratio = r / (r + self.series_resistor_ohm);
-        let counts = (ratio * f64::from(self.full_scale_counts)).round();
-        counts.clamp(0.0, f64::from(self.full_scale_counts)) as u32
-    }
-
-    /// Temperature the firmware reports for an ADC reading. 0 counts (short)
-    /// gives +∞ and full scale (open) gives −273.15 °C. The firmware's own
-    /// conversion (`firmware/core`), so the simulated and the real firmware agree.
-    pub fn temperature_c(&self, counts: u32) -> f64 {
-        self.firmware().temperature_c(counts)
-    }
-
-    /// The same divider as the firmware sees it.
-    pub fn firmware(&self) -> smagrip_mcu_core::thermistor::Thermistor {
-        smagrip_mcu_core::thermistor::Thermistor {
-            r25_ohm: self.r25_ohm,
-            beta_k: self.beta_k,
-            series_resistor_ohm: self.series_resistor_ohm,
-            full_scale_counts: self.full_scale_counts,
-        }
-    }
-
-    /// Temperature step of one ADC count near `temp_c`.
-    pub fn resolution_c(&self, temp_c: f64) -> f64 {
-        let c = self.counts(temp_c);
-        (self.temperature_c(c.saturating_sub(1)) - self.temperature_c(c)).abs()
+impl From<&SensorParams> for Thermistor {
+    fn from(p: &SensorParams) -> Thermistor {
+        Thermistor::new(p.r25_ohm, p.beta_k, p.series_resistor_ohm, p.adc_bits)
     }
 }
 
@@ -93,7 +35,7 @@ impl Sensor {
             .then(|| Normal::new(0.0, params.noise_std_c).ok())
             .flatten();
         Sensor {
-            thermistor: Thermistor::new(params),
+            thermistor: Thermistor::from(params),
             noise,
         }
     }
@@ -121,7 +63,7 @@ mod tests {
     use rand::SeedableRng;
 
     fn thermistor() -> Thermistor {
-        Thermistor::new(&PlantParams::nominal().sensor)
+        Thermistor::from(&PlantParams::nominal().sensor)
     }
 
     #[test]
@@ -149,7 +91,7 @@ mod tests {
     fn open_and_short_read_as_impossible_temperatures() {
         let t = thermistor();
         assert_eq!(t.temperature_c(0), f64::INFINITY);
-        assert_eq!(t.temperature_c(t.full_scale_counts()), -273.15);
+        assert_eq!(t.temperature_c(t.full_scale_counts), -273.15);
     }
 
     #[test]

@@ -28,14 +28,12 @@ fn main() {
 mod chip {
     extern crate alloc;
 
-    use alloc::vec::Vec;
     use core::sync::atomic::{AtomicU32, Ordering};
     use cortex_m::peripheral::syst::SystClkSource;
     use cortex_m_rt::{entry, exception};
     use embedded_alloc::LlffHeap as Heap;
     use panic_halt as _;
-    use smagrip_mcu_core::firmware::{self, Board, Firmware};
-    use smagrip_mcu_core::thermistor::Thermistor;
+    use smagrip_mcu_core::firmware::{self, Board, Firmware, TxQueue};
     use stm32f1xx_hal::{
         adc::Adc,
         gpio::{Analog, Output, PA0, PB12, PC13, PushPull},
@@ -59,10 +57,6 @@ mod chip {
         MILLIS.fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Bytes waiting for the UART; beyond this the oldest output is dropped, as a full
-    /// line would drop it (a sample is ~25 bytes, one per 100 ms).
-    const TX_QUEUE: usize = 512;
-
     struct BluePill {
         heater: PwmChannel<pac::TIM4, C1>,
         fan: PB12<Output<PushPull>>,
@@ -70,7 +64,7 @@ mod chip {
         adc: Adc<pac::ADC1>,
         thermistor_pin: PA0<Analog>,
         tx: Tx<pac::USART1>,
-        queue: Vec<u8>,
+        queue: TxQueue,
     }
 
     impl Board for BluePill {
@@ -103,22 +97,15 @@ mod chip {
         }
 
         fn write(&mut self, bytes: &[u8]) {
-            if self.queue.len() + bytes.len() > TX_QUEUE {
-                let excess = (self.queue.len() + bytes.len() - TX_QUEUE).min(self.queue.len());
-                self.queue.drain(..excess);
-            }
-            self.queue.extend_from_slice(bytes);
+            self.queue.push(bytes);
         }
     }
 
     impl BluePill {
         /// Hand queued bytes to the UART while it takes them (never waits).
         fn flush_some(&mut self) {
-            let mut sent = 0;
-            while sent < self.queue.len() && self.tx.write_u8(self.queue[sent]).is_ok() {
-                sent += 1;
-            }
-            self.queue.drain(..sent);
+            let tx = &mut self.tx;
+            self.queue.drain_into(|b| tx.write_u8(b).is_ok());
         }
 
         fn show_faults(&mut self, flags: u32) {
@@ -215,21 +202,13 @@ mod chip {
             adc,
             thermistor_pin,
             tx,
-            queue: Vec::with_capacity(TX_QUEUE),
+            queue: TxQueue::default(),
         };
-        let config = firmware::Config {
-            protocol_version: smagrip_mcu_core::PROTOCOL_VERSION,
-            firmware_version: alloc::format!(
-                "smagrip-bluepill {} (reset: {reason})",
-                env!("CARGO_PKG_VERSION")
-            ),
-            sample_period_ms: 100,
-            default_deadman_ms: 1000,
-            cutoff_c: 85.0,
-            // 10 kΩ NTC, Beta 3950, 10 kΩ series resistor: the paper's divider (README).
-            thermistor: Thermistor::new(10_000.0, 3950.0, 10_000.0, 12),
-            adc_bits: 12,
-        };
+        // The divider of the README's wiring (10 kΩ NTC, Beta 3950, 10 kΩ).
+        let config = firmware::Config::paper_board(alloc::format!(
+            "smagrip-bluepill {} (reset: {reason})",
+            env!("CARGO_PKG_VERSION")
+        ));
         let mut fw = Firmware::boot(config, &mut board);
         let mut received = [0u8; 32];
         loop {

@@ -12,6 +12,7 @@ use crate::pb;
 use crate::thermistor::{Reading, Thermistor};
 use crate::{capabilities, fault_flags};
 use alloc::string::String;
+use alloc::vec::Vec;
 
 /// What the firmware needs of the hardware.
 pub trait Board {
@@ -42,6 +43,46 @@ pub struct Config {
     pub cutoff_c: f64,
     pub thermistor: Thermistor,
     pub adc_bits: u32,
+}
+
+impl Config {
+    /// The paper's board: a 10 kΩ NTC (Beta 3950) under a 10 kΩ resistor on a 12-bit ADC, a
+    /// sample every 100 ms, a 1 s dead-man, the 85 °C cutoff (proto/README.md).
+    pub fn paper_board(firmware_version: String) -> Config {
+        Config {
+            protocol_version: crate::PROTOCOL_VERSION,
+            firmware_version,
+            sample_period_ms: 100,
+            default_deadman_ms: 1000,
+            cutoff_c: 85.0,
+            thermistor: Thermistor::new(10_000.0, 3950.0, 10_000.0, 12),
+            adc_bits: 12,
+        }
+    }
+}
+
+/// Bytes waiting for a UART that is slower than the firmware writes: bounded, and when full
+/// the oldest go first, as a full line would lose them (a sample is ~25 bytes per 100 ms).
+#[derive(Debug, Default)]
+pub struct TxQueue {
+    bytes: Vec<u8>,
+}
+
+impl TxQueue {
+    pub const CAPACITY: usize = 512;
+
+    pub fn push(&mut self, bytes: &[u8]) {
+        let over = (self.bytes.len() + bytes.len()).saturating_sub(Self::CAPACITY);
+        self.bytes.drain(..over.min(self.bytes.len()));
+        let keep = bytes.len().min(Self::CAPACITY);
+        self.bytes.extend_from_slice(&bytes[bytes.len() - keep..]);
+    }
+
+    /// Hand bytes to `send` while it takes them (`false`: the UART is busy); never waits.
+    pub fn drain_into(&mut self, mut send: impl FnMut(u8) -> bool) {
+        let sent = self.bytes.iter().take_while(|&&b| send(b)).count();
+        self.bytes.drain(..sent);
+    }
 }
 
 /// The firmware's state.
@@ -126,7 +167,7 @@ impl Firmware {
 
     /// Bytes from the host.
     pub fn receive(&mut self, board: &mut impl Board, bytes: &[u8]) {
-        let mut frames = alloc::vec::Vec::new();
+        let mut frames = Vec::new();
         self.decoder.feed(bytes, |r| frames.push(r));
         for payload in frames.into_iter().flatten() {
             if let Ok(frame) = <pb::HostFrame as prost::Message>::decode(payload.as_slice()) {
@@ -286,15 +327,43 @@ mod tests {
     }
 
     fn config() -> Config {
-        Config {
-            protocol_version: 1,
-            firmware_version: "test".into(),
-            sample_period_ms: 100,
-            default_deadman_ms: 1000,
-            cutoff_c: 85.0,
-            thermistor: Thermistor::new(10_000.0, 3950.0, 10_000.0, 12),
-            adc_bits: 12,
-        }
+        Config::paper_board("test".into())
+    }
+
+    #[test]
+    fn the_tx_queue_is_bounded_keeps_the_newest_and_sends_while_the_uart_takes() {
+        let mut q = TxQueue::default();
+        q.push(&[1; 400]);
+        q.push(&[2; 200]);
+        let mut out = Vec::new();
+        // The UART takes 99 bytes, then is busy.
+        q.drain_into(|b| {
+            let free = out.len() < 99;
+            if free {
+                out.push(b);
+            }
+            free
+        });
+        assert_eq!(out.len(), 99);
+        assert!(
+            out.iter().all(|&b| b == 1),
+            "the oldest 88 were dropped, the rest go in order"
+        );
+        let mut rest = Vec::new();
+        q.drain_into(|b| {
+            rest.push(b);
+            true
+        });
+        assert_eq!(rest.len(), TxQueue::CAPACITY - 99);
+        assert_eq!(rest[..213], [1; 213]);
+        assert_eq!(rest[213..], [2; 200]);
+        q.push(&[3; 600]);
+        let mut all = Vec::new();
+        q.drain_into(|b| {
+            all.push(b);
+            true
+        });
+        assert_eq!(all, [3; TxQueue::CAPACITY]);
     }
 
     fn frames(bench: &mut Bench) -> Vec<pb::McuFrame> {

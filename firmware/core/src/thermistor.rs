@@ -1,23 +1,33 @@
-//! ADC counts → °C for an NTC thermistor in a divider (Beta model), with the open and short
-//! readings the firmware treats as sensor faults. The host's plant model uses this same
-//! conversion for what its simulated firmware reports (`smagrip::plant::Thermistor`).
+//! An NTC thermistor in a divider read by an ADC (Beta model): °C → counts (what the ADC reads,
+//! for simulated boards) and counts → °C (what the firmware reports), with the open and short
+//! readings the firmware treats as sensor faults. The one model of the divider: the host's
+//! plant (`smagrip::plant::Thermistor` is this type) and the QEMU board use it too.
 
 /// 0 °C in kelvin.
 pub const KELVIN_OFFSET: f64 = 273.15;
 /// 25 °C in kelvin, the Beta model's reference.
 pub const T25_K: f64 = 25.0 + KELVIN_OFFSET;
 
-/// Natural logarithm: the platform's with `std`, libm's on the chip.
-fn ln(x: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        extern crate std;
+#[cfg(feature = "std")]
+extern crate std;
+
+/// The float functions: the platform's with `std` (the host: bit-identical to its plant model
+/// before this crate existed), libm's on the chip.
+#[cfg(feature = "std")]
+mod float {
+    pub fn ln(x: f64) -> f64 {
         x.ln()
     }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::log(x)
+    pub fn exp(x: f64) -> f64 {
+        x.exp()
     }
+    pub fn round(x: f64) -> f64 {
+        x.round()
+    }
+}
+#[cfg(not(feature = "std"))]
+mod float {
+    pub use libm::{exp, log as ln, round};
 }
 
 /// The divider: NTC to ground, `series_resistor_ohm` to the reference; counts rise with the
@@ -62,7 +72,30 @@ impl Thermistor {
             return -KELVIN_OFFSET;
         }
         let r = self.series_resistor_ohm * c / (full - c);
-        1.0 / (1.0 / T25_K + ln(r / self.r25_ohm) / self.beta_k) - KELVIN_OFFSET
+        1.0 / (1.0 / T25_K + float::ln(r / self.r25_ohm) / self.beta_k) - KELVIN_OFFSET
+    }
+
+    /// NTC resistance at a temperature (Beta model).
+    pub fn resistance_ohm(&self, temp_c: f64) -> f64 {
+        let t_k = temp_c + KELVIN_OFFSET;
+        self.r25_ohm * float::exp(self.beta_k * (1.0 / t_k - 1.0 / T25_K))
+    }
+
+    /// ADC counts the divider produces at a temperature (nearest count, clamped).
+    pub fn counts(&self, temp_c: f64) -> u32 {
+        if temp_c.is_nan() {
+            return 0;
+        }
+        let r = self.resistance_ohm(temp_c);
+        let ratio = r / (r + self.series_resistor_ohm);
+        let counts = float::round(ratio * f64::from(self.full_scale_counts));
+        counts.clamp(0.0, f64::from(self.full_scale_counts)) as u32
+    }
+
+    /// Temperature step of one ADC count near `temp_c`.
+    pub fn resolution_c(&self, temp_c: f64) -> f64 {
+        let c = self.counts(temp_c);
+        (self.temperature_c(c.saturating_sub(1)) - self.temperature_c(c)).abs()
     }
 
     /// The reading, classified.

@@ -25,15 +25,14 @@ fn main() {
 mod chip {
     extern crate alloc;
 
-    use alloc::vec::Vec;
     use core::ptr::{read_volatile, write_volatile};
     use core::sync::atomic::{AtomicU32, Ordering};
     use cortex_m::peripheral::syst::SystClkSource;
     use cortex_m_rt::{entry, exception};
     use embedded_alloc::LlffHeap as Heap;
     use panic_halt as _;
-    use smagrip_mcu_core::firmware::{self, Board, Firmware};
-    use smagrip_mcu_core::thermistor::{KELVIN_OFFSET, T25_K, Thermistor};
+    use smagrip_mcu_core::firmware::{self, Board, Firmware, TxQueue};
+    use smagrip_mcu_core::thermistor::Thermistor;
 
     #[global_allocator]
     static HEAP: Heap = Heap::empty();
@@ -100,7 +99,7 @@ mod chip {
         outputs: (u16, bool),
         spring: Spring,
         thermistor: Thermistor,
-        queue: Vec<u8>,
+        queue: TxQueue,
     }
 
     impl Board for QemuBoard {
@@ -117,31 +116,25 @@ mod chip {
         }
 
         fn read_adc(&mut self) -> u32 {
-            // The divider's counts at the spring's temperature (the inverse of the firmware's
-            // conversion), as the real ADC would read them.
-            let t = self.thermistor;
-            let t_k = self.spring.temp_c + KELVIN_OFFSET;
-            let r = t.r25_ohm * libm::exp(t.beta_k * (1.0 / t_k - 1.0 / T25_K));
-            let counts = r / (r + t.series_resistor_ohm) * f64::from(t.full_scale_counts);
-            (counts + 0.5).clamp(0.0, f64::from(t.full_scale_counts)) as u32
+            // The divider's counts at the spring's temperature, as the real ADC would read them.
+            self.thermistor.counts(self.spring.temp_c)
         }
 
         fn write(&mut self, bytes: &[u8]) {
-            if self.queue.len() + bytes.len() <= 512 {
-                self.queue.extend_from_slice(bytes);
-            }
+            self.queue.push(bytes);
         }
     }
 
     impl QemuBoard {
         fn flush_some(&mut self) {
-            let mut sent = 0;
             // SAFETY: USART1's registers, this program's only user of them.
-            while sent < self.queue.len() && unsafe { read_volatile(reg(SR)) } & SR_TXE != 0 {
-                unsafe { write_volatile(reg(DR), u32::from(self.queue[sent])) };
-                sent += 1;
-            }
-            self.queue.drain(..sent);
+            self.queue.drain_into(|b| unsafe {
+                let ready = read_volatile(reg(SR)) & SR_TXE != 0;
+                if ready {
+                    write_volatile(reg(DR), u32::from(b));
+                }
+                ready
+            });
         }
     }
 
@@ -170,24 +163,15 @@ mod chip {
             write_volatile(reg(BRR), 24_000_000 / 115_200);
             write_volatile(reg(CR1), CR1_UE | CR1_TE | CR1_RE);
         }
-        let thermistor = Thermistor::new(10_000.0, 3950.0, 10_000.0, 12);
+        let config = firmware::Config::paper_board(alloc::format!(
+            "smagrip-qemu {} (stm32vldiscovery)",
+            env!("CARGO_PKG_VERSION")
+        ));
         let mut board = QemuBoard {
             outputs: firmware::SAFE,
             spring: Spring { temp_c: 25.0 },
-            thermistor,
-            queue: Vec::with_capacity(512),
-        };
-        let config = firmware::Config {
-            protocol_version: smagrip_mcu_core::PROTOCOL_VERSION,
-            firmware_version: alloc::format!(
-                "smagrip-qemu {} (stm32vldiscovery)",
-                env!("CARGO_PKG_VERSION")
-            ),
-            sample_period_ms: 100,
-            default_deadman_ms: 1000,
-            cutoff_c: 85.0,
-            thermistor,
-            adc_bits: 12,
+            thermistor: config.thermistor,
+            queue: TxQueue::default(),
         };
         let mut fw = Firmware::boot(config, &mut board);
         let mut last_ms = board.now_ms();
