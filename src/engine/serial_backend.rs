@@ -11,8 +11,8 @@
 //! safe state (which the MCU's dead-man enforces anyway once commands stop).
 //!
 //! What the MCU says counts: its fault frames and rising fault flags, and a
-//! restart while connected (a new hello after samples were flowing, or its
-//! clock going backwards), reach the supervisor as [`DeviceReport`]s; every
+//! restart while connected (its sample clock going backwards), reach the
+//! supervisor as [`DeviceReport`]s; every
 //! sample carries the actuation the MCU applies, which the supervisor checks
 //! against the command. Faults can only be cleared while the link is up with
 //! a fresh, valid sample and no MCU fault flag ([`Backend::clear_blocker`]).
@@ -346,8 +346,7 @@ async fn io_task(
             }
         };
         // What the line held before this open (a board's boot hello and samples buffered by the
-        // adapter or a pty) is not an answer to our hello: it would look like a second hello,
-        // an MCU restart, once the real answer comes.
+        // adapter or a pty) belongs to no connection of ours: the handshake starts on fresh bytes.
         if let Err(e) = tokio_serial::SerialPort::clear(&port, tokio_serial::ClearBuffer::Input) {
             tracing::debug!("could not flush {path}'s input: {e}");
         }
@@ -527,8 +526,6 @@ async fn exchange<D: Dialect>(
 struct Framed {
     decoder: Decoder,
     seq: u32,
-    /// A sample has arrived on this connection (a hello after that is a restart).
-    sampling: bool,
     last_mcu_time_ms: Option<u32>,
     last_flags: u32,
 }
@@ -538,7 +535,6 @@ impl Framed {
         Framed {
             decoder,
             seq: 0,
-            sampling: false,
             last_mcu_time_ms: None,
             last_flags: 0,
         }
@@ -557,7 +553,10 @@ impl Dialect for Framed {
                 Some(pb::mcu_frame::Body::Sample(s)) => {
                     sampled = true;
                     let now = Instant::now();
-                    // The MCU's clock only wraps after 49 days: going back otherwise is a restart.
+                    // The MCU's clock only wraps after 49 days: going back otherwise is a
+                    // restart — the one sign of it. A hello on a live link is not: the host
+                    // repeats its hello until answered, so answers can arrive late or twice,
+                    // and an adapter may still hold the boot hello from before the port opened.
                     if let Some(prev) = self.last_mcu_time_ms
                         && s.mcu_time_ms < prev
                         && !(prev > u32::MAX - 60_000 && s.mcu_time_ms < 60_000)
@@ -568,7 +567,6 @@ impl Dialect for Framed {
                         )));
                     }
                     self.last_mcu_time_ms = Some(s.mcu_time_ms);
-                    self.sampling = true;
                     let rising = s.fault_flags & !self.last_flags;
                     // Sensor flags read as an invalid temperature (the supervisor's own fault).
                     let own = rising & (fault_flags::DEADMAN | fault_flags::OVER_TEMPERATURE);
@@ -601,17 +599,8 @@ impl Dialect for Framed {
                         format!("{} ({flags})", f.detail)
                     }));
                 }
-                Some(pb::mcu_frame::Body::Hello(h)) if self.sampling => {
-                    shared.report(DeviceReport::Reset(format!(
-                        "the MCU restarted (a new hello, firmware {}, while samples were flowing)",
-                        h.firmware_version
-                    )));
-                    // Samples from the restarted MCU start its clock again.
-                    self.last_mcu_time_ms = None;
-                    self.sampling = false;
-                }
-                // A repeated answer to our own handshake.
-                Some(pb::mcu_frame::Body::Hello(_)) => {}
+                // A late or repeated answer to our own hello, or a stale boot hello; a real
+                // restart shows in the next sample's clock.
                 _ => {}
             }
         }

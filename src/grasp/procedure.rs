@@ -128,11 +128,6 @@ impl GraspRun {
         (run, vec![Step::SetSetpoint(temp_c)])
     }
 
-    /// The temperature of the current attempt.
-    pub fn temp_c(&self) -> f64 {
-        self.temp_c
-    }
-
     /// Engine time of the last sample this procedure used.
     pub fn last_t_s(&self) -> Option<f64> {
         self.last_t_s

@@ -39,15 +39,6 @@ pub enum AfterJob {
     Hold,
 }
 
-impl AfterJob {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            AfterJob::Idle => "idle",
-            AfterJob::Hold => "hold",
-        }
-    }
-}
-
 /// Longest `?wait_s=` a client may ask of `GET /grasp-jobs/{id}`.
 pub const MAX_WAIT_S: f64 = 300.0;
 

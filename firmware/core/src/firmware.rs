@@ -236,13 +236,12 @@ impl Firmware {
         }
         self.next_sample_ms = now.wrapping_add(self.cfg.sample_period_ms);
         let adc = board.read_adc();
-        let reading = self.cfg.thermistor.read(adc);
-        let sensor_flag = match reading {
+        let temp_c = self.cfg.thermistor.temperature_c(adc);
+        let sensor_flag = match self.cfg.thermistor.read(adc) {
             Reading::Open => fault_flags::SENSOR_OPEN,
             Reading::Short => fault_flags::SENSOR_SHORT,
             Reading::Celsius(_) => 0,
         };
-        let temp_c = self.cfg.thermistor.temperature_c(adc);
         if sensor_flag != 0 && self.flags & sensor_flag == 0 {
             self.fault(
                 board,

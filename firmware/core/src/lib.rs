@@ -20,6 +20,28 @@ pub mod firmware;
 pub mod frame;
 pub mod thermistor;
 
+#[cfg(feature = "std")]
+extern crate std;
+
+/// The float functions `core` lacks: the platform's with `std` (the host: bit-identical to its
+/// plant model before this crate existed), libm's on the chip.
+#[cfg(feature = "std")]
+mod float {
+    pub fn ln(x: f64) -> f64 {
+        x.ln()
+    }
+    pub fn exp(x: f64) -> f64 {
+        x.exp()
+    }
+    pub fn round(x: f64) -> f64 {
+        x.round()
+    }
+}
+#[cfg(not(feature = "std"))]
+mod float {
+    pub use libm::{exp, log as ln, round};
+}
+
 /// Messages generated from `proto/mcu.proto`.
 #[allow(clippy::all, missing_docs)]
 pub mod pb {

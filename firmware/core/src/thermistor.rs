@@ -8,27 +8,7 @@ pub const KELVIN_OFFSET: f64 = 273.15;
 /// 25 °C in kelvin, the Beta model's reference.
 pub const T25_K: f64 = 25.0 + KELVIN_OFFSET;
 
-#[cfg(feature = "std")]
-extern crate std;
-
-/// The float functions: the platform's with `std` (the host: bit-identical to its plant model
-/// before this crate existed), libm's on the chip.
-#[cfg(feature = "std")]
-mod float {
-    pub fn ln(x: f64) -> f64 {
-        x.ln()
-    }
-    pub fn exp(x: f64) -> f64 {
-        x.exp()
-    }
-    pub fn round(x: f64) -> f64 {
-        x.round()
-    }
-}
-#[cfg(not(feature = "std"))]
-mod float {
-    pub use libm::{exp, log as ln, round};
-}
+use crate::float;
 
 /// The divider: NTC to ground, `series_resistor_ohm` to the reference; counts rise with the
 /// NTC's resistance (full scale = open thermistor, 0 = shorted).
