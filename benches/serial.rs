@@ -87,6 +87,7 @@ async fn run(n: usize) {
             seq += 1;
             port.write_all(&encode_message(&link::command(
                 seq,
+                0,
                 action.actuation(),
                 1000,
             )))

@@ -113,6 +113,9 @@ pub enum FaultKind {
     McuReset,
     /// The MCU applies something other than what was commanded.
     ActuationMismatch,
+    /// Another spring of the gripper latched a fault (`fault_scope = "gripper"`):
+    /// a gripper with one jaw hot still grips, so every spring is held safe.
+    OtherSpring,
 }
 
 /// What the device itself says about its safety, beyond the reading. The
@@ -126,7 +129,7 @@ pub enum DeviceReport {
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 11] = [
+    pub const ALL: [FaultKind; 12] = [
         FaultKind::OverTemperature,
         FaultKind::SensorInvalid,
         FaultKind::SensorOutOfRange,
@@ -138,6 +141,7 @@ impl FaultKind {
         FaultKind::McuFault,
         FaultKind::McuReset,
         FaultKind::ActuationMismatch,
+        FaultKind::OtherSpring,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -153,6 +157,7 @@ impl FaultKind {
             FaultKind::McuFault => "mcu_fault",
             FaultKind::McuReset => "mcu_reset",
             FaultKind::ActuationMismatch => "actuation_mismatch",
+            FaultKind::OtherSpring => "other_spring",
         }
     }
 }
@@ -172,7 +177,17 @@ pub struct Fault {
     pub t_s: f64,
     /// The evidence, for a person.
     pub detail: String,
+    /// The spring whose supervisor latched it (`[[springs]]` name; `default` with one spring).
+    #[serde(default = "default_spring_name")]
+    pub spring: String,
 }
+
+fn default_spring_name() -> String {
+    DEFAULT_SPRING.to_owned()
+}
+
+/// The name of the one spring of a configuration without `[[springs]]`.
+pub const DEFAULT_SPRING: &str = "default";
 
 /// One tick's evidence.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -234,6 +249,8 @@ impl Window {
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: SafetyConfig,
+    /// The spring this supervisor watches, named in its faults.
+    spring: String,
     faults: Vec<Fault>,
     stuck: Option<(u64, f64)>,
     runaway: Option<Window>,
@@ -248,8 +265,14 @@ const DUTY_TOLERANCE_PCT: f64 = 0.5;
 
 impl Supervisor {
     pub fn new(cfg: SafetyConfig) -> Supervisor {
+        Supervisor::named(cfg, DEFAULT_SPRING)
+    }
+
+    /// A supervisor for the spring `spring` (its faults carry the name).
+    pub fn named(cfg: SafetyConfig, spring: &str) -> Supervisor {
         Supervisor {
             cfg,
+            spring: spring.to_owned(),
             faults: Vec::new(),
             stuck: None,
             runaway: None,
@@ -270,6 +293,27 @@ impl Supervisor {
 
     pub fn faults(&self) -> &[Fault] {
         &self.faults
+    }
+
+    pub fn spring(&self) -> &str {
+        &self.spring
+    }
+
+    /// Latch a fault found outside this spring's own checks (another spring's
+    /// fault under `fault_scope = "gripper"`); `None` when one of that kind is
+    /// already latched.
+    pub fn latch(&mut self, kind: FaultKind, t_s: f64, detail: String) -> Option<Fault> {
+        if self.faults.iter().any(|f| f.kind == kind) {
+            return None;
+        }
+        let fault = Fault {
+            kind,
+            t_s,
+            detail,
+            spring: self.spring.clone(),
+        };
+        self.faults.push(fault.clone());
+        Some(fault)
     }
 
     /// Forget latched faults and the detectors' history; returns what was cleared.
@@ -368,20 +412,10 @@ impl Supervisor {
                 self.track_plausibility(input, t, &mut found);
             }
         }
-        let mut latched = Vec::new();
-        for (kind, detail) in found {
-            if self.faults.iter().any(|f| f.kind == kind) {
-                continue;
-            }
-            let fault = Fault {
-                kind,
-                t_s: input.t_s,
-                detail,
-            };
-            self.faults.push(fault.clone());
-            latched.push(fault);
-        }
-        latched
+        found
+            .into_iter()
+            .filter_map(|(kind, detail)| self.latch(kind, input.t_s, detail))
+            .collect()
     }
 
     /// The detectors that need history: stuck sensor, runaway, uncommanded heating.

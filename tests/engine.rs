@@ -83,9 +83,9 @@ async fn lockstep_run_regulates_records_and_ends_safe() {
             .all(|r| r.setpoint_c == Some(45.0) && r.ambient_c == Some(25.0))
     );
 
-    assert_eq!(handle.latest().unwrap().state, EngineState::Regulating);
+    assert_eq!(handle.latest()[0].state, EngineState::Regulating);
     // Leaving the loop commands heater off, fan on.
-    assert_eq!(core.last_action(), Action::SAFE);
+    assert_eq!(core.springs()[0].last_action(), Action::SAFE);
 }
 
 #[tokio::test]

@@ -187,7 +187,7 @@ async fn sensor_fault_turns_the_heater_off(kind: &str) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_protocol_version_mismatch_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
-    let emu = Emulator::start(dir.path(), &["--protocol-version", "2"]);
+    let emu = Emulator::start(dir.path(), &["--protocol-version", "3"]);
     smagrip::dqn::inference::init_runtime(&smagrip::dqn::inference::BackendRequest::Tract).unwrap();
     let cfg = serial_config(dir.path(), &emu.link);
     let factory = smagrip::controllers::ControllerFactory::new(cfg.controllers, None);
@@ -196,7 +196,7 @@ async fn a_protocol_version_mismatch_is_a_clear_error() {
         Err(e) => e.to_string(),
     };
     assert!(
-        err.contains("protocol version 2") && err.contains("speaks 1"),
+        err.contains("protocol version 3") && err.contains("speaks 2"),
         "{err}"
     );
 }
@@ -212,7 +212,7 @@ async fn the_dead_man_turns_the_heater_off_when_the_host_goes_quiet() {
         .await
         .unwrap();
     let heat = smagrip::actions::Action::FULL_HEAT.actuation();
-    port.write_all(&encode_message(&link::command(1, heat, 300)))
+    port.write_all(&encode_message(&link::command(1, 0, heat, 300)))
         .await
         .unwrap();
     let sent = Instant::now();

@@ -110,6 +110,18 @@ impl ControlCore {
         }
     }
 
+    /// Name the spring this core controls (its supervisor's faults and its
+    /// telemetry carry the name); `default` until named.
+    pub fn with_name(mut self, name: &str) -> Self {
+        self.supervisor = Supervisor::named(*self.supervisor.config(), name);
+        self
+    }
+
+    /// The spring's name.
+    pub fn name(&self) -> &str {
+        self.supervisor.spring()
+    }
+
     pub fn config(&self) -> &CoreConfig {
         &self.cfg
     }
@@ -135,18 +147,24 @@ impl ControlCore {
         &self.supervisor
     }
 
+    /// Whether [`Self::set_setpoint`] would accept this setpoint.
+    pub fn check_setpoint(&self, setpoint_c: Option<f64>) -> Result<(), SetpointRejected> {
+        match setpoint_c {
+            Some(sp) if !self.supervisor.setpoint_allowed(sp) => {
+                let c = self.supervisor.config();
+                Err(SetpointRejected {
+                    setpoint_c: sp,
+                    min_c: c.min_temp_c,
+                    max_c: c.max_temp_c,
+                })
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Set or clear (`None` → idle) the setpoint.
     pub fn set_setpoint(&mut self, setpoint_c: Option<f64>) -> Result<(), SetpointRejected> {
-        if let Some(sp) = setpoint_c
-            && !self.supervisor.setpoint_allowed(sp)
-        {
-            let c = self.supervisor.config();
-            return Err(SetpointRejected {
-                setpoint_c: sp,
-                min_c: c.min_temp_c,
-                max_c: c.max_temp_c,
-            });
-        }
+        self.check_setpoint(setpoint_c)?;
         // A setpoint from outside (the API, a job) ends an experiment being played.
         if self.program.take().is_some() {
             tracing::info!("experiment stopped by a new setpoint");
@@ -234,6 +252,36 @@ impl ControlCore {
         }
         self.fresh_start = true;
         Ok(self.supervisor.clear())
+    }
+
+    /// Why faults must not be cleared now (the backend is unhealthy), if so.
+    pub fn clear_blocker(&self) -> Option<String> {
+        self.backend.clear_blocker()
+    }
+
+    /// Latch a fault found outside this spring (another spring's, under
+    /// `fault_scope = "gripper"`) and command the safe state now, replacing
+    /// this tick's action. Returns the fault if it newly latched.
+    pub fn hold_safe(
+        &mut self,
+        t_s: f64,
+        kind: crate::safety::FaultKind,
+        detail: String,
+    ) -> Option<Fault> {
+        let fault = self.supervisor.latch(kind, t_s, detail);
+        self.fresh_start = true;
+        if self.program.take().is_some() {
+            tracing::warn!(t_s, spring = self.name(), "experiment stopped by a fault");
+            self.open_loop = None;
+            self.setpoint_c = None;
+        }
+        if self.last_action != Action::SAFE {
+            self.last_action = Action::SAFE;
+            if let Err(e) = self.backend.actuate(Action::SAFE.actuation()) {
+                self.pending_backend_error = Some(e);
+            }
+        }
+        fault
     }
 
     /// Leave the plant safe: heater off, fan on (shutdown, loop exit).
@@ -341,6 +389,7 @@ impl ControlCore {
                 tick_latency_s,
                 tick_lateness_s: 0.0,
                 faults: self.supervisor.faults().to_vec(),
+                spring: self.supervisor.spring().to_owned(),
                 run: self.in_run().then_some(self.run_seq),
             },
             row,

@@ -6,8 +6,14 @@
 //!                                   │ engine │  latest (watch) ───────▶ status, metrics
 //!  pacer (interval / lockstep) ───▶ │  task  │  rows (mpsc) ──────────▶ recorder thread
 //!                                   └───┬────┘
-//!                          ControlCore::tick (sync: backend → safety → controller)
+//!                          Gripper::tick (sync: every spring's ControlCore::tick —
+//!                                         backend → safety → controller — then the
+//!                                         fault rule across springs)
 //! ```
+//!
+//! One loop drives every spring of the gripper ([`gripper`]): each spring's
+//! core ticks in the same period, one after the other, and each publishes its
+//! own sample (named by its spring) and recording rows (a run per spring).
 //!
 //! The loop runs on a dedicated OS thread with its own single-threaded
 //! runtime ([`Engine::spawn`]). It awaits only its pacer and, between ticks,
@@ -26,6 +32,7 @@
 pub mod backend;
 pub mod core;
 pub mod external_backend;
+pub mod gripper;
 pub mod recorder;
 pub mod serial_backend;
 pub mod sim_backend;
@@ -34,6 +41,7 @@ pub mod telemetry;
 pub use backend::{Backend, BackendError, BackendKind, Sample, SimTruth};
 pub use core::{ClearRefused, ControlCore, CoreConfig, SetpointRejected, Tick};
 pub use external_backend::ExternalBackend;
+pub use gripper::{FaultScope, Gripper, GripperError, Springs};
 pub use sim_backend::SimBackend;
 pub use telemetry::{EngineEvent, EngineState, TelemetrySample};
 
@@ -84,30 +92,39 @@ impl Default for EngineConfig {
     }
 }
 
-/// What the loop tells the recorder: run boundaries and rows.
+/// What the loop tells the recorder: run boundaries and rows. Runs are per
+/// spring: `spring` is the spring's index in the gripper, `run` its core's
+/// run number.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunEvent {
     /// Regulation started from idle: a new run.
     Started {
+        spring: usize,
         run: u64,
         t_s: f64,
         setpoint_c: f64,
         controller: crate::control::ControllerKind,
     },
     /// One control period of a run.
-    Row { run: u64, row: RecordingRow },
+    Row {
+        spring: usize,
+        run: u64,
+        row: RecordingRow,
+    },
     /// The run ended (back to idle, or the loop stopped).
-    Ended { run: u64, t_s: f64 },
+    Ended { spring: usize, run: u64, t_s: f64 },
 }
 
 /// Requests to the loop; each carries a oneshot for the answer.
 pub enum EngineCommand {
     SetSetpoint {
+        springs: Springs,
         setpoint_c: Option<f64>,
         reply: oneshot::Sender<Result<(), SetpointRejected>>,
     },
+    /// A controller for each listed spring (by index).
     SetController {
-        controller: Box<dyn Controller>,
+        controllers: Vec<(usize, Box<dyn Controller>)>,
         reply: oneshot::Sender<()>,
     },
     ClearFaults {
@@ -170,10 +187,13 @@ pub trait TickObserver: Send + Sync {
 pub struct EngineHandle {
     commands: mpsc::Sender<EngineCommand>,
     events: broadcast::Sender<EngineEvent>,
-    latest: watch::Receiver<Option<TelemetrySample>>,
+    /// The latest tick: one sample per spring, in spring order (empty before the first).
+    latest: watch::Receiver<Vec<TelemetrySample>>,
     stats: Arc<EngineStats>,
-    /// The setpoint most recently accepted (f64 bits; NaN = idle), shared by all handles.
-    commanded: Arc<AtomicU64>,
+    /// Each spring's setpoint most recently accepted (f64 bits; NaN = idle), shared by all handles.
+    commanded: Arc<[AtomicU64]>,
+    /// The springs' names, in order.
+    springs: Arc<[String]>,
 }
 
 impl EngineHandle {
@@ -189,26 +209,63 @@ impl EngineHandle {
         rx.await.map_err(|_| EngineError::Stopped)
     }
 
-    /// Set the setpoint (`None`: idle). Takes effect on the next tick.
+    /// The springs' names, in order (index = [`Springs::One`]).
+    pub fn springs(&self) -> &[String] {
+        &self.springs
+    }
+
+    /// The index of the spring named `name`.
+    pub fn spring_index(&self, name: &str) -> Option<usize> {
+        self.springs.iter().position(|s| s == name)
+    }
+
+    /// Set every spring's setpoint (`None`: idle). Takes effect on the next tick.
     pub async fn set_setpoint(&self, setpoint_c: Option<f64>) -> Result<(), EngineError> {
-        self.request(|reply| EngineCommand::SetSetpoint { setpoint_c, reply })
-            .await??;
-        self.commanded
-            .store(setpoint_c.unwrap_or(f64::NAN).to_bits(), Ordering::Relaxed);
+        self.set_springs_setpoint(Springs::All, setpoint_c).await
+    }
+
+    /// Set the setpoint of all springs or of one (`None`: idle); all or none
+    /// of the targeted springs change. Takes effect on the next tick.
+    pub async fn set_springs_setpoint(
+        &self,
+        springs: Springs,
+        setpoint_c: Option<f64>,
+    ) -> Result<(), EngineError> {
+        self.request(|reply| EngineCommand::SetSetpoint {
+            springs,
+            setpoint_c,
+            reply,
+        })
+        .await??;
+        let bits = setpoint_c.unwrap_or(f64::NAN).to_bits();
+        for (i, c) in self.commanded.iter().enumerate() {
+            if springs == Springs::All || springs == Springs::One(i) {
+                c.store(bits, Ordering::Relaxed);
+            }
+        }
         Ok(())
     }
 
-    /// The setpoint last accepted through any handle (`None`: idle). It takes
-    /// effect at the next tick, so it can run one period ahead of [`Self::latest`].
-    pub fn commanded_setpoint(&self) -> Option<f64> {
-        let v = f64::from_bits(self.commanded.load(Ordering::Relaxed));
+    /// Spring `index`'s setpoint last accepted through any handle (`None`:
+    /// idle). It takes effect at the next tick, so it can run one period ahead
+    /// of [`Self::latest`].
+    pub fn commanded_setpoint(&self, index: usize) -> Option<f64> {
+        let v = f64::from_bits(self.commanded.get(index)?.load(Ordering::Relaxed));
         (!v.is_nan()).then_some(v)
     }
 
-    /// Switch controllers live (bumpless).
-    pub async fn set_controller(&self, controller: Box<dyn Controller>) -> Result<(), EngineError> {
-        self.request(|reply| EngineCommand::SetController { controller, reply })
+    /// Switch controllers live (bumpless): one for each listed spring index.
+    pub async fn set_controllers(
+        &self,
+        controllers: Vec<(usize, Box<dyn Controller>)>,
+    ) -> Result<(), EngineError> {
+        self.request(|reply| EngineCommand::SetController { controllers, reply })
             .await
+    }
+
+    /// Switch the controller of a one-spring engine (of its first spring).
+    pub async fn set_controller(&self, controller: Box<dyn Controller>) -> Result<(), EngineError> {
+        self.set_controllers(vec![(0, controller)]).await
     }
 
     /// Clear latched faults; returns what was cleared.
@@ -227,12 +284,17 @@ impl EngineHandle {
         self.events.subscribe()
     }
 
-    /// The most recent tick, if any.
-    pub fn latest(&self) -> Option<TelemetrySample> {
+    /// The most recent tick: a sample per spring, in spring order (empty before the first tick).
+    pub fn latest(&self) -> Vec<TelemetrySample> {
         self.latest.borrow().clone()
     }
 
-    pub fn watch_latest(&self) -> watch::Receiver<Option<TelemetrySample>> {
+    /// Engine time of the most recent tick.
+    pub fn latest_t_s(&self) -> Option<f64> {
+        self.latest.borrow().first().map(|s| s.t_s)
+    }
+
+    pub fn watch_latest(&self) -> watch::Receiver<Vec<TelemetrySample>> {
         self.latest.clone()
     }
 
@@ -246,10 +308,10 @@ impl EngineHandle {
     }
 }
 
-/// A spawned engine: its handle and the task, which returns the core when it stops.
+/// A spawned engine: its handle and the task, which returns the springs when it stops.
 pub struct Engine {
     pub handle: EngineHandle,
-    done: oneshot::Receiver<ControlCore>,
+    done: oneshot::Receiver<Gripper>,
     thread: std::thread::JoinHandle<()>,
 }
 
@@ -265,32 +327,35 @@ impl Engine {
     /// the worker it would run on. `rows` receives the canonical recording
     /// rows while a setpoint is set.
     pub fn spawn(
-        core: ControlCore,
+        gripper: impl Into<Gripper>,
         cfg: EngineConfig,
         rows: Option<mpsc::Sender<RunEvent>>,
     ) -> std::io::Result<Engine> {
-        Engine::spawn_observed(core, cfg, rows, None)
+        Engine::spawn_observed(gripper.into(), cfg, rows, None)
     }
 
     /// [`Engine::spawn`] with a [`TickObserver`] called on every tick.
     pub fn spawn_observed(
-        core: ControlCore,
+        core: Gripper,
         cfg: EngineConfig,
         rows: Option<mpsc::Sender<RunEvent>>,
         observer: Option<Arc<dyn TickObserver>>,
     ) -> std::io::Result<Engine> {
         let (cmd_tx, cmd_rx) = mpsc::channel(cfg.command_capacity.max(1));
         let (events, _) = broadcast::channel(cfg.event_capacity.max(1));
-        let (latest_tx, latest_rx) = watch::channel(None);
+        let (latest_tx, latest_rx) = watch::channel(Vec::new());
         let stats = Arc::new(EngineStats::default());
         let handle = EngineHandle {
             commands: cmd_tx,
             events: events.clone(),
             latest: latest_rx,
             stats: stats.clone(),
-            commanded: Arc::new(AtomicU64::new(
-                core.setpoint_c().unwrap_or(f64::NAN).to_bits(),
-            )),
+            commanded: core
+                .springs()
+                .iter()
+                .map(|c| AtomicU64::new(c.setpoint_c().unwrap_or(f64::NAN).to_bits()))
+                .collect(),
+            springs: core.springs().iter().map(|c| c.name().to_owned()).collect(),
         };
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()
@@ -320,8 +385,8 @@ impl Engine {
         })
     }
 
-    /// Wait for the loop to stop; returns the core (backend, controller, supervisor).
-    pub async fn join(self) -> Result<ControlCore, EngineCrashed> {
+    /// Wait for the loop to stop; returns the springs (backends, controllers, supervisors).
+    pub async fn join(self) -> Result<Gripper, EngineCrashed> {
         let core = self.done.await.map_err(|_| EngineCrashed)?;
         // The thread has sent the core and is about to return.
         let _ = self.thread.join();
@@ -356,26 +421,43 @@ fn raise_priority(priority: i32) {
 
 /// Carry out one command; `Break` means stop the loop.
 fn apply(
-    core: &mut ControlCore,
+    core: &mut Gripper,
     command: EngineCommand,
     t_s: f64,
     publish: &mut impl FnMut(EngineEvent),
 ) -> std::ops::ControlFlow<()> {
     match command {
-        EngineCommand::SetSetpoint { setpoint_c, reply } => {
-            let result = core.set_setpoint(setpoint_c);
+        EngineCommand::SetSetpoint {
+            springs,
+            setpoint_c,
+            reply,
+        } => {
+            let result = core.set_setpoint(springs, setpoint_c);
             if result.is_ok() {
-                publish(EngineEvent::SetpointChanged { t_s, setpoint_c });
+                for (i, c) in core.springs().iter().enumerate() {
+                    if springs == Springs::All || springs == Springs::One(i) {
+                        publish(EngineEvent::SetpointChanged {
+                            t_s,
+                            spring: c.name().to_owned(),
+                            setpoint_c,
+                        });
+                    }
+                }
             }
             let _ = reply.send(result);
         }
-        EngineCommand::SetController { controller, reply } => {
-            let kind = controller.kind();
-            core.set_controller(controller);
-            publish(EngineEvent::ControllerChanged {
-                t_s,
-                controller: kind,
-            });
+        EngineCommand::SetController { controllers, reply } => {
+            for (i, controller) in controllers {
+                let kind = controller.kind();
+                if let Some(c) = core.spring_mut(i) {
+                    c.set_controller(controller);
+                    publish(EngineEvent::ControllerChanged {
+                        t_s,
+                        spring: c.name().to_owned(),
+                        controller: kind,
+                    });
+                }
+            }
             let _ = reply.send(());
         }
         EngineCommand::ClearFaults { reply } => {
@@ -397,13 +479,13 @@ fn apply(
 struct LoopIo {
     commands: mpsc::Receiver<EngineCommand>,
     events: broadcast::Sender<EngineEvent>,
-    latest: watch::Sender<Option<TelemetrySample>>,
+    latest: watch::Sender<Vec<TelemetrySample>>,
     rows: Option<mpsc::Sender<RunEvent>>,
     stats: Arc<EngineStats>,
     observer: Option<Arc<dyn TickObserver>>,
 }
 
-async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> ControlCore {
+async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
     let LoopIo {
         mut commands,
         events,
@@ -412,7 +494,8 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
         stats,
         observer,
     } = io;
-    let period_s = core.config().period_s;
+    // Every spring of a gripper shares the period (the daemon configures one).
+    let period_s = core.springs()[0].config().period_s;
     let (wall_period, speed) = match cfg.pacing {
         Pacing::RealTime { speed } => (Duration::from_secs_f64(period_s / speed), speed),
         Pacing::Lockstep => (Duration::from_secs_f64(period_s), f64::INFINITY),
@@ -429,7 +512,7 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
     };
 
     let mut k: u64 = 0;
-    let mut current_run: Option<u64> = None;
+    let mut current_run: Vec<Option<u64>> = vec![None; core.len()];
     let mut last_t_s = 0.0;
     let mut deferred: Vec<EngineEvent> = Vec::with_capacity(8);
     'ticks: loop {
@@ -487,10 +570,11 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
         for event in deferred.drain(..) {
             publish(event);
         }
-        let mut tick = core.tick(t_s);
-        tick.sample.tick_lateness_s = lateness.as_secs_f64();
+        let started = std::time::Instant::now();
+        let mut ticks = core.tick(t_s);
+        // The whole gripper's compute: every spring, one after the other.
+        let latency = started.elapsed();
         last_t_s = t_s;
-        let latency = Duration::from_secs_f64(tick.sample.tick_latency_s);
         let overrun = stats.record_tick(latency, lateness, wall_period);
         if let Some(o) = &observer {
             o.tick(latency, lateness, overrun);
@@ -498,32 +582,41 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
         if overrun {
             tracing::warn!(t_s, ?lateness, ?latency, budget = ?wall_period, "control tick overran its period");
         }
-        for fault in tick.new_faults {
-            tracing::error!(kind = %fault.kind, t_s = fault.t_s, "fault latched: {}", fault.detail);
-            publish(EngineEvent::Fault { fault });
+        for tick in &mut ticks {
+            tick.sample.tick_lateness_s = lateness.as_secs_f64();
+            for fault in tick.new_faults.drain(..) {
+                tracing::error!(spring = %fault.spring, kind = %fault.kind, t_s = fault.t_s, "fault latched: {}", fault.detail);
+                publish(EngineEvent::Fault { fault });
+            }
         }
-        latest.send_replace(Some(tick.sample.clone()));
-        let (controller, setpoint) = (tick.sample.controller, tick.sample.setpoint_c);
-        publish(EngineEvent::Sample(tick.sample));
-        if let Some(tx) = rows.as_ref() {
-            let mut messages = Vec::with_capacity(2);
-            if current_run != tick.run {
-                if let Some(run) = current_run {
-                    messages.push(RunEvent::Ended { run, t_s });
+        latest.send_replace(ticks.iter().map(|t| t.sample.clone()).collect());
+        let mut messages = Vec::with_capacity(2 * ticks.len());
+        for (spring, tick) in ticks.into_iter().enumerate() {
+            let (controller, setpoint) = (tick.sample.controller, tick.sample.setpoint_c);
+            publish(EngineEvent::Sample(tick.sample));
+            if rows.is_none() {
+                continue;
+            }
+            if current_run[spring] != tick.run {
+                if let Some(run) = current_run[spring] {
+                    messages.push(RunEvent::Ended { spring, run, t_s });
                 }
                 if let (Some(run), Some(setpoint_c)) = (tick.run, setpoint) {
                     messages.push(RunEvent::Started {
+                        spring,
                         run,
                         t_s,
                         setpoint_c,
                         controller,
                     });
                 }
-                current_run = tick.run;
+                current_run[spring] = tick.run;
             }
             if let (Some(run), Some(row)) = (tick.run, tick.row) {
-                messages.push(RunEvent::Row { run, row });
+                messages.push(RunEvent::Row { spring, run, row });
             }
+        }
+        if let Some(tx) = rows.as_ref() {
             for message in messages {
                 let delivered = match cfg.pacing {
                     Pacing::Lockstep => tx.send(message).await.is_ok(),
@@ -536,9 +629,19 @@ async fn run_loop(mut core: ControlCore, cfg: EngineConfig, io: LoopIo) -> Contr
         }
         k += 1;
     }
-    if let (Some(run), Some(tx)) = (current_run, rows.as_ref()) {
-        // Blocking is fine here: the loop has stopped.
-        let _ = tx.send(RunEvent::Ended { run, t_s: last_t_s }).await;
+    if let Some(tx) = rows.as_ref() {
+        for (spring, run) in current_run.into_iter().enumerate() {
+            if let Some(run) = run {
+                // Blocking is fine here: the loop has stopped.
+                let _ = tx
+                    .send(RunEvent::Ended {
+                        spring,
+                        run,
+                        t_s: last_t_s,
+                    })
+                    .await;
+            }
+        }
     }
     core.enter_safe_state();
     tracing::info!(ticks = k, "control loop stopped; heater off, fan on");

@@ -19,6 +19,12 @@
 //!
 //! Both wire protocols run through one exchange loop (`exchange`); a
 //! `Dialect` says how bytes become readings and actuations become bytes.
+//!
+//! One link serves every spring: [`SerialLink`] owns the port, and each spring
+//! drives its own [`SerialChannel`] (protocol v2: the MCU's channel count is
+//! in its hello, every command, sample and fault names its channel). A v1
+//! board has one channel; a board with fewer channels than the springs
+//! configured is refused with [`LinkError::Channels`].
 
 use super::backend::{Backend, BackendError, BackendKind, DeviceReport, Sample};
 use crate::actions::Actuation;
@@ -65,6 +71,8 @@ pub struct SerialConfig {
     pub keepalive: Duration,
     /// No sample for this long: the link is considered dead and reopened.
     pub sample_timeout: Duration,
+    /// The MCU channel of each spring, in spring order (default: one spring on channel 0).
+    pub channels: Vec<u32>,
 }
 
 impl SerialConfig {
@@ -76,6 +84,7 @@ impl SerialConfig {
             deadman_ms: 1000,
             keepalive: Duration::from_millis(250),
             sample_timeout: Duration::from_secs(1),
+            channels: vec![0],
         }
     }
 }
@@ -97,6 +106,8 @@ pub struct SerialCounters {
 pub struct McuInfo {
     pub protocol_version: u32,
     pub firmware_version: String,
+    /// Heater/fan/thermistor channels (1 for a v1 board).
+    pub channels: u32,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -105,6 +116,18 @@ pub enum LinkError {
         "MCU at {path} speaks protocol version {mcu}, this host speaks {host}: update the firmware or smagrip"
     )]
     VersionMismatch { path: String, mcu: u32, host: u32 },
+    #[error(
+        "MCU at {path} speaks protocol v{mcu_version} with {mcu_channels} channel(s), but the configuration drives {} spring(s) on channel(s) {}: {}",
+        wanted.len(),
+        wanted.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", "),
+        if *mcu_version < 2 { "a v1 board has one channel; flash firmware that speaks protocol v2 with enough channels, or configure one spring" } else { "use a board with more channels or fewer springs" }
+    )]
+    Channels {
+        path: String,
+        mcu_version: u32,
+        mcu_channels: u32,
+        wanted: Vec<u32>,
+    },
     #[error("no MCU answered at {path} within {waited_s} s ({status})")]
     NoAnswer {
         path: String,
@@ -127,28 +150,78 @@ struct Reading {
 /// Reports kept for the control loop at most (it drains them every tick).
 const MAX_PENDING_REPORTS: usize = 16;
 
-/// State shared by the control loop and the I/O task.
-#[derive(Debug, Default)]
+/// State shared by the control loop and the I/O task; per-spring slots in spring order.
+#[derive(Debug)]
 pub struct LinkShared {
-    latest: Mutex<Option<Reading>>,
+    /// The MCU channel of each slot.
+    channels: Vec<u32>,
+    latest: Mutex<Vec<Option<Reading>>>,
     connected: AtomicBool,
     status: Mutex<String>,
     hello: Mutex<Option<Result<McuInfo, LinkError>>>,
-    reports: Mutex<Vec<DeviceReport>>,
+    reports: Mutex<Vec<Vec<DeviceReport>>>,
     pub counters: SerialCounters,
 }
 
 impl LinkShared {
-    fn report(&self, r: DeviceReport) {
-        tracing::warn!("MCU: {r:?}");
-        let mut q = self.reports.lock().unwrap_or_else(|p| p.into_inner());
-        if q.len() < MAX_PENDING_REPORTS {
-            q.push(r);
+    fn new(channels: Vec<u32>) -> LinkShared {
+        let n = channels.len();
+        LinkShared {
+            channels,
+            latest: Mutex::new(vec![None; n]),
+            connected: AtomicBool::new(false),
+            status: Mutex::new("connecting".into()),
+            hello: Mutex::new(None),
+            reports: Mutex::new(vec![Vec::new(); n]),
+            counters: SerialCounters::default(),
         }
     }
 
-    fn set_latest(&self, r: Option<Reading>) {
-        *self.latest.lock().unwrap_or_else(|p| p.into_inner()) = r;
+    /// The slot (spring) of an MCU channel, if one is configured on it.
+    fn slot(&self, channel: u32) -> Option<usize> {
+        self.channels.iter().position(|&c| c == channel)
+    }
+
+    /// A report for one spring's slot, or (`None`) for every spring (a restart of the MCU).
+    fn report(&self, slot: Option<usize>, r: DeviceReport) {
+        tracing::warn!(?slot, "MCU: {r:?}");
+        let mut q = self.reports.lock().unwrap_or_else(|p| p.into_inner());
+        for (i, q) in q.iter_mut().enumerate() {
+            if slot.is_none_or(|s| s == i) && q.len() < MAX_PENDING_REPORTS {
+                q.push(r.clone());
+            }
+        }
+    }
+
+    fn set_latest(&self, slot: usize, r: Reading) {
+        if let Some(l) = self
+            .latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_mut(slot)
+        {
+            *l = Some(r);
+        }
+    }
+
+    fn clear_latest(&self) {
+        for l in self
+            .latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter_mut()
+        {
+            *l = None;
+        }
+    }
+
+    fn latest(&self, slot: usize) -> Option<Reading> {
+        self.latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(slot)
+            .copied()
+            .flatten()
     }
 
     pub fn connected(&self) -> bool {
@@ -167,26 +240,26 @@ impl LinkShared {
     }
 }
 
-/// The control loop's end of the link. Dropping it closes the `desired`
-/// channel: the I/O task writes the last actuation it was given (the safe
-/// state, when the engine stops) and ends; nothing is aborted.
-pub struct SerialBackend {
+/// The link: the I/O task and what the springs' channels share. Dropping
+/// every channel closes the `desired` channel: the I/O task writes the last
+/// actuations it was given (the safe state, when the engine stops) and ends;
+/// nothing is aborted.
+pub struct SerialLink {
     shared: Arc<LinkShared>,
-    desired: watch::Sender<Actuation>,
+    desired: Arc<watch::Sender<Vec<Actuation>>>,
     stale_after: Duration,
 }
 
-impl SerialBackend {
+impl SerialLink {
     /// Start the I/O task on `runtime`.
-    pub fn start(cfg: SerialConfig, runtime: &tokio::runtime::Handle) -> SerialBackend {
-        let shared = Arc::new(LinkShared::default());
-        shared.set_status("connecting".into());
-        let (desired, rx) = watch::channel(Actuation::SAFE);
+    pub fn start(cfg: SerialConfig, runtime: &tokio::runtime::Handle) -> SerialLink {
+        let shared = Arc::new(LinkShared::new(cfg.channels.clone()));
+        let (desired, rx) = watch::channel(vec![Actuation::SAFE; cfg.channels.len()]);
         let stale_after = cfg.sample_timeout;
         runtime.spawn(io_task(cfg, shared.clone(), rx));
-        SerialBackend {
+        SerialLink {
             shared,
-            desired,
+            desired: Arc::new(desired),
             stale_after,
         }
     }
@@ -195,7 +268,19 @@ impl SerialBackend {
         self.shared.clone()
     }
 
-    /// Wait for the first handshake: the MCU's identity, a version mismatch, or nothing in `timeout`.
+    /// A backend per configured spring, in spring order.
+    pub fn into_channels(self) -> Vec<SerialChannel> {
+        (0..self.shared.channels.len())
+            .map(|slot| SerialChannel {
+                shared: self.shared.clone(),
+                desired: self.desired.clone(),
+                slot,
+                stale_after: self.stale_after,
+            })
+            .collect()
+    }
+
+    /// Wait for the first handshake: the MCU's identity, a version or channel mismatch, or nothing in `timeout`.
     pub async fn wait_for_hello(
         &self,
         path: &str,
@@ -222,20 +307,12 @@ impl SerialBackend {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
-}
 
-impl SerialBackend {
-    /// Wait until a first sample has arrived (start-up), at most `timeout`.
+    /// Wait until every spring has a first sample (start-up), at most `timeout`.
     pub async fn wait_for_sample(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            if self
-                .shared
-                .latest
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .is_some()
-            {
+            if (0..self.shared.channels.len()).all(|slot| self.shared.latest(slot).is_some()) {
                 return true;
             }
             tokio::time::sleep(Duration::from_millis(10)).await;
@@ -244,7 +321,15 @@ impl SerialBackend {
     }
 }
 
-impl Backend for SerialBackend {
+/// One spring's end of the link: its channel's latest sample and its command.
+pub struct SerialChannel {
+    shared: Arc<LinkShared>,
+    desired: Arc<watch::Sender<Vec<Actuation>>>,
+    slot: usize,
+    stale_after: Duration,
+}
+
+impl Backend for SerialChannel {
     fn kind(&self) -> BackendKind {
         BackendKind::Serial
     }
@@ -253,8 +338,7 @@ impl Backend for SerialBackend {
         if !self.shared.connected() {
             return Err(BackendError::Disconnected(self.shared.status()));
         }
-        let latest = *self.shared.latest.lock().unwrap_or_else(|p| p.into_inner());
-        Ok(latest.map(|r| Sample {
+        Ok(self.shared.latest(self.slot).map(|r| Sample {
             temp_c: r.temp_c,
             adc_counts: Some(r.adc),
             age_s: r.at.elapsed().as_secs_f64(),
@@ -263,27 +347,38 @@ impl Backend for SerialBackend {
     }
 
     fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError> {
-        self.desired.send_replace(actuation);
+        let slot = self.slot;
+        // Wakes the I/O task only when this channel's command changed.
+        self.desired
+            .send_if_modified(|all| match all.get_mut(slot) {
+                Some(a) if *a != actuation => {
+                    *a = actuation;
+                    true
+                }
+                _ => false,
+            });
         Ok(())
     }
 
     fn device_reports(&mut self) -> Vec<DeviceReport> {
-        std::mem::take(
-            &mut *self
-                .shared
-                .reports
-                .lock()
-                .unwrap_or_else(|p| p.into_inner()),
-        )
+        self.shared
+            .reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_mut(self.slot)
+            .map(std::mem::take)
+            .unwrap_or_default()
     }
 
     fn clear_blocker(&self) -> Option<String> {
         if !self.shared.connected() {
             return Some(format!("the MCU link is down ({})", self.shared.status()));
         }
-        let latest = *self.shared.latest.lock().unwrap_or_else(|p| p.into_inner());
-        let Some(r) = latest else {
-            return Some("no sample from the MCU since it connected".into());
+        let Some(r) = self.shared.latest(self.slot) else {
+            return Some(format!(
+                "no sample from the MCU's channel {} since it connected",
+                self.shared.channels[self.slot]
+            ));
         };
         let age = r.at.elapsed();
         if age > self.stale_after {
@@ -325,7 +420,7 @@ pub fn describe_flags(flags: u32) -> String {
 async fn io_task(
     cfg: SerialConfig,
     shared: Arc<LinkShared>,
-    mut desired: watch::Receiver<Actuation>,
+    mut desired: watch::Receiver<Vec<Actuation>>,
 ) {
     let path = cfg.path.display().to_string();
     let mut backoff = Duration::from_millis(100);
@@ -355,17 +450,20 @@ async fn io_task(
         }
         first = false;
         let end = match cfg.protocol {
-            SerialProtocol::Framed => match handshake(&shared, &mut port, &path).await {
-                Ok(decoder) => {
-                    let mut d = Framed::new(decoder);
-                    exchange(&cfg, &shared, &mut port, &mut desired, &mut d).await
+            SerialProtocol::Framed => {
+                match handshake(&shared, &mut port, &path, &cfg.channels).await {
+                    Ok(decoder) => {
+                        let mut d = Framed::new(decoder, cfg.channels.len());
+                        exchange(&cfg, &shared, &mut port, &mut desired, &mut d).await
+                    }
+                    Err(reason) => LinkEnd::Failed(reason),
                 }
-                Err(reason) => LinkEnd::Failed(reason),
-            },
+            }
             SerialProtocol::Minimal => {
                 *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
                     protocol_version: 0,
                     firmware_version: "minimal text protocol".into(),
+                    channels: 1,
                 }));
                 shared.connected.store(true, Ordering::Relaxed);
                 shared.set_status("connected (minimal protocol)".into());
@@ -374,7 +472,7 @@ async fn io_task(
             }
         };
         shared.connected.store(false, Ordering::Relaxed);
-        shared.set_latest(None);
+        shared.clear_latest();
         match end {
             LinkEnd::BackendDropped => {
                 shared.set_status("stopped".into());
@@ -397,12 +495,14 @@ enum LinkEnd {
     Failed(String),
 }
 
-/// Framed protocol: Hello every 300 ms until McuHello, at most 1 s; returns the
-/// decoder (which may hold the start of the next frame) or why it failed.
+/// Framed protocol: Hello every 300 ms until McuHello, at most 1 s; then the
+/// version and channel check. Returns the decoder (which may hold the start of
+/// the next frame) or why it failed.
 async fn handshake(
     shared: &LinkShared,
     port: &mut tokio_serial::SerialStream,
     path: &str,
+    wanted: &[u32],
 ) -> Result<Decoder, String> {
     let mut decoder = Decoder::new();
     let mut buf = [0u8; 512];
@@ -438,19 +538,41 @@ async fn handshake(
             }
         }
     };
-    if info.protocol_version != PROTOCOL_VERSION {
-        let e = LinkError::VersionMismatch {
-            path: path.into(),
-            mcu: info.protocol_version,
-            host: PROTOCOL_VERSION,
-        };
+    let refuse = |e: LinkError| {
         *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Err(e.clone()));
-        return Err(e.to_string());
+        Err(e.to_string())
+    };
+    // The host speaks v1 (one channel, no channel fields) and v2.
+    let channels = match info.protocol_version {
+        1 => 1,
+        PROTOCOL_VERSION => info.channels.max(1),
+        mcu => {
+            return refuse(LinkError::VersionMismatch {
+                path: path.into(),
+                mcu,
+                host: PROTOCOL_VERSION,
+            });
+        }
+    };
+    if wanted.iter().any(|&c| c >= channels) {
+        return refuse(LinkError::Channels {
+            path: path.into(),
+            mcu_version: info.protocol_version,
+            mcu_channels: channels,
+            wanted: wanted.to_vec(),
+        });
     }
-    tracing::info!(path, firmware = info.firmware_version, "MCU connected");
+    tracing::info!(
+        path,
+        firmware = info.firmware_version,
+        protocol = info.protocol_version,
+        channels,
+        "MCU connected"
+    );
     *shared.hello.lock().unwrap_or_else(|p| p.into_inner()) = Some(Ok(McuInfo {
         protocol_version: info.protocol_version,
         firmware_version: info.firmware_version,
+        channels,
     }));
     shared.connected.store(true, Ordering::Relaxed);
     shared.set_status("connected".into());
@@ -461,8 +583,8 @@ async fn handshake(
 trait Dialect {
     /// Bytes from the MCU; returns whether a sample arrived.
     fn receive(&mut self, bytes: &[u8], shared: &LinkShared) -> bool;
-    /// The bytes that command `actuation`.
-    fn command(&mut self, actuation: Actuation, deadman_ms: u32) -> Vec<u8>;
+    /// The bytes that command each channel's actuation (`channels[i]` gets `actuations[i]`).
+    fn command(&mut self, channels: &[u32], actuations: &[Actuation], deadman_ms: u32) -> Vec<u8>;
     /// What the MCU's samples are called, for the silence error.
     const SAMPLE: &'static str;
 }
@@ -474,7 +596,7 @@ async fn exchange<D: Dialect>(
     cfg: &SerialConfig,
     shared: &LinkShared,
     port: &mut tokio_serial::SerialStream,
-    desired: &mut watch::Receiver<Actuation>,
+    desired: &mut watch::Receiver<Vec<Actuation>>,
     dialect: &mut D,
 ) -> LinkEnd {
     let mut keepalive = tokio::time::interval(cfg.keepalive);
@@ -509,8 +631,8 @@ async fn exchange<D: Dialect>(
             }
         }
         if send {
-            let a = *desired.borrow_and_update();
-            let bytes = dialect.command(a, cfg.deadman_ms);
+            let a = desired.borrow_and_update().clone();
+            let bytes = dialect.command(&cfg.channels, &a, cfg.deadman_ms);
             let written = port.write_all(&bytes).await.and(port.flush().await);
             if closing {
                 return LinkEnd::BackendDropped;
@@ -527,16 +649,17 @@ struct Framed {
     decoder: Decoder,
     seq: u32,
     last_mcu_time_ms: Option<u32>,
-    last_flags: u32,
+    /// Each slot's fault flags in its last sample.
+    last_flags: Vec<u32>,
 }
 
 impl Framed {
-    fn new(decoder: Decoder) -> Framed {
+    fn new(decoder: Decoder, slots: usize) -> Framed {
         Framed {
             decoder,
             seq: 0,
             last_mcu_time_ms: None,
-            last_flags: 0,
+            last_flags: vec![0; slots],
         }
     }
 }
@@ -553,6 +676,10 @@ impl Dialect for Framed {
                 Some(pb::mcu_frame::Body::Sample(s)) => {
                     sampled = true;
                     let now = Instant::now();
+                    // A channel no spring is configured on (a board with spare channels).
+                    let Some(slot) = shared.slot(s.channel) else {
+                        continue;
+                    };
                     // The MCU's clock only wraps after 49 days: going back otherwise is a
                     // restart — the one sign of it. A hello on a live link is not: the host
                     // repeats its hello until answered, so answers can arrive late or twice,
@@ -561,43 +688,55 @@ impl Dialect for Framed {
                         && s.mcu_time_ms < prev
                         && !(prev > u32::MAX - 60_000 && s.mcu_time_ms < 60_000)
                     {
-                        shared.report(DeviceReport::Reset(format!(
-                            "the MCU restarted: its clock went from {prev} ms back to {} ms",
-                            s.mcu_time_ms
-                        )));
+                        shared.report(
+                            None,
+                            DeviceReport::Reset(format!(
+                                "the MCU restarted: its clock went from {prev} ms back to {} ms",
+                                s.mcu_time_ms
+                            )),
+                        );
                     }
                     self.last_mcu_time_ms = Some(s.mcu_time_ms);
-                    let rising = s.fault_flags & !self.last_flags;
+                    let rising = s.fault_flags & !self.last_flags[slot];
                     // Sensor flags read as an invalid temperature (the supervisor's own fault).
                     let own = rising & (fault_flags::DEADMAN | fault_flags::OVER_TEMPERATURE);
                     if own != 0 {
-                        shared.report(DeviceReport::Fault(describe_flags(own)));
+                        shared.report(Some(slot), DeviceReport::Fault(describe_flags(own)));
                     }
-                    self.last_flags = s.fault_flags;
+                    self.last_flags[slot] = s.fault_flags;
                     let sensor = fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT;
                     let temp_c = if s.fault_flags & sensor != 0 {
                         f64::NAN
                     } else {
                         f64::from(s.temp_centi_c) / 100.0
                     };
-                    shared.set_latest(Some(Reading {
-                        temp_c,
-                        adc: s.adc_raw,
-                        at: now,
-                        applied: Some(Actuation {
-                            duty_pct: f64::from(s.duty_permille) / 10.0,
-                            fan: s.fan,
-                        }),
-                        flags: s.fault_flags,
-                    }));
+                    shared.set_latest(
+                        slot,
+                        Reading {
+                            temp_c,
+                            adc: s.adc_raw,
+                            at: now,
+                            applied: Some(Actuation {
+                                duty_pct: f64::from(s.duty_permille) / 10.0,
+                                fan: s.fan,
+                            }),
+                            flags: s.fault_flags,
+                        },
+                    );
                 }
                 Some(pb::mcu_frame::Body::Fault(f)) => {
+                    let Some(slot) = shared.slot(f.channel) else {
+                        continue;
+                    };
                     let flags = describe_flags(f.fault_flags);
-                    shared.report(DeviceReport::Fault(if f.detail.is_empty() {
-                        flags
-                    } else {
-                        format!("{} ({flags})", f.detail)
-                    }));
+                    shared.report(
+                        Some(slot),
+                        DeviceReport::Fault(if f.detail.is_empty() {
+                            flags
+                        } else {
+                            format!("{} ({flags})", f.detail)
+                        }),
+                    );
                 }
                 // A late or repeated answer to our own hello, or a stale boot hello; a real
                 // restart shows in the next sample's clock.
@@ -607,9 +746,15 @@ impl Dialect for Framed {
         sampled
     }
 
-    fn command(&mut self, actuation: Actuation, deadman_ms: u32) -> Vec<u8> {
-        self.seq = self.seq.wrapping_add(1);
-        encode_message(&link::command(self.seq, actuation, deadman_ms))
+    fn command(&mut self, channels: &[u32], actuations: &[Actuation], deadman_ms: u32) -> Vec<u8> {
+        let mut bytes = Vec::with_capacity(16 * channels.len());
+        for (&channel, &a) in channels.iter().zip(actuations) {
+            self.seq = self.seq.wrapping_add(1);
+            bytes.extend(encode_message(&link::command(
+                self.seq, channel, a, deadman_ms,
+            )));
+        }
+        bytes
     }
 }
 
@@ -637,13 +782,16 @@ impl Dialect for Minimal {
                 Ok(temp_c) => {
                     shared.counters.frames_ok.fetch_add(1, Ordering::Relaxed);
                     sampled = true;
-                    shared.set_latest(Some(Reading {
-                        temp_c,
-                        adc: 0,
-                        at: Instant::now(),
-                        applied: None,
-                        flags: 0,
-                    }));
+                    shared.set_latest(
+                        0,
+                        Reading {
+                            temp_c,
+                            adc: 0,
+                            at: Instant::now(),
+                            applied: None,
+                            flags: 0,
+                        },
+                    );
                 }
                 Err(_) => {
                     shared
@@ -656,8 +804,17 @@ impl Dialect for Minimal {
         sampled
     }
 
-    fn command(&mut self, actuation: Actuation, _deadman_ms: u32) -> Vec<u8> {
-        minimal_line(actuation).into_bytes()
+    /// One spring only (the configuration refuses more with this protocol).
+    fn command(
+        &mut self,
+        _channels: &[u32],
+        actuations: &[Actuation],
+        _deadman_ms: u32,
+    ) -> Vec<u8> {
+        actuations
+            .first()
+            .map(|&a| minimal_line(a).into_bytes())
+            .unwrap_or_default()
     }
 }
 

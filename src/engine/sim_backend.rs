@@ -100,3 +100,90 @@ impl<P: SimulatedPlant> Backend for SimBackend<P> {
         })
     }
 }
+
+/// The simulated springs of a gripper, stepped together (with the coupling
+/// between neighbouring chambers their plant files ask for).
+struct SimSet {
+    plants: crate::plant::CoupledPlants,
+    applied: Vec<Actuation>,
+}
+
+/// One spring of a simulated gripper: a backend channel onto the shared set.
+/// The first channel polled at a new engine time advances every spring to it
+/// under the actuations applied last; the lock is only ever taken on the
+/// control thread, one channel after the other, so it is never contended.
+pub struct SimChannel {
+    set: std::sync::Arc<std::sync::Mutex<SimSet>>,
+    index: usize,
+}
+
+impl SimChannel {
+    /// A channel per plant, in chamber order.
+    pub fn set(plants: Vec<Plant>) -> Vec<SimChannel> {
+        let n = plants.len();
+        let set = std::sync::Arc::new(std::sync::Mutex::new(SimSet {
+            plants: crate::plant::CoupledPlants::new(plants),
+            applied: vec![
+                Actuation {
+                    duty_pct: 0.0,
+                    fan: false,
+                };
+                n
+            ],
+        }));
+        (0..n)
+            .map(|index| SimChannel {
+                set: set.clone(),
+                index,
+            })
+            .collect()
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, SimSet> {
+        self.set.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+impl Backend for SimChannel {
+    fn kind(&self) -> BackendKind {
+        BackendKind::Sim
+    }
+
+    fn poll(&mut self, t_s: f64) -> Result<Option<Sample>, BackendError> {
+        let mut set = self.lock();
+        let dt = t_s - set.plants.t_s();
+        if dt > 0.0 {
+            let applied = set.applied.clone();
+            set.plants.step(&applied, dt);
+        }
+        let index = self.index;
+        let r = set
+            .plants
+            .plant_mut(index)
+            .map(Plant::measure)
+            .ok_or_else(|| BackendError::Unsupported(format!("no simulated spring {index}")))?;
+        Ok(Some(Sample {
+            temp_c: r.temp_c,
+            adc_counts: Some(r.adc_counts),
+            age_s: 0.0,
+            applied: None,
+        }))
+    }
+
+    fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError> {
+        let index = self.index;
+        if let Some(a) = self.lock().applied.get_mut(index) {
+            *a = actuation;
+        }
+        Ok(())
+    }
+
+    fn truth(&self) -> Option<SimTruth> {
+        let set = self.lock();
+        let p = set.plants.plants().get(self.index)?;
+        Some(SimTruth {
+            true_temp_c: p.true_temp_c(),
+            ambient_c: p.ambient_c(),
+        })
+    }
+}

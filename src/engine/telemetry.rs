@@ -43,6 +43,8 @@ pub struct TelemetrySample {
     pub tick_lateness_s: f64,
     /// Latched faults (empty unless `state` is `fault`).
     pub faults: Vec<Fault>,
+    /// The spring this sample is of (`[[springs]]` name; `default` with one spring).
+    pub spring: String,
     /// The engine's number of the run this tick belongs to (internal: the
     /// recorder maps it to the database's run id).
     #[serde(skip)]
@@ -57,10 +59,13 @@ pub enum EngineEvent {
     Sample(TelemetrySample),
     SetpointChanged {
         t_s: f64,
+        /// The spring whose setpoint changed (one event per spring).
+        spring: String,
         setpoint_c: Option<f64>,
     },
     ControllerChanged {
         t_s: f64,
+        spring: String,
         controller: ControllerKind,
     },
     Fault {

@@ -212,7 +212,23 @@ impl GraspModel {
     }
 
     pub fn verdict(&self, object: &GraspObject, temp_c: f64) -> Verdict {
-        let force = self.jaw_force_n(temp_c);
+        self.verdict_of(object, &[temp_c])
+    }
+
+    /// The verdict for the springs of a gripper together, at their
+    /// temperatures. The object sits between the jaws, so both contacts carry
+    /// the same normal force, and the jaws can only squeeze as hard as the
+    /// weaker spring pulls: the grip force is the smallest spring's
+    /// `F_jaw(T_i)`. With one spring (both jaws on one tendon) it is that
+    /// spring's. No temperature: slipped.
+    pub fn verdict_of(&self, object: &GraspObject, temps_c: &[f64]) -> Verdict {
+        let force = temps_c
+            .iter()
+            .map(|&t| self.jaw_force_n(t))
+            .fold(f64::INFINITY, f64::min);
+        if !force.is_finite() {
+            return Verdict::Slipped;
+        }
         if object.crush_force_n.is_some_and(|crush| force > crush) {
             Verdict::Crushed
         } else if force >= self.required_force_n(object) {

@@ -7,7 +7,13 @@
 //! hold, on hardware from an observer within a (wall-clock) timeout. Not held →
 //! `+step_c` and again, up to `max_c`. A fault of the loop ends the procedure.
 //!
-//! [`GraspRun`] is the procedure: it is fed telemetry samples and verdicts and
+//! Every spring of the gripper takes part: the setpoints are stepped together,
+//! the attempt settles when every spring is inside the band, the hold's mean
+//! is over all springs, the grasp model judges the squeeze of the springs
+//! together ([`GraspModel::verdict_of`]), and a fault on any spring ends it.
+//!
+//! [`GraspRun`] is the procedure: it is fed ticks (one telemetry sample per
+//! spring) and verdicts and
 //! answers with [`Step`]s, knowing nothing of time, tasks, HTTP or the
 //! database — like `ControlCore::tick`, so it is tested in lockstep against a
 //! real core. [`drive`] plays it against the engine and tells a [`Progress`]
@@ -60,12 +66,12 @@ pub enum Outcome {
 pub enum Step {
     /// Command this setpoint.
     SetSetpoint(f64),
-    /// The first sample at the attempt's setpoint arrived: the attempt began
-    /// (in the engine's run `run`).
+    /// The first tick at the attempt's setpoint arrived: the attempt began
+    /// (in each spring's engine run, in spring order).
     AttemptStarted {
         temp_c: f64,
         t_s: f64,
-        run: Option<u64>,
+        runs: Vec<Option<u64>>,
     },
     /// The hold is over: ask the observer, then call [`GraspRun::on_verdict`].
     AskObserver { timeout_s: f64 },
@@ -142,53 +148,68 @@ impl GraspRun {
         vec![Step::Finished(outcome)]
     }
 
-    /// One telemetry sample of the loop.
+    /// One telemetry sample of a one-spring loop.
     pub fn on_sample(&mut self, s: &TelemetrySample) -> Vec<Step> {
+        self.on_tick(std::slice::from_ref(s))
+    }
+
+    /// One tick of the loop: a sample of every spring, at the same engine time.
+    pub fn on_tick(&mut self, tick: &[TelemetrySample]) -> Vec<Step> {
+        let Some(first) = tick.first() else {
+            return Vec::new();
+        };
         if self.phase == Phase::Done {
             return Vec::new();
         }
-        if s.state == EngineState::Fault {
-            self.last_t_s = Some(s.t_s);
+        let t_s = first.t_s;
+        if let Some(faulted) = tick.iter().find(|s| s.state == EngineState::Fault) {
+            self.last_t_s = Some(t_s);
+            let spring = if tick.len() > 1 {
+                format!("spring {}: ", faulted.spring)
+            } else {
+                String::new()
+            };
             return self.finish(Outcome::Failed(format!(
-                "fault: {}",
-                describe_faults(&s.faults)
+                "fault: {spring}{}",
+                describe_faults(&faulted.faults)
             )));
         }
         // Samples from before the attempt's setpoint reached the loop (or
         // queued while an observer was asked) are not the attempt's.
-        if s.setpoint_c != Some(self.temp_c) {
+        if tick.iter().any(|s| s.setpoint_c != Some(self.temp_c)) {
             return Vec::new();
         }
-        self.last_t_s = Some(s.t_s);
+        self.last_t_s = Some(t_s);
+        let n = tick.len() as f64;
+        let mean_c = tick.iter().map(|s| s.temp_c).sum::<f64>() / n;
         let p = self.procedure;
         match self.phase {
             Phase::Commanded => {
                 self.phase = Phase::Settling {
-                    since_t_s: s.t_s,
+                    since_t_s: t_s,
                     inside: 0,
                 };
                 let mut steps = vec![Step::AttemptStarted {
                     temp_c: self.temp_c,
-                    t_s: s.t_s,
-                    run: s.run,
+                    t_s,
+                    runs: tick.iter().map(|s| s.run).collect(),
                 }];
-                steps.extend(self.on_sample(s));
+                steps.extend(self.on_tick(tick));
                 steps
             }
             Phase::Settling { since_t_s, inside } => {
-                let inside = if (s.temp_c - self.temp_c).abs() <= SETTLED_BAND_C {
-                    inside + 1
-                } else {
-                    0
-                };
+                let within = tick
+                    .iter()
+                    .all(|s| (s.temp_c - self.temp_c).abs() <= SETTLED_BAND_C);
+                let inside = if within { inside + 1 } else { 0 };
                 if inside >= SETTLED_SAMPLES {
                     self.phase = Phase::Holding {
-                        since_t_s: s.t_s,
+                        since_t_s: t_s,
                         sum_c: 0.0,
                         n: 0,
                     };
                     Vec::new()
-                } else if s.t_s - since_t_s > p.settle_timeout_s {
+                } else if t_s - since_t_s > p.settle_timeout_s {
                     let why = format!(
                         "the spring did not reach {} °C within {} s",
                         self.temp_c, p.settle_timeout_s
@@ -204,15 +225,16 @@ impl GraspRun {
                 sum_c,
                 n,
             } => {
-                let (sum_c, n) = (sum_c + s.temp_c, n + 1);
+                let (sum_c, n) = (sum_c + mean_c, n + 1);
                 let mean = Some(sum_c / n as f64);
                 if let VerdictSource::Simulated(model) = self.source {
-                    let verdict = model.verdict(&self.object, s.temp_c);
+                    let temps: Vec<f64> = tick.iter().map(|s| s.temp_c).collect();
+                    let verdict = model.verdict_of(&self.object, &temps);
                     if verdict != Verdict::Held {
-                        return self.verdict_reached(Some(verdict), mean, s.t_s);
+                        return self.verdict_reached(Some(verdict), mean, t_s);
                     }
                 }
-                if s.t_s - since_t_s < p.hold_s {
+                if t_s - since_t_s < p.hold_s {
                     self.phase = Phase::Holding {
                         since_t_s,
                         sum_c,
@@ -222,7 +244,7 @@ impl GraspRun {
                 }
                 match self.source {
                     VerdictSource::Simulated(_) => {
-                        self.verdict_reached(Some(Verdict::Held), mean, s.t_s)
+                        self.verdict_reached(Some(Verdict::Held), mean, t_s)
                     }
                     VerdictSource::Observer { timeout_s } => {
                         self.phase = Phase::AwaitingVerdict { mean_temp_c: mean };
@@ -282,12 +304,12 @@ impl GraspRun {
 
 /// What the driver reports as the procedure goes.
 pub trait Progress {
-    /// An attempt at `temp_c` began at engine time `t_s`, in the engine's run `run`.
+    /// An attempt at `temp_c` began at engine time `t_s`, in each spring's engine run `runs`.
     fn attempt_started(
         &mut self,
         temp_c: f64,
         t_s: f64,
-        run: Option<u64>,
+        runs: Vec<Option<u64>>,
     ) -> impl Future<Output = ()> + Send;
     /// The hold is over and an observer's verdict is awaited: the receiver gets it.
     fn awaiting_verdict(&mut self) -> impl Future<Output = oneshot::Receiver<bool>> + Send;
@@ -311,6 +333,9 @@ pub async fn drive(
 ) -> (Outcome, Option<f64>) {
     let mut events = engine.subscribe();
     let mut steps: VecDeque<Step> = first.into();
+    // The loop publishes a sample per spring, in spring order, every tick.
+    let springs = engine.springs().len();
+    let mut tick: Vec<TelemetrySample> = Vec::with_capacity(springs);
     loop {
         while let Some(step) = steps.pop_front() {
             match step {
@@ -320,8 +345,8 @@ pub async fn drive(
                         return (Outcome::Failed(why), run.last_t_s());
                     }
                 }
-                Step::AttemptStarted { temp_c, t_s, run } => {
-                    progress.attempt_started(temp_c, t_s, run).await
+                Step::AttemptStarted { temp_c, t_s, runs } => {
+                    progress.attempt_started(temp_c, t_s, runs).await
                 }
                 Step::AskObserver { timeout_s } => {
                     let rx = progress.awaiting_verdict().await;
@@ -330,13 +355,10 @@ pub async fn drive(
                         _ = cancel.wait_for(|c| *c) => return (Outcome::Cancelled, run.last_t_s()),
                         r = tokio::time::timeout(wait, rx) => r.ok().and_then(Result::ok),
                     };
-                    let now = engine
-                        .latest()
-                        .map(|s| s.t_s)
-                        .or(run.last_t_s())
-                        .unwrap_or(0.0);
+                    let now = engine.latest_t_s().or(run.last_t_s()).unwrap_or(0.0);
                     // What queued up while the observer decided is stale.
                     events = events.resubscribe();
+                    tick.clear();
                     steps.extend(run.on_verdict(held, now));
                 }
                 Step::AttemptFinished {
@@ -352,8 +374,19 @@ pub async fn drive(
             e = events.recv() => e,
         };
         match event {
-            Ok(EngineEvent::Sample(s)) => steps.extend(run.on_sample(&s)),
-            Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+            Ok(EngineEvent::Sample(s)) => {
+                // A tick whose first samples were lost to a lag is incomplete: dropped.
+                if tick.first().is_some_and(|f| f.t_s != s.t_s) {
+                    tick.clear();
+                }
+                tick.push(s);
+                if tick.len() == springs {
+                    steps.extend(run.on_tick(&tick));
+                    tick.clear();
+                }
+            }
+            Ok(_) => {}
+            Err(broadcast::error::RecvError::Lagged(_)) => tick.clear(),
             Err(broadcast::error::RecvError::Closed) => {
                 return (
                     Outcome::Failed("control engine stopped".into()),
@@ -398,6 +431,7 @@ mod tests {
             tick_latency_s: 0.0,
             tick_lateness_s: 0.0,
             faults: Vec::new(),
+            spring: "default".into(),
             run: Some(1),
         }
     }
@@ -550,7 +584,7 @@ mod tests {
             vec![Step::AttemptStarted {
                 temp_c: 40.0,
                 t_s: 2.0,
-                run: Some(1)
+                runs: vec![Some(1)]
             }]
         );
     }

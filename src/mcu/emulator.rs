@@ -4,11 +4,15 @@
 //!
 //! The physics is [`crate::plant::Plant`] (the same model as the simulator):
 //! the board's outputs drive it, its ADC reads the plant's thermistor chain.
+//! With several channels (protocol v2) each channel is a spring of its own
+//! plant file, stepped together through [`CoupledPlants`] (so a plant file's
+//! `[coupling]` warms the neighbouring chamber).
 //! The dead-man timer, the over-temperature cutoff, the thermistor faults and
 //! the sample timing are the firmware's ([`smagrip_mcu_core::firmware`]); a
 //! reset boots it afresh. A control socket switches fault injection at run
 //! time (one command per line): `drop P`, `corrupt P` (per outgoing byte),
-//! `mute on|off` (stop answering), `sensor ok|open|short`, `reset`,
+//! `mute on|off` (stop answering), `sensor ok|open|short [CHANNEL]` (default
+//! channel 0), `reset`,
 //! `cutoff C` (move the firmware's over-temperature cutoff to C °C),
 //! `freeze on|off` (the firmware acknowledges commands but stops applying
 //! them, as a hung PWM timer would).
@@ -16,7 +20,7 @@
 use super::PROTOCOL_VERSION;
 use super::pty::Pty;
 use crate::actions::Actuation;
-use crate::plant::{Plant, PlantParams};
+use crate::plant::{CoupledPlants, Plant, PlantParams};
 use rand::{Rng, SeedableRng};
 use smagrip_mcu_core::firmware::{self, Board, Firmware};
 use std::io::{BufRead, Read, Write};
@@ -28,7 +32,8 @@ use std::time::{Duration, Instant};
 pub struct EmulatorConfig {
     pub link: PathBuf,
     pub control: Option<PathBuf>,
-    pub plant: PlantParams,
+    /// One plant per channel (protocol v2; v1 and the minimal protocol drive the first).
+    pub plants: Vec<PlantParams>,
     pub seed: u64,
     pub protocol_version: u32,
     pub sample_period_ms: u32,
@@ -43,11 +48,12 @@ pub struct EmulatorConfig {
 }
 
 impl EmulatorConfig {
+    /// One channel with this plant.
     pub fn new(link: PathBuf, plant: PlantParams) -> EmulatorConfig {
         EmulatorConfig {
             link,
             control: None,
-            plant,
+            plants: vec![plant],
             seed: 1,
             protocol_version: PROTOCOL_VERSION,
             sample_period_ms: 100,
@@ -71,7 +77,8 @@ struct Injection {
     drop: f64,
     corrupt: f64,
     mute: bool,
-    sensor: SensorFault,
+    /// Per channel.
+    sensor: Vec<SensorFault>,
     reset: bool,
     cutoff_c: Option<f64>,
     freeze: bool,
@@ -80,9 +87,9 @@ struct Injection {
 /// The host board: the plant, the injected faults on its sensor and its line,
 /// the bytes waiting for the pty.
 struct HostBoard {
-    plant: Plant,
-    /// What the heater and fan do (what a frozen PWM timer keeps doing).
-    outputs: (u16, bool),
+    plants: CoupledPlants,
+    /// What each channel's heater and fan do (what a frozen PWM timer keeps doing).
+    outputs: Vec<(u16, bool)>,
     boot: Instant,
     inj: Injection,
     full_scale: u32,
@@ -94,19 +101,30 @@ impl Board for HostBoard {
         self.boot.elapsed().as_millis() as u32
     }
 
-    fn apply(&mut self, duty_permille: u16, fan: bool) {
-        if !self.inj.freeze {
-            self.outputs = (duty_permille, fan);
+    fn apply(&mut self, channel: usize, duty_permille: u16, fan: bool) {
+        if !self.inj.freeze
+            && let Some(o) = self.outputs.get_mut(channel)
+        {
+            *o = (duty_permille, fan);
         }
     }
 
-    fn applied(&self) -> (u16, bool) {
-        self.outputs
+    fn applied(&self, channel: usize) -> (u16, bool) {
+        self.outputs.get(channel).copied().unwrap_or(firmware::SAFE)
     }
 
-    fn read_adc(&mut self) -> u32 {
-        match self.inj.sensor {
-            SensorFault::None => self.plant.measure().adc_counts,
+    fn read_adc(&mut self, channel: usize) -> u32 {
+        match self
+            .inj
+            .sensor
+            .get(channel)
+            .copied()
+            .unwrap_or(SensorFault::None)
+        {
+            SensorFault::None => self
+                .plants
+                .plant_mut(channel)
+                .map_or(self.full_scale, |p| p.measure().adc_counts),
             SensorFault::Open => self.full_scale,
             SensorFault::Short => 0,
         }
@@ -118,16 +136,29 @@ impl Board for HostBoard {
 }
 
 impl HostBoard {
-    fn actuation(&self) -> Actuation {
-        Actuation {
-            duty_pct: f64::from(self.outputs.0) / 10.0,
-            fan: self.outputs.1,
-        }
+    fn actuations(&self) -> Vec<Actuation> {
+        self.outputs
+            .iter()
+            .map(|&(duty, fan)| Actuation {
+                duty_pct: f64::from(duty) / 10.0,
+                fan,
+            })
+            .collect()
+    }
+}
+
+/// The channels this configuration emulates: one plant each (v1 and the minimal protocol: one).
+fn channel_count(cfg: &EmulatorConfig) -> usize {
+    if cfg.minimal || cfg.protocol_version < 2 {
+        1
+    } else {
+        cfg.plants.len().max(1)
     }
 }
 
 fn firmware_config(cfg: &EmulatorConfig) -> firmware::Config {
-    let sensor = &cfg.plant.sensor;
+    // Every channel's thermistor chain is the first plant file's (one board, one part list).
+    let sensor = &cfg.plants[0].sensor;
     firmware::Config {
         protocol_version: cfg.protocol_version,
         firmware_version: format!("smagrip-emulator {}", env!("CARGO_PKG_VERSION")),
@@ -136,6 +167,7 @@ fn firmware_config(cfg: &EmulatorConfig) -> firmware::Config {
         cutoff_c: cfg.cutoff_c,
         thermistor: crate::plant::Thermistor::from(sensor),
         adc_bits: u32::from(sensor.adc_bits),
+        channels: channel_count(cfg) as u32,
     }
 }
 
@@ -153,24 +185,32 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
         None => None,
     };
     let mut control_streams = Vec::new();
-    let mut plant = Plant::new(cfg.plant.clone(), cfg.seed);
-    if let Some(t) = cfg.start_c {
-        plant.set_temperature(t);
-    }
+    let channels = channel_count(&cfg);
+    let plants = cfg.plants[..channels]
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let mut plant = Plant::new(p.clone(), cfg.seed.wrapping_add(i as u64));
+            if let Some(t) = cfg.start_c {
+                plant.set_temperature(t);
+            }
+            plant
+        })
+        .collect();
     let mut board = HostBoard {
-        plant,
-        outputs: firmware::SAFE,
+        plants: CoupledPlants::new(plants),
+        outputs: vec![firmware::SAFE; channels],
         boot: Instant::now(),
         inj: Injection {
             drop: 0.0,
             corrupt: 0.0,
             mute: false,
-            sensor: SensorFault::None,
+            sensor: vec![SensorFault::None; channels],
             reset: false,
             cutoff_c: None,
             freeze: false,
         },
-        full_scale: (1u32 << cfg.plant.sensor.adc_bits) - 1,
+        full_scale: (1u32 << cfg.plants[0].sensor.adc_bits) - 1,
         out: Vec::new(),
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xE3);
@@ -228,10 +268,11 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
                         .and_then(|i| crate::actions::Action::from_index(i).ok())
                     {
                         let act = a.actuation();
-                        board.apply((act.duty_pct * 10.0).round() as u16, act.fan);
+                        board.apply(0, (act.duty_pct * 10.0).round() as u16, act.fan);
                     }
-                    let t = crate::plant::Thermistor::from(&cfg.plant.sensor)
-                        .temperature_c(board.plant.measure().adc_counts);
+                    let counts = board.read_adc(0);
+                    let t =
+                        crate::plant::Thermistor::from(&cfg.plants[0].sensor).temperature_c(counts);
                     board.out.extend(format!("{t:.2}\n").into_bytes());
                 }
             }
@@ -247,8 +288,8 @@ pub fn run(cfg: EmulatorConfig) -> std::io::Result<()> {
         let now = Instant::now();
         let dt = (now - last).as_secs_f64() * cfg.speed;
         last = now;
-        let actuation = board.actuation();
-        board.plant.step(actuation, dt);
+        let actuations = board.actuations();
+        board.plants.step(&actuations, dt);
         if let Some(fw) = fw.as_mut() {
             fw.poll(&mut board);
         }
@@ -284,9 +325,18 @@ fn apply_control(line: &str, inj: &mut Injection) {
         ("drop", p) => inj.drop = p.parse().unwrap_or(0.0),
         ("corrupt", p) => inj.corrupt = p.parse().unwrap_or(0.0),
         ("mute", v) => inj.mute = v == "on",
-        ("sensor", "open") => inj.sensor = SensorFault::Open,
-        ("sensor", "short") => inj.sensor = SensorFault::Short,
-        ("sensor", _) => inj.sensor = SensorFault::None,
+        ("sensor", state) => {
+            let channel: usize = words.next().and_then(|c| c.parse().ok()).unwrap_or(0);
+            let fault = match state {
+                "open" => SensorFault::Open,
+                "short" => SensorFault::Short,
+                _ => SensorFault::None,
+            };
+            match inj.sensor.get_mut(channel) {
+                Some(s) => *s = fault,
+                None => tracing::warn!(line, "no such channel"),
+            }
+        }
         ("reset", _) => inj.reset = true,
         ("cutoff", c) => inj.cutoff_c = c.parse().ok(),
         ("freeze", v) => inj.freeze = v == "on",

@@ -9,8 +9,9 @@ pub fn hello(protocol_version: u32) -> pb::HostFrame {
     }
 }
 
-/// A command for an actuation: the action index when it is one of the 12, else duty + fan.
-pub fn command(seq: u32, actuation: Actuation, deadman_ms: u32) -> pb::HostFrame {
+/// A command for one channel's actuation: the action index when it is one of
+/// the 12, else duty + fan. Channel 0's is byte-for-byte a v1 command.
+pub fn command(seq: u32, channel: u32, actuation: Actuation, deadman_ms: u32) -> pb::HostFrame {
     let act = match Action::from_actuation(actuation) {
         Some(a) => pb::command::Actuation::Action(a.index() as u32),
         None => pb::command::Actuation::DutyFan(pb::DutyFan {
@@ -23,6 +24,7 @@ pub fn command(seq: u32, actuation: Actuation, deadman_ms: u32) -> pb::HostFrame
             seq,
             actuation: Some(act),
             deadman_ms,
+            channel,
         })),
     }
 }
@@ -47,7 +49,7 @@ mod tests {
 
     #[test]
     fn actions_travel_as_indices_other_actuations_as_duty() {
-        let c = command(1, Action::heat_level(3).actuation(), 1000);
+        let c = command(1, 0, Action::heat_level(3).actuation(), 1000);
         let Some(pb::host_frame::Body::Command(cmd)) = c.body else {
             panic!()
         };
@@ -60,7 +62,7 @@ mod tests {
             duty_pct: 55.5,
             fan: true,
         };
-        let Some(pb::host_frame::Body::Command(cmd)) = command(2, calib, 0).body else {
+        let Some(pb::host_frame::Body::Command(cmd)) = command(2, 0, calib, 0).body else {
             panic!()
         };
         assert_eq!(command_actuation(&cmd), Some(calib));
@@ -68,6 +70,7 @@ mod tests {
             seq: 3,
             actuation: Some(pb::command::Actuation::Action(12)),
             deadman_ms: 0,
+            channel: 0,
         };
         assert_eq!(command_actuation(&bad), None);
     }

@@ -25,14 +25,16 @@
 //! ```
 
 pub mod calibrate;
+pub mod coupled;
 pub mod effects;
 pub mod model;
 pub mod params;
 pub mod sensor;
 
+pub use coupled::CoupledPlants;
 pub use effects::{EffectKind, Effects};
 pub use model::{HeatFlows, PlantInput, PlantState, ThermalModel};
-pub use params::{PlantFileError, PlantParams};
+pub use params::{CouplingParams, PlantFileError, PlantParams};
 pub use sensor::{Sensor, Thermistor};
 
 use crate::actions::Actuation;
@@ -64,6 +66,8 @@ pub struct Plant {
     acting: Actuation,
     /// Heat no term models (W): zero in simulation, an observer's disturbance estimate.
     unmodelled_w: f64,
+    /// Heat from neighbouring springs' chambers (W), set by [`CoupledPlants`] each step.
+    coupled_w: f64,
 }
 
 const IDLE: Actuation = Actuation {
@@ -86,6 +90,7 @@ impl Plant {
             pending: VecDeque::new(),
             acting: IDLE,
             unmodelled_w: 0.0,
+            coupled_w: 0.0,
         }
     }
 
@@ -115,6 +120,11 @@ impl Plant {
     /// Add a constant heat flow into the spring that no term models (W).
     pub fn set_unmodelled_heat_w(&mut self, watts: f64) {
         self.unmodelled_w = watts;
+    }
+
+    /// Heat flowing in from neighbouring chambers over the next steps (W).
+    pub fn set_coupled_heat_w(&mut self, watts: f64) {
+        self.coupled_w = watts;
     }
 
     /// The command acting on the plant now (after any actuation delay).
@@ -193,7 +203,7 @@ impl Plant {
         let u = PlantInput {
             actuation: self.acting,
             ambient_c: self.ambient_at(self.t_s + dt_s / 2.0),
-            unmodelled_w: self.unmodelled_w,
+            unmodelled_w: self.unmodelled_w + self.coupled_w,
         };
         self.state = self.model.step(self.state, &u, dt_s);
         self.t_s += dt_s;

@@ -30,6 +30,21 @@ pub struct PlantParams {
     /// Physics beyond the paper's first-order model; all off by default.
     #[serde(default, skip_serializing_if = "Effects::is_none")]
     pub effects: Effects,
+    /// Heat from the neighbouring springs' chambers, when several springs are
+    /// simulated side by side (the daemon's `[[springs]]`, the emulator's
+    /// channels); ignored for a spring alone. Off by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupling: Option<CouplingParams>,
+}
+
+/// One chamber's hot air reaching its neighbour's: a conductance between each
+/// pair of neighbouring springs (index ± 1), `Q_i = G · Σ_j (T_j − T_i)`,
+/// with `G` from spring *i*'s file (the heat it takes in from each neighbour).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CouplingParams {
+    /// W/K from each neighbouring spring into this one.
+    pub neighbour_conductance_w_per_k: f64,
 }
 
 fn default_name() -> String {
@@ -204,6 +219,14 @@ impl PlantParams {
             1e-6,
             1.0,
         )?;
+        if let Some(c) = self.coupling {
+            finite_in(
+                "coupling.neighbour_conductance_w_per_k",
+                c.neighbour_conductance_w_per_k,
+                0.0,
+                1.0,
+            )?;
+        }
         self.effects.validate()
     }
 

@@ -6,7 +6,7 @@ use super::jobs::{GraspJob, GraspJobSpec, JobError, Page, validate};
 use super::store::{self, RunInfo};
 use super::telemetry::HistoryQuery;
 use crate::control::ControllerKind;
-use crate::engine::{EngineState, TelemetrySample};
+use crate::engine::{EngineState, Springs, TelemetrySample};
 use crate::recording::{ExtraColumns, RecordingWriter};
 use crate::safety::Fault;
 use axum::Json;
@@ -19,30 +19,36 @@ use utoipa::ToSchema;
 
 type Shared = State<Arc<AppState>>;
 
-/// `GET /api/v1/status`.
+/// `GET /api/v1/status`: the gripper as a whole. With one spring every field is that spring's;
+/// with several, `springs` has each and the top-level fields summarise them (see each field).
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct Status {
-    /// `idle`, `regulating`, `grasping` or `fault`.
+    /// `idle`, `regulating`, `grasping` or `fault` (`fault` if any spring is in fault,
+    /// `regulating` if any regulates).
     pub state: String,
-    /// Measured spring temperature, °C; `null` on a sensor fault or before the first tick.
+    /// Measured spring temperature, °C; with several springs their mean; `null` on a sensor
+    /// fault (of any spring) or before the first tick.
     pub temp_c: Option<f64>,
-    /// The accepted setpoint (it reaches the loop at the next tick).
+    /// The accepted setpoint (it reaches the loop at the next tick); with several springs the
+    /// setpoint they share, `null` when they differ (see `springs`).
     pub setpoint_c: Option<f64>,
-    /// 0–10: PWM 0–100 %, 11: fan on.
+    /// 0–10: PWM 0–100 %, 11: fan on; `null` when the springs apply different actions.
     pub action: Option<u8>,
-    /// Heater PWM duty applied, %.
+    /// Heater PWM duty applied, %; with several springs their mean.
     pub duty_pct: Option<f64>,
-    /// Fan on.
+    /// Fan on (any spring's, with several).
     pub fan: Option<bool>,
-    /// The controller in charge.
+    /// The controller in charge; `null` when the springs run different ones.
     pub controller: Option<ControllerKind>,
     /// `onnxruntime` or `tract` while the DQN is loaded.
     pub inference_backend: Option<String>,
     /// `sim` or `serial`.
     pub backend: String,
-    /// The plant file's name (what the simulator, the MPC and the emulator model).
+    /// The plant file's name (what the simulator, the MPC and the emulator model); with
+    /// several springs the distinct names, comma-separated.
     pub plant: String,
-    /// Latched faults: while any is latched the heater is off and the fan on.
+    /// Latched faults of every spring (each names its `spring`): while any is latched the
+    /// spring's heater is off and its fan on.
     pub faults: Vec<Fault>,
     /// Wall seconds since the daemon started.
     pub uptime_s: f64,
@@ -52,43 +58,170 @@ pub struct Status {
     pub speed: f64,
     /// The grasp job running now, if any.
     pub grasp_job: Option<i64>,
+    /// Each spring, in order (`GET /springs`).
+    pub springs: Vec<SpringStatus>,
 }
 
-/// The loop's state now.
+/// One spring now (`GET /api/v1/springs/{name}`).
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct SpringStatus {
+    /// Its name (`[[springs]]`; `default` with one spring).
+    pub name: String,
+    /// `idle`, `regulating` or `fault`.
+    pub state: String,
+    /// Measured temperature, °C; `null` on a sensor fault or before the first tick.
+    pub temp_c: Option<f64>,
+    /// Its accepted setpoint (it reaches the loop at the next tick).
+    pub setpoint_c: Option<f64>,
+    /// 0–10: PWM 0–100 %, 11: fan on.
+    pub action: Option<u8>,
+    /// Heater PWM duty applied, %.
+    pub duty_pct: Option<f64>,
+    /// Fan on.
+    pub fan: Option<bool>,
+    /// The controller in charge.
+    pub controller: Option<ControllerKind>,
+    /// `onnxruntime` or `tract` while its controller is the DQN.
+    pub inference_backend: Option<String>,
+    /// Its plant file's name.
+    pub plant: String,
+    /// Its MCU channel (serial backend).
+    pub channel: u32,
+    /// Its latched faults.
+    pub faults: Vec<Fault>,
+    /// Engine time of its latest sample.
+    pub engine_time_s: Option<f64>,
+}
+
+fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -> SpringStatus {
+    let info = &s.springs[index];
+    let controller = latest.map(|l| l.controller);
+    SpringStatus {
+        name: info.name.clone(),
+        state: latest
+            .map_or("idle", |l| match l.state {
+                EngineState::Fault => "fault",
+                EngineState::Regulating => "regulating",
+                EngineState::Idle => "idle",
+            })
+            .into(),
+        temp_c: latest.map(|l| l.temp_c).filter(|t| t.is_finite()),
+        setpoint_c: s.engine.commanded_setpoint(index),
+        action: latest.map(|l| l.action.index() as u8),
+        duty_pct: latest.map(|l| l.duty_pct),
+        fan: latest.map(|l| l.fan),
+        controller,
+        inference_backend: controller
+            .map(|k| info.inference_backend(k))
+            .filter(|b| b != "none"),
+        plant: info.plant_name.clone(),
+        channel: info.channel,
+        faults: latest.map(|l| l.faults.clone()).unwrap_or_default(),
+        engine_time_s: latest.map(|l| l.t_s),
+    }
+}
+
+/// Every spring's status, in order.
+fn springs_now(s: &AppState) -> Vec<SpringStatus> {
+    let latest = s.engine.latest();
+    (0..s.springs.len())
+        .map(|i| spring_status(s, i, latest.get(i)))
+        .collect()
+}
+
+/// The one value every spring shares, if they all share it.
+fn common<T: PartialEq + Clone>(mut values: impl Iterator<Item = T>) -> Option<T> {
+    let first = values.next()?;
+    values.all(|v| v == first).then_some(first)
+}
+
+/// The gripper's state now.
 ///
 /// Temperature, setpoint, the action applied (duty and fan), the controller and inference
 /// backend, backend and plant, the state (`idle`, `regulating`, `grasping`, `fault`) with the
-/// latched faults, the engine clock and the speed.
+/// latched faults, the engine clock and the speed — and each spring in `springs`. With one
+/// spring the top-level fields are that spring's; with several they summarise (mean
+/// temperature and duty, the shared setpoint and controller or `null`, every fault).
 #[utoipa::path(get, path = "/api/v1/status", tag = "control", responses((status = 200, body = Status, description = "the state now")))]
 pub async fn status(State(s): Shared) -> Json<Status> {
-    let latest = s.engine.latest();
+    let springs = springs_now(&s);
     let job = s.jobs.running();
-    let state = match (&latest, job) {
-        (Some(l), _) if l.state == EngineState::Fault => "fault",
-        (_, Some(_)) => "grasping",
-        (Some(l), _) if l.state == EngineState::Regulating => "regulating",
-        _ => "idle",
+    let any = |state: &str| springs.iter().any(|sp| sp.state == state);
+    let state = if any("fault") {
+        "fault"
+    } else if job.is_some() {
+        "grasping"
+    } else if any("regulating") {
+        "regulating"
+    } else {
+        "idle"
     };
+    let n = springs.len() as f64;
+    let mean = |f: fn(&SpringStatus) -> Option<f64>| {
+        springs
+            .iter()
+            .map(f)
+            .sum::<Option<f64>>()
+            .map(|sum| sum / n)
+    };
+    let mut plants: Vec<String> = Vec::new();
+    for sp in &springs {
+        if !plants.contains(&sp.plant) {
+            plants.push(sp.plant.clone());
+        }
+    }
     Json(Status {
         state: state.into(),
-        temp_c: latest.as_ref().map(|l| l.temp_c).filter(|t| t.is_finite()),
-        setpoint_c: s.engine.commanded_setpoint(),
-        action: latest.as_ref().map(|l| l.action.index() as u8),
-        duty_pct: latest.as_ref().map(|l| l.duty_pct),
-        fan: latest.as_ref().map(|l| l.fan),
-        controller: latest.as_ref().map(|l| l.controller),
-        inference_backend: s.factory.inference_backend().map(|b| b.to_string()),
+        temp_c: mean(|sp| sp.temp_c),
+        setpoint_c: common(springs.iter().map(|sp| sp.setpoint_c)).flatten(),
+        action: common(springs.iter().map(|sp| sp.action)).flatten(),
+        duty_pct: mean(|sp| sp.duty_pct),
+        fan: springs
+            .iter()
+            .all(|sp| sp.fan.is_some())
+            .then(|| springs.iter().any(|sp| sp.fan == Some(true))),
+        controller: common(springs.iter().map(|sp| sp.controller)).flatten(),
+        inference_backend: common(springs.iter().map(|sp| sp.inference_backend.clone())).flatten(),
         backend: s.backend_kind.to_string(),
-        plant: s.plant_name.clone(),
-        faults: latest
-            .as_ref()
-            .map(|l| l.faults.clone())
-            .unwrap_or_default(),
+        plant: plants.join(", "),
+        faults: springs.iter().flat_map(|sp| sp.faults.clone()).collect(),
         uptime_s: s.started.elapsed().as_secs_f64(),
-        engine_time_s: latest.as_ref().map(|l| l.t_s),
+        engine_time_s: s.engine.latest_t_s(),
         speed: s.config.speed,
         grasp_job: job,
+        springs,
     })
+}
+
+/// The spring named `name`, or a 404 that lists the springs there are.
+fn spring_index(s: &AppState, name: &str) -> Result<usize, ApiError> {
+    s.engine.spring_index(name).ok_or_else(|| {
+        ApiError::not_found(format!(
+            "no spring {name:?}; this gripper has {}",
+            s.engine.springs().join(", ")
+        ))
+    })
+}
+
+/// The gripper's springs.
+///
+/// Each with its state, temperature, setpoint, action, controller, plant, MCU channel and
+/// faults. One spring named `default` unless the configuration has `[[springs]]`.
+#[utoipa::path(get, path = "/api/v1/springs", tag = "springs", responses((status = 200, body = Vec<SpringStatus>, description = "every spring, in order")))]
+pub async fn list_springs(State(s): Shared) -> Json<Vec<SpringStatus>> {
+    Json(springs_now(&s))
+}
+
+/// One spring now.
+#[utoipa::path(get, path = "/api/v1/springs/{name}", tag = "springs", params(("name" = String, Path, description = "the spring's name (`GET /springs`)")),
+    responses((status = 200, body = SpringStatus, description = "the spring now"), (status = 404, body = ErrorBody, description = "no such spring")))]
+pub async fn get_spring(
+    State(s): Shared,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<SpringStatus>, ApiError> {
+    let i = spring_index(&s, &name)?;
+    let latest = s.engine.latest();
+    Ok(Json(spring_status(&s, i, latest.get(i))))
 }
 
 /// `PUT /api/v1/setpoint`.
@@ -116,15 +249,64 @@ pub async fn put_setpoint(
     State(s): Shared,
     ApiJson(req): ApiJson<SetpointRequest>,
 ) -> Result<Json<SetpointResponse>, ApiError> {
+    set_setpoint(&s, Springs::All, Some(req.temp_c)).await
+}
+
+/// Go idle.
+///
+/// Every spring: heater off, fan on until the spring is below 30 °C; the runs end. 409 while a
+/// grasp job owns the setpoint (cancel it first).
+#[utoipa::path(delete, path = "/api/v1/setpoint", tag = "control",
+    responses((status = 200, body = SetpointResponse, description = "idle: heater off, fan until cool"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint")))]
+pub async fn delete_setpoint(State(s): Shared) -> Result<Json<SetpointResponse>, ApiError> {
+    set_setpoint(&s, Springs::All, None).await
+}
+
+/// Regulate one spring at a temperature.
+///
+/// Like `PUT /setpoint`, for this spring alone (the others keep theirs). From idle this starts
+/// a new run of this spring. 404 for an unknown spring, 422 naming `temp_c` outside
+/// `setpoint_min_c`–`setpoint_max_c`, 409 while a grasp job owns the setpoints.
+#[utoipa::path(put, path = "/api/v1/springs/{name}/setpoint", tag = "springs", request_body = SetpointRequest,
+    params(("name" = String, Path, description = "the spring's name")),
+    responses((status = 200, body = SetpointResponse, description = "accepted; the loop applies it at its next tick"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoints"), (status = 422, body = ErrorBody, description = "`temp_c` is missing or outside the allowed range")))]
+pub async fn put_spring_setpoint(
+    State(s): Shared,
+    ApiPath(name): ApiPath<String>,
+    ApiJson(req): ApiJson<SetpointRequest>,
+) -> Result<Json<SetpointResponse>, ApiError> {
+    let i = spring_index(&s, &name)?;
+    set_setpoint(&s, Springs::One(i), Some(req.temp_c)).await
+}
+
+/// Put one spring idle.
+///
+/// Heater off, fan until cool, its run ends; the other springs keep regulating. 404 for an
+/// unknown spring, 409 while a grasp job owns the setpoints.
+#[utoipa::path(delete, path = "/api/v1/springs/{name}/setpoint", tag = "springs",
+    params(("name" = String, Path, description = "the spring's name")),
+    responses((status = 200, body = SetpointResponse, description = "idle"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoints")))]
+pub async fn delete_spring_setpoint(
+    State(s): Shared,
+    ApiPath(name): ApiPath<String>,
+) -> Result<Json<SetpointResponse>, ApiError> {
+    let i = spring_index(&s, &name)?;
+    set_setpoint(&s, Springs::One(i), None).await
+}
+
+async fn set_setpoint(
+    s: &AppState,
+    springs: Springs,
+    temp_c: Option<f64>,
+) -> Result<Json<SetpointResponse>, ApiError> {
     let (lo, hi) = (s.config.setpoint_min_c, s.config.setpoint_max_c);
-    if !(req.temp_c.is_finite() && (lo..=hi).contains(&req.temp_c)) {
+    if let Some(t) = temp_c
+        && !(t.is_finite() && (lo..=hi).contains(&t))
+    {
         return Err(ApiError::unprocessable(
             "out_of_range",
             "temp_c",
-            format!(
-                "temp_c {} °C is outside the allowed {lo}–{hi} °C",
-                req.temp_c
-            ),
+            format!("temp_c {t} °C is outside the allowed {lo}–{hi} °C"),
         ));
     }
     if let Some(job) = s.jobs.running() {
@@ -132,26 +314,8 @@ pub async fn put_setpoint(
             "grasp job {job} is running and owns the setpoint; cancel it first"
         )));
     }
-    s.engine.set_setpoint(Some(req.temp_c)).await?;
-    Ok(Json(SetpointResponse {
-        setpoint_c: Some(req.temp_c),
-    }))
-}
-
-/// Go idle.
-///
-/// Heater off, fan on until the spring is below 30 °C; the run ends. 409 while a grasp job owns
-/// the setpoint (cancel it first).
-#[utoipa::path(delete, path = "/api/v1/setpoint", tag = "control",
-    responses((status = 200, body = SetpointResponse, description = "idle: heater off, fan until cool"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoint")))]
-pub async fn delete_setpoint(State(s): Shared) -> Result<Json<SetpointResponse>, ApiError> {
-    if let Some(job) = s.jobs.running() {
-        return Err(ApiError::conflict(format!(
-            "grasp job {job} is running and owns the setpoint; cancel it first"
-        )));
-    }
-    s.engine.set_setpoint(None).await?;
-    Ok(Json(SetpointResponse { setpoint_c: None }))
+    s.engine.set_springs_setpoint(springs, temp_c).await?;
+    Ok(Json(SetpointResponse { setpoint_c: temp_c }))
 }
 
 /// `PUT /api/v1/controller`.
@@ -181,21 +345,55 @@ pub async fn put_controller(
     State(s): Shared,
     ApiJson(req): ApiJson<ControllerRequest>,
 ) -> Result<Json<ControllerResponse>, ApiError> {
-    let factory = s.factory.clone();
-    let kind = req.kind;
-    let controller = tokio::task::spawn_blocking(move || factory.build(kind))
-        .await
-        .map_err(|e| ApiError::internal(e.to_string()))?
-        .map_err(|e| ApiError::conflict(e.to_string()).field("kind"))?;
-    s.engine.set_controller(controller).await?;
-    let backend = (kind == ControllerKind::Dqn)
-        .then(|| s.factory.inference_backend().map(|b| b.to_string()))
-        .flatten();
-    s.metrics.set_info(
-        kind.as_str(),
-        backend.as_deref().unwrap_or("none"),
-        &s.backend_kind.to_string(),
-    );
+    switch_controller(&s, Springs::All, req.kind).await
+}
+
+/// Switch one spring's controller, live and bumpless.
+///
+/// As `PUT /controller`, for this spring alone (built with its plant file and model). 404 for an
+/// unknown spring.
+#[utoipa::path(put, path = "/api/v1/springs/{name}/controller", tag = "springs", request_body = ControllerRequest,
+    params(("name" = String, Path, description = "the spring's name")),
+    responses((status = 200, body = ControllerResponse, description = "switched; the new controller decides from the next tick"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "no DQN model loaded"), (status = 422, body = ErrorBody, description = "`kind` is not a controller")))]
+pub async fn put_spring_controller(
+    State(s): Shared,
+    ApiPath(name): ApiPath<String>,
+    ApiJson(req): ApiJson<ControllerRequest>,
+) -> Result<Json<ControllerResponse>, ApiError> {
+    let i = spring_index(&s, &name)?;
+    switch_controller(&s, Springs::One(i), req.kind).await
+}
+
+async fn switch_controller(
+    s: &Arc<AppState>,
+    springs: Springs,
+    kind: ControllerKind,
+) -> Result<Json<ControllerResponse>, ApiError> {
+    let targets: Vec<usize> = match springs {
+        Springs::All => (0..s.springs.len()).collect(),
+        Springs::One(i) => vec![i],
+    };
+    // Built off the async runtime (starting a model session can take a while).
+    let state = s.clone();
+    let list = targets.clone();
+    let controllers = tokio::task::spawn_blocking(move || {
+        list.iter()
+            .map(|&i| state.springs[i].factory.build(kind).map(|c| (i, c)))
+            .collect::<Result<Vec<_>, _>>()
+    })
+    .await
+    .map_err(|e| ApiError::internal(e.to_string()))?
+    .map_err(|e| ApiError::conflict(e.to_string()).field("kind"))?;
+    s.engine.set_controllers(controllers).await?;
+    let mut backend = None;
+    for &i in &targets {
+        let info = &s.springs[i];
+        *info.controller.lock().unwrap_or_else(|p| p.into_inner()) = kind;
+        let b = info.inference_backend(kind);
+        s.metrics
+            .set_info(&info.name, kind.as_str(), &b, &s.backend_kind.to_string());
+        backend = (b != "none").then_some(b);
+    }
     Ok(Json(ControllerResponse {
         controller: kind,
         inference_backend: backend,
@@ -336,19 +534,38 @@ pub async fn get_job(
 /// Exactly the rows from the job's first attempt's first sample to its end (its final verdict,
 /// fault or cancellation); while the job runs, the rows so far. Served once the job's last row is
 /// stored.
-#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id")),
+#[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id"), SpringQuery),
     responses((status = 200, content_type = "text/csv", body = String, description = "the job's rows of its run (`run_id`), from its first attempt's first sample to its end (so far, while it runs), in the canonical format (proto/recording.md); `t_s` counts from the run's start (engine time = `t_s` + the job's `run_t0_s`)"),
-        (status = 404, body = ErrorBody, description = "no such job"), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
+        (status = 400, body = ErrorBody, description = "several springs and no `spring` named"), (status = 404, body = ErrorBody, description = "no such job or spring"), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
         (status = 503, body = ErrorBody, description = "the job's last rows are not stored yet (the database is failing); retry")))]
 pub async fn job_recording(
     State(s): Shared,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<SpringQuery>,
 ) -> Result<Response, ApiError> {
     let job = s
         .jobs
         .get(id)
         .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))?;
-    let Some((run, from, to)) = job.recording_window() else {
+    let spring = match (q.spring, s.springs.len()) {
+        (Some(name), _) => {
+            spring_index(&s, &name)?;
+            Some(name)
+        }
+        (None, 1) => None,
+        (None, _) => {
+            return Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_query",
+                format!(
+                    "a job has a recording per spring: name one with ?spring= ({})",
+                    s.engine.springs().join(", ")
+                ),
+            )
+            .field("spring"));
+        }
+    };
+    let Some((run, from, to)) = job.recording_window(spring.as_deref()) else {
         return Err(ApiError::conflict(format!(
             "grasp job {id} has no recording: it is {} and {}",
             job.state.as_str(),
@@ -444,18 +661,49 @@ fn job_error(e: JobError) -> ApiError {
     }
 }
 
+/// `?spring=` on a job's recording.
+#[derive(Debug, Clone, PartialEq, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct SpringQuery {
+    /// The spring whose rows to return (`GET /springs`); required with several springs.
+    pub spring: Option<String>,
+}
+
+/// `?limit=&before=&spring=` on the run list.
+#[derive(Debug, Clone, PartialEq, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct RunsQuery {
+    /// How many, newest first: 1–1000, default 100.
+    pub limit: Option<usize>,
+    /// Only ids below this one (the last id of the previous page).
+    pub before: Option<i64>,
+    /// Only this spring's runs (default: every spring's).
+    pub spring: Option<String>,
+}
+
 /// List recorded runs, newest first.
 ///
-/// A run is one regulation session: from a setpoint set while idle until idle again.
-#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", params(PageQuery),
-    responses((status = 200, body = Vec<RunInfo>, description = "newest first")))]
+/// A run is one regulation session of one spring: from a setpoint set while it is idle until
+/// it is idle again. Each spring has runs of its own (`spring`).
+#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", params(RunsQuery),
+    responses((status = 200, body = Vec<RunInfo>, description = "newest first"), (status = 404, body = ErrorBody, description = "no such spring")))]
 pub async fn list_runs(
     State(s): Shared,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    ApiQuery(q): ApiQuery<RunsQuery>,
 ) -> Result<Json<Vec<RunInfo>>, ApiError> {
-    let page = q.page()?;
+    let page = PageQuery {
+        limit: q.limit,
+        before: q.before,
+    }
+    .page()?;
+    if let Some(name) = &q.spring {
+        spring_index(&s, name)?;
+    }
+    let spring = q.spring;
     s.store
-        .call(move |c| store::list_runs(c, page.limit as i64, page.before))
+        .call(move |c| store::list_runs(c, page.limit as i64, page.before, spring.as_deref()))
         .await
         .map(Json)
         .map_err(|e| ApiError::internal(e.to_string()))
@@ -516,9 +764,13 @@ pub async fn telemetry_history(
             "seconds must be a non-negative number",
         ));
     }
-    Ok(Json(
-        s.history.last(seconds.min(s.config.telemetry_history_s)),
-    ))
+    if let Some(name) = &q.spring {
+        spring_index(&s, name)?;
+    }
+    Ok(Json(s.history.last(
+        seconds.min(s.config.telemetry_history_s),
+        q.spring.as_deref(),
+    )))
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
@@ -545,22 +797,29 @@ pub async fn healthz() -> Json<Health> {
 #[utoipa::path(get, path = "/readyz", tag = "health", responses((status = 200, body = Health, description = "`ready`"), (status = 503, body = Health, description = "`not_ready` or `degraded`, with the reasons")))]
 pub async fn readyz(State(s): Shared) -> Response {
     let mut reasons = Vec::new();
-    match s.engine.latest() {
-        None => reasons.push("no control tick yet".to_owned()),
-        Some(l) => {
-            if !l.temp_c.is_finite() {
-                reasons.push("backend delivers no valid temperature".into());
-            }
-            if l.state == EngineState::Fault {
-                reasons.push(format!(
-                    "latched fault: {}",
-                    l.faults
-                        .iter()
-                        .map(|f| f.kind.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ));
-            }
+    let latest = s.engine.latest();
+    if latest.is_empty() {
+        reasons.push("no control tick yet".to_owned());
+    }
+    let several = latest.len() > 1;
+    for l in &latest {
+        let spring = if several {
+            format!("spring {}: ", l.spring)
+        } else {
+            String::new()
+        };
+        if !l.temp_c.is_finite() {
+            reasons.push(format!("{spring}backend delivers no valid temperature"));
+        }
+        if l.state == EngineState::Fault {
+            reasons.push(format!(
+                "{spring}latched fault: {}",
+                l.faults
+                    .iter()
+                    .map(|f| f.kind.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
         }
     }
     if s.engine.is_stopped() {

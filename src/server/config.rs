@@ -25,6 +25,49 @@ pub enum VerdictChoice {
     Observer,
 }
 
+/// One spring of the gripper (`[[springs]]`): its own plant, controller,
+/// supervisor and MCU channel. Unset fields take the top-level setting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SpringConfig {
+    /// Name in the API (`/api/v1/springs/{name}`), metrics (`spring` label), recordings and
+    /// faults: 1–32 characters of `a-z`, `0-9`, `_`, `-`, e.g. `left`, `right`.
+    pub name: String,
+    /// This spring's plant file (default: the top-level `plant`).
+    #[serde(default)]
+    #[schema(value_type = Option<String>)]
+    pub plant: Option<PathBuf>,
+    /// This spring's controller at start (default: the top-level `controller`).
+    #[serde(default)]
+    #[schema(inline)]
+    pub controller: Option<ControllerKind>,
+    /// This spring's DQN model (default: the top-level `model`).
+    #[serde(default)]
+    #[schema(value_type = Option<String>)]
+    pub model: Option<PathBuf>,
+    /// Its heater/fan/thermistor channel on the MCU (serial backend; default: its position in
+    /// the list, from 0).
+    #[serde(default)]
+    pub channel: Option<u32>,
+    /// Seed of its simulated sensor noise (default: the top-level `seed` + its position).
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+/// Most springs one daemon drives (each is a control core on the one control thread).
+pub const MAX_SPRINGS: usize = 8;
+
+/// A spring with every default filled in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedSpring {
+    pub name: String,
+    pub plant: Option<PathBuf>,
+    pub controller: ControllerKind,
+    pub model: Option<PathBuf>,
+    pub channel: u32,
+    pub seed: u64,
+}
+
 /// `smagrip serve`'s settings: every field is optional in the file (defaults
 /// below); docs/config.md is generated from these comments (`smagrip reference config`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -123,6 +166,13 @@ pub struct ServeConfig {
     pub safety: SafetyConfig,
     /// Tuning of each controller.
     pub controllers: ControllerSettings,
+    /// The gripper's springs, in channel order (`[[springs]]` tables). Empty: one spring named
+    /// `default` with the top-level `plant`, `controller` and `model` (a one-spring setup).
+    pub springs: Vec<SpringConfig>,
+    /// How far one spring's fault reaches: `gripper` (every spring goes safe; default) or
+    /// `spring` (only that one).
+    #[schema(inline)]
+    pub fault_scope: crate::engine::FaultScope,
 }
 
 impl Default for ServeConfig {
@@ -163,6 +213,8 @@ impl Default for ServeConfig {
             web_dir: None,
             safety: SafetyConfig::default(),
             controllers: ControllerSettings::default(),
+            springs: Vec::new(),
+            fault_scope: crate::engine::FaultScope::Gripper,
         }
     }
 }
@@ -181,7 +233,86 @@ pub enum ConfigError {
 }
 
 impl ServeConfig {
+    /// The springs with every default filled in (one named `default` when none are configured).
+    pub fn resolved_springs(&self) -> Vec<ResolvedSpring> {
+        if self.springs.is_empty() {
+            return vec![ResolvedSpring {
+                name: crate::safety::DEFAULT_SPRING.to_owned(),
+                plant: self.plant.clone(),
+                controller: self.controller,
+                model: self.model.clone(),
+                channel: 0,
+                seed: self.seed,
+            }];
+        }
+        self.springs
+            .iter()
+            .enumerate()
+            .map(|(i, s)| ResolvedSpring {
+                name: s.name.clone(),
+                plant: s.plant.clone().or_else(|| self.plant.clone()),
+                controller: s.controller.unwrap_or(self.controller),
+                model: s.model.clone().or_else(|| self.model.clone()),
+                channel: s.channel.unwrap_or(i as u32),
+                seed: s.seed.unwrap_or(self.seed.wrapping_add(i as u64)),
+            })
+            .collect()
+    }
+
+    fn validate_springs(&self) -> Result<(), ConfigError> {
+        let invalid = |reason: String| {
+            Err(ConfigError::Invalid {
+                field: "springs",
+                reason,
+            })
+        };
+        if self.springs.len() > MAX_SPRINGS {
+            return invalid(format!(
+                "{} springs; one daemon drives at most {MAX_SPRINGS}",
+                self.springs.len()
+            ));
+        }
+        let springs = self.resolved_springs();
+        for (i, s) in springs.iter().enumerate() {
+            let ok_char =
+                |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-';
+            if s.name.is_empty() || s.name.len() > 32 || !s.name.chars().all(ok_char) {
+                return invalid(format!(
+                    "spring name {:?} must be 1–32 characters of a-z, 0-9, `_` and `-`",
+                    s.name
+                ));
+            }
+            if springs[..i].iter().any(|o| o.name == s.name) {
+                return invalid(format!("two springs are named {:?}", s.name));
+            }
+            if let Some(o) = springs[..i].iter().find(|o| o.channel == s.channel) {
+                return invalid(format!(
+                    "springs {:?} and {:?} are both on MCU channel {}",
+                    o.name, s.name, s.channel
+                ));
+            }
+            if let Some(p) = s.plant.as_deref().filter(|p| !p.is_file()) {
+                return invalid(format!(
+                    "spring {:?}: plant file {} does not exist",
+                    s.name,
+                    p.display()
+                ));
+            }
+        }
+        if self.backend == BackendChoice::Serial
+            && self.serial_protocol == crate::engine::serial_backend::SerialProtocol::Minimal
+            && springs.len() > 1
+        {
+            return invalid(format!(
+                "the minimal text protocol carries one spring; {} are configured: use serial_protocol = \"framed\" (protocol v2)",
+                springs.len()
+            ));
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_springs()?;
         if !self.listen.ip().is_loopback() && self.token.is_none() {
             return Err(ConfigError::NoTokenOffLoopback(self.listen));
         }
@@ -344,6 +475,51 @@ mod tests {
             err.contains("serial_port") && err.contains("backend = sim"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn springs_default_to_one_and_a_set_is_checked() {
+        let c = ServeConfig::default();
+        let one = c.resolved_springs();
+        assert_eq!(
+            (one.len(), one[0].name.as_str(), one[0].channel),
+            (1, "default", 0)
+        );
+        let two: ServeConfig = toml::from_str(
+            "seed = 5\ncontroller = \"pid\"\n[[springs]]\nname = \"left\"\n[[springs]]\nname = \"right\"\ncontroller = \"bangbang\"\n",
+        )
+        .unwrap();
+        two.validate().unwrap();
+        let r = two.resolved_springs();
+        assert_eq!(
+            r.iter()
+                .map(|s| (s.name.as_str(), s.controller, s.channel, s.seed))
+                .collect::<Vec<_>>(),
+            [
+                ("left", ControllerKind::Pid, 0, 5),
+                ("right", ControllerKind::BangBang, 1, 6)
+            ]
+        );
+        for (bad, says) in [
+            ("[[springs]]\nname = \"Left\"\n", "a-z"),
+            (
+                "[[springs]]\nname = \"a\"\n[[springs]]\nname = \"a\"\n",
+                "two springs",
+            ),
+            (
+                "[[springs]]\nname = \"a\"\nchannel = 1\n[[springs]]\nname = \"b\"\n",
+                "channel 1",
+            ),
+            (
+                "[[springs]]\nname = \"a\"\nplant = \"/nonexistent.toml\"\n",
+                "does not exist",
+            ),
+        ] {
+            let c: ServeConfig = toml::from_str(bad).unwrap();
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("springs") && e.contains(says), "{bad}: {e}");
+        }
+        assert!(toml::from_str::<ServeConfig>("[[springs]]\nname = \"a\"\nheater = 1\n").is_err());
     }
 
     #[test]

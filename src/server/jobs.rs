@@ -169,12 +169,15 @@ pub struct GraspJob {
     /// Wall time it became final.
     pub finished_at: Option<String>,
     /// The run (`GET /runs/{run_id}/recording.csv`) whose rows this job's
-    /// heating is in; the job's own rows: `GET /grasp-jobs/{id}/recording.csv`.
+    /// heating is in — the first spring's; the job's own rows: `GET /grasp-jobs/{id}/recording.csv`.
     #[serde(default)]
     pub run_id: Option<i64>,
     /// Engine time of that run's `t_s = 0`: engine time = recording `t_s` + `run_t0_s`.
     #[serde(default)]
     pub run_t0_s: Option<f64>,
+    /// Every spring's run, in spring order (a job heats all springs; each has a run of its own).
+    #[serde(default)]
+    pub runs: Vec<JobRun>,
     /// Engine time of the job's first row (its first attempt's first sample).
     #[serde(default)]
     pub started_t_s: Option<f64>,
@@ -183,11 +186,36 @@ pub struct GraspJob {
     pub finished_t_s: Option<f64>,
 }
 
+/// One spring's run in a job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct JobRun {
+    /// The spring (`GET /springs`).
+    pub spring: String,
+    /// Its run (`GET /runs/{run_id}/recording.csv`).
+    pub run_id: i64,
+    /// Engine time of that run's `t_s = 0`.
+    pub run_t0_s: f64,
+}
+
 impl GraspJob {
-    /// The job's rows within its run, as run-relative `t_s` bounds (inclusive;
-    /// no upper bound while it runs). `None` before the job has a run.
-    pub fn recording_window(&self) -> Option<(i64, f64, f64)> {
-        let (run, t0, start) = (self.run_id?, self.run_t0_s?, self.started_t_s?);
+    /// The job's rows within spring `spring`'s run (the first spring's when
+    /// `None`), as (run id, run-relative `t_s` bounds, inclusive; no upper
+    /// bound while it runs). `None` before the job has a run of that spring.
+    pub fn recording_window(&self, spring: Option<&str>) -> Option<(i64, f64, f64)> {
+        let start = self.started_t_s?;
+        let (run, t0) = match spring {
+            Some(name) => self
+                .runs
+                .iter()
+                .find(|r| r.spring == name)
+                .map(|r| (r.run_id, r.run_t0_s))
+                // A job stored before springs were named: its run is the one spring's.
+                .or_else(|| {
+                    (self.runs.is_empty() && name == crate::safety::DEFAULT_SPRING)
+                        .then_some((self.run_id?, self.run_t0_s?))
+                })?,
+            None => (self.run_id?, self.run_t0_s?),
+        };
         let end = self.finished_t_s.map_or(f64::INFINITY, |t| t - t0);
         Some((run, start - t0, end))
     }
@@ -440,6 +468,7 @@ impl Jobs {
             finished_at: None,
             run_id: None,
             run_t0_s: None,
+            runs: Vec::new(),
             started_t_s: None,
             finished_t_s: None,
         };
@@ -556,6 +585,7 @@ impl Jobs {
                 jobs: &self,
                 id,
                 runs: runner.runs.clone(),
+                springs: engine.springs().to_vec(),
             };
             let outcome = tokio::select! {
                 o = procedure::drive(run, first, engine, &mut progress, cancel_rx) => Some(o),
@@ -563,7 +593,7 @@ impl Jobs {
             };
             lock(&self.inner).cancel = None;
             lock(&self.inner).verdicts.remove(&id);
-            let now_t_s = engine.latest().map(|s| s.t_s);
+            let now_t_s = engine.latest_t_s();
             let (state, final_temp, error, last_t_s) = match outcome {
                 Some((Outcome::Held(t), last)) => (JobState::Succeeded, Some(t), None, last),
                 Some((Outcome::Failed(why), last)) => (JobState::Failed, None, Some(why), last),
@@ -612,6 +642,8 @@ struct JobProgress<'a> {
     jobs: &'a Jobs,
     id: i64,
     runs: RunDirectory,
+    /// The springs' names, in spring order.
+    springs: Vec<String>,
 }
 
 /// How long an attempt waits for the recorder to have stored its run's start.
@@ -628,33 +660,44 @@ impl JobProgress<'_> {
 }
 
 impl Progress for JobProgress<'_> {
-    async fn attempt_started(&mut self, temp_c: f64, t_s: f64, run: Option<u64>) {
-        let known = self.jobs.get(self.id).and_then(|j| j.run_id).is_some();
-        let recorded = match run {
-            Some(run) if !known => {
+    async fn attempt_started(&mut self, temp_c: f64, t_s: f64, runs: Vec<Option<u64>>) {
+        let known = self.jobs.get(self.id).is_some_and(|j| !j.runs.is_empty());
+        // Each spring's run, as the recorder stored it (it may take a moment to start it).
+        let mut recorded: Vec<JobRun> = Vec::new();
+        if !known {
+            for (spring, run) in runs.iter().enumerate() {
+                let Some(run) = *run else { continue };
+                let key = (spring, run);
                 let found = tokio::time::timeout(
                     RUN_LOOKUP,
-                    self.runs.wait_for(|runs| runs.contains_key(&run)),
+                    self.runs.wait_for(|runs| runs.contains_key(&key)),
                 )
                 .await;
                 match found {
-                    Ok(Ok(runs)) => runs.get(&run).copied(),
-                    _ => {
-                        tracing::warn!(
-                            "grasp job {}: its run was not recorded (is the database failing?)",
-                            self.id
-                        );
-                        None
+                    Ok(Ok(runs)) => {
+                        if let Some(r) = runs.get(&key) {
+                            recorded.push(JobRun {
+                                spring: self.springs.get(spring).cloned().unwrap_or_default(),
+                                run_id: r.id,
+                                run_t0_s: r.t0_s,
+                            });
+                        }
                     }
+                    _ => tracing::warn!(
+                        "grasp job {}: the run of spring {spring} was not recorded (is the database failing?)",
+                        self.id
+                    ),
                 }
             }
-            _ => None,
-        };
+        }
         let now = store::now_rfc3339();
         self.change(|j| {
-            if let Some(r) = recorded {
-                j.run_id = Some(r.id);
-                j.run_t0_s = Some(r.t0_s);
+            if let Some(first) = recorded.first() {
+                j.run_id = Some(first.run_id);
+                j.run_t0_s = Some(first.run_t0_s);
+            }
+            if !recorded.is_empty() {
+                j.runs = recorded;
             }
             if j.started_t_s.is_none() {
                 j.started_t_s = Some(t_s);

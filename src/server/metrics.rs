@@ -6,13 +6,15 @@
 //! updates. Everything else is derived by [`MetricsUpdater`] from the
 //! telemetry broadcast on its own task; if it lags, it loses samples (counted
 //! in `smagrip_telemetry_samples_lost_total`) and the loop never waits.
+//!
+//! Every per-spring series carries a `spring` label (`default` with one spring).
 
 use crate::actions::ACTION_COUNT;
 use crate::engine::{EngineEvent, EngineState, TelemetrySample};
 use crate::safety::FaultKind;
 use prometheus::{
-    Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
-    Registry, TextEncoder,
+    Encoder, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, IntGaugeVec,
+    Opts, Registry, TextEncoder,
 };
 use std::collections::VecDeque;
 
@@ -22,20 +24,20 @@ const SERIAL_RESULTS: [&str; 5] = ["ok", "crc_error", "cobs_error", "oversized",
 #[derive(Clone)]
 pub struct Metrics {
     pub registry: Registry,
-    pub temperature: Gauge,
-    pub setpoint: Gauge,
-    pub duty: Gauge,
-    pub fan: IntGauge,
+    pub temperature: GaugeVec,
+    pub setpoint: GaugeVec,
+    pub duty: GaugeVec,
+    pub fan: IntGaugeVec,
     pub actions: IntCounterVec,
-    pub switches: IntCounter,
-    pub steady_state_error: Gauge,
-    pub overshoot_events: IntCounter,
+    pub switches: IntCounterVec,
+    pub steady_state_error: GaugeVec,
+    pub overshoot_events: IntCounterVec,
     pub tick_duration: Histogram,
     pub tick_lateness: Histogram,
     pub tick_overruns: IntCounter,
     pub inference_duration: Histogram,
     pub faults: IntCounterVec,
-    pub fault_latched: IntGauge,
+    pub fault_latched: IntGaugeVec,
     pub grasp_jobs: IntCounterVec,
     pub websocket_clients: IntGauge,
     pub samples_lost: IntCounter,
@@ -53,7 +55,11 @@ pub struct Metrics {
     pub store_healthy: IntGauge,
     /// Counter values already exported, to add only the difference at each scrape.
     serial_seen: std::sync::Arc<std::sync::Mutex<[u64; 7]>>,
+    /// Each spring's `smagrip_info` labels (controller, inference backend, backend).
+    info_labels: std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, [String; 3]>>>,
 }
+
+const SPRING: &[&str] = &["spring"];
 
 fn reg<T: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: T) -> T {
     // Names are unique constants; a duplicate is a programming error caught by the unit test.
@@ -65,29 +71,46 @@ fn reg<T: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: T) -> 
 impl Metrics {
     pub fn new() -> Metrics {
         let r = Registry::new();
-        let g = |name: &str, help: &str| reg(&r, Gauge::new(name, help).expect("valid metric"));
         let c =
             |name: &str, help: &str| reg(&r, IntCounter::new(name, help).expect("valid metric"));
+        let gs = |name: &str, help: &str| {
+            reg(
+                &r,
+                GaugeVec::new(Opts::new(name, help), SPRING).expect("valid metric"),
+            )
+        };
+        let cs = |name: &str, help: &str| {
+            reg(
+                &r,
+                IntCounterVec::new(Opts::new(name, help), SPRING).expect("valid metric"),
+            )
+        };
+        let is = |name: &str, help: &str| {
+            reg(
+                &r,
+                IntGaugeVec::new(Opts::new(name, help), SPRING).expect("valid metric"),
+            )
+        };
         // 2 µs to ≈ 0.6 s in steps of ×1.5: a tick (≈ 10–100 µs) and a DQN decision
         // (≈ 50 µs–1 ms) spread over a dozen buckets each instead of one or two.
         let tick_buckets =
             prometheus::exponential_buckets(2e-6, 1.5, 32).expect("valid bucket series");
         Metrics {
-            temperature: g("smagrip_temperature_celsius", "Measured spring temperature."),
-            setpoint: g("smagrip_setpoint_celsius", "Commanded temperature (NaN while idle)."),
-            duty: g("smagrip_heater_duty_ratio", "Heater PWM duty, 0-1."),
-            fan: reg(&r, IntGauge::new("smagrip_fan_on", "1 while the fans run.").expect("valid metric")),
+            temperature: gs("smagrip_temperature_celsius", "Measured spring temperature."),
+            setpoint: gs("smagrip_setpoint_celsius", "Commanded temperature (NaN while idle)."),
+            duty: gs("smagrip_heater_duty_ratio", "Heater PWM duty, 0-1."),
+            fan: is("smagrip_fan_on", "1 while the spring's fans run."),
             actions: reg(
                 &r,
-                IntCounterVec::new(Opts::new("smagrip_actions_total", "Control periods per action (0-10 PWM x10 %, 11 fan)."), &["action"])
+                IntCounterVec::new(Opts::new("smagrip_actions_total", "Control periods per action (0-10 PWM x10 %, 11 fan)."), &["spring", "action"])
                     .expect("valid metric"),
             ),
-            switches: c("smagrip_action_switches_total", "Times the action changed between periods."),
-            steady_state_error: g(
+            switches: cs("smagrip_action_switches_total", "Times the action changed between periods."),
+            steady_state_error: gs(
                 "smagrip_steady_state_error_celsius",
                 "|mean(T) - setpoint| over the metrics window while the setpoint has been constant (NaN otherwise).",
             ),
-            overshoot_events: c("smagrip_overshoot_events_total", "Times the temperature rose more than 1 C above the setpoint."),
+            overshoot_events: cs("smagrip_overshoot_events_total", "Times the temperature rose more than 1 C above the setpoint."),
             tick_duration: reg(
                 &r,
                 Histogram::with_opts(
@@ -112,9 +135,9 @@ impl Metrics {
             ),
             faults: reg(
                 &r,
-                IntCounterVec::new(Opts::new("smagrip_faults_total", "Faults latched, by kind."), &["kind"]).expect("valid metric"),
+                IntCounterVec::new(Opts::new("smagrip_faults_total", "Faults latched, by spring and kind."), &["spring", "kind"]).expect("valid metric"),
             ),
-            fault_latched: reg(&r, IntGauge::new("smagrip_fault_latched", "1 while a fault holds the safe state.").expect("valid metric")),
+            fault_latched: is("smagrip_fault_latched", "1 while a fault holds the spring in the safe state."),
             grasp_jobs: reg(
                 &r,
                 IntCounterVec::new(Opts::new("smagrip_grasp_jobs_total", "Finished grasp jobs, by outcome."), &["outcome"])
@@ -133,8 +156,8 @@ impl Metrics {
             info: reg(
                 &r,
                 GaugeVec::new(
-                    Opts::new("smagrip_info", "Constant 1, labelled with the controller, inference backend and plant backend in use."),
-                    &["controller", "inference_backend", "backend"],
+                    Opts::new("smagrip_info", "Constant 1 per spring, labelled with its controller, inference backend and the plant backend in use."),
+                    &["spring", "controller", "inference_backend", "backend"],
                 )
                 .expect("valid metric"),
             ),
@@ -170,19 +193,27 @@ impl Metrics {
             recording_rows_dropped: c("smagrip_recording_rows_dropped_total", "Recording rows the control loop dropped because the recorder's queue was full."),
             store_healthy: reg(&r, IntGauge::new("smagrip_store_healthy", "1 while the last database write succeeded, 0 after a failed one.").expect("valid metric")),
             serial_seen: Default::default(),
+            info_labels: Default::default(),
             registry: r,
         }
         .with_label_series()
     }
 
-    /// Pre-create the labelled series so they are exported from the start.
-    fn with_label_series(self) -> Metrics {
+    /// Pre-create a spring's labelled series so they are exported from the start.
+    pub fn add_spring(&self, spring: &str) {
         for a in 0..ACTION_COUNT {
-            self.actions.with_label_values(&[&a.to_string()]);
+            self.actions.with_label_values(&[spring, &a.to_string()]);
         }
         for k in FaultKind::ALL {
-            self.faults.with_label_values(&[k.as_str()]);
+            self.faults.with_label_values(&[spring, k.as_str()]);
         }
+        self.switches.with_label_values(&[spring]);
+        self.overshoot_events.with_label_values(&[spring]);
+        self.fault_latched.with_label_values(&[spring]);
+    }
+
+    /// Pre-create the labelled series so they are exported from the start.
+    fn with_label_series(self) -> Metrics {
         for o in ["succeeded", "failed", "cancelled", "interrupted"] {
             self.grasp_jobs.with_label_values(&[o]);
         }
@@ -252,11 +283,17 @@ impl Metrics {
             .inc_by(engine_total.saturating_sub(seen));
     }
 
-    pub fn set_info(&self, controller: &str, inference_backend: &str, backend: &str) {
+    /// Spring `spring`'s controller, inference backend and backend (replacing its previous ones).
+    pub fn set_info(&self, spring: &str, controller: &str, inference_backend: &str, backend: &str) {
+        let mut labels = self.info_labels.lock().unwrap_or_else(|p| p.into_inner());
+        labels.insert(
+            spring.to_owned(),
+            [controller.into(), inference_backend.into(), backend.into()],
+        );
         self.info.reset();
-        self.info
-            .with_label_values(&[controller, inference_backend, backend])
-            .set(1.0);
+        for (s, [c, i, b]) in labels.iter() {
+            self.info.with_label_values(&[s, c, i, b]).set(1.0);
+        }
     }
 
     /// The text exposition format.
@@ -274,10 +311,9 @@ impl Default for Metrics {
     }
 }
 
-/// Rolling state for the window metrics.
-pub struct MetricsUpdater {
-    metrics: Metrics,
-    window_s: f64,
+/// Rolling state of one spring's window metrics.
+#[derive(Default)]
+struct SpringWindow {
     /// (engine time, temperature) over the metrics window.
     recent: VecDeque<(f64, f64)>,
     setpoint_since_s: f64,
@@ -285,15 +321,19 @@ pub struct MetricsUpdater {
     above: bool,
 }
 
+/// Rolling state for the window metrics, per spring.
+pub struct MetricsUpdater {
+    metrics: Metrics,
+    window_s: f64,
+    springs: std::collections::HashMap<String, SpringWindow>,
+}
+
 impl MetricsUpdater {
     pub fn new(metrics: Metrics, window_s: f64) -> MetricsUpdater {
         MetricsUpdater {
             metrics,
             window_s,
-            recent: VecDeque::new(),
-            setpoint_since_s: 0.0,
-            last: None,
-            above: false,
+            springs: std::collections::HashMap::new(),
         }
     }
 
@@ -307,7 +347,7 @@ impl MetricsUpdater {
             EngineEvent::Fault { fault } => self
                 .metrics
                 .faults
-                .with_label_values(&[fault.kind.as_str()])
+                .with_label_values(&[fault.spring.as_str(), fault.kind.as_str()])
                 .inc(),
             _ => {}
         }
@@ -315,48 +355,54 @@ impl MetricsUpdater {
 
     fn on_sample(&mut self, s: &TelemetrySample) {
         let m = &self.metrics;
-        m.temperature.set(s.temp_c);
-        m.setpoint.set(s.setpoint_c.unwrap_or(f64::NAN));
-        m.duty.set(s.duty_pct / 100.0);
-        m.fan.set(i64::from(s.fan));
+        let spring = [s.spring.as_str()];
+        m.temperature.with_label_values(&spring).set(s.temp_c);
+        m.setpoint
+            .with_label_values(&spring)
+            .set(s.setpoint_c.unwrap_or(f64::NAN));
+        m.duty.with_label_values(&spring).set(s.duty_pct / 100.0);
+        m.fan.with_label_values(&spring).set(i64::from(s.fan));
         m.actions
-            .with_label_values(&[&s.action.index().to_string()])
+            .with_label_values(&[s.spring.as_str(), &s.action.index().to_string()])
             .inc();
         m.fault_latched
+            .with_label_values(&spring)
             .set(i64::from(s.state == EngineState::Fault));
-        if let Some(prev) = &self.last {
+        // At most MAX_SPRINGS names: the engine's springs are fixed at start.
+        let w = self.springs.entry(s.spring.clone()).or_default();
+        if let Some(prev) = &w.last {
             if prev.action != s.action {
-                m.switches.inc();
+                m.switches.with_label_values(&spring).inc();
             }
             if prev.setpoint_c != s.setpoint_c {
-                self.setpoint_since_s = s.t_s;
-                self.recent.clear();
+                w.setpoint_since_s = s.t_s;
+                w.recent.clear();
             }
         }
         let above = s.setpoint_c.is_some_and(|sp| s.temp_c > sp + 1.0);
-        if above && !self.above {
-            m.overshoot_events.inc();
+        if above && !w.above {
+            m.overshoot_events.with_label_values(&spring).inc();
         }
-        self.above = above;
+        w.above = above;
 
-        self.recent.push_back((s.t_s, s.temp_c));
-        while self
+        w.recent.push_back((s.t_s, s.temp_c));
+        while w
             .recent
             .front()
             .is_some_and(|(t, _)| *t < s.t_s - self.window_s)
         {
-            self.recent.pop_front();
+            w.recent.pop_front();
         }
-        let n = self.recent.len();
-        let settled_window = s.t_s - self.setpoint_since_s >= self.window_s;
+        let n = w.recent.len();
+        let settled_window = s.t_s - w.setpoint_since_s >= self.window_s;
         let sse = match s.setpoint_c {
             Some(sp) if settled_window && n > 0 => {
-                (self.recent.iter().map(|r| r.1).sum::<f64>() / n as f64 - sp).abs()
+                (w.recent.iter().map(|r| r.1).sum::<f64>() / n as f64 - sp).abs()
             }
             _ => f64::NAN,
         };
-        m.steady_state_error.set(sse);
-        self.last = Some(s.clone());
+        m.steady_state_error.with_label_values(&spring).set(sse);
+        w.last = Some(s.clone());
     }
 }
 
@@ -380,6 +426,7 @@ mod tests {
             tick_latency_s: 1e-5,
             tick_lateness_s: 0.0,
             faults: Vec::new(),
+            spring: "left".into(),
             run: None,
         }
     }
@@ -387,6 +434,8 @@ mod tests {
     #[test]
     fn window_metrics_follow_the_samples() {
         let m = Metrics::new();
+        m.add_spring("left");
+        m.add_spring("right");
         let mut u = MetricsUpdater::new(m.clone(), 10.0);
         for k in 0..60 {
             let t = k as f64 * 0.5;
@@ -396,18 +445,22 @@ mod tests {
                 2 + k % 2,
             )));
         }
-        assert!(
-            (m.steady_state_error.get() - 0.3).abs() < 0.01,
-            "{}",
-            m.steady_state_error.get()
-        );
+        let sse = m.steady_state_error.with_label_values(&["left"]).get();
+        assert!((sse - 0.3).abs() < 0.01, "{sse}");
         // Switching is a counter (its rate is PromQL's job): 60 alternating samples, 59 changes.
-        assert_eq!(m.switches.get(), 59);
+        assert_eq!(m.switches.with_label_values(&["left"]).get(), 59);
+        // Another spring's samples do not touch the first's windows.
+        let mut right = sample(30.0, 20.0, 0);
+        right.spring = "right".into();
+        u.on_event(&EngineEvent::Sample(right));
         u.on_event(&EngineEvent::Sample(sample(30.0, 51.5, 0)));
         u.on_event(&EngineEvent::Sample(sample(30.5, 51.6, 0)));
-        assert_eq!(m.overshoot_events.get(), 1);
+        assert_eq!(m.overshoot_events.with_label_values(&["left"]).get(), 1);
+        assert_eq!(m.overshoot_events.with_label_values(&["right"]).get(), 0);
+        assert_eq!(m.switches.with_label_values(&["left"]).get(), 60);
         let text = m.encode();
-        assert!(text.contains("smagrip_actions_total{action=\"11\"} 0"));
-        assert!(text.contains("smagrip_faults_total{kind=\"heater_runaway\"} 0"));
+        assert!(text.contains("smagrip_actions_total{action=\"11\",spring=\"right\"} 0"));
+        assert!(text.contains("smagrip_faults_total{kind=\"heater_runaway\",spring=\"left\"} 0"));
+        assert!(text.contains("smagrip_temperature_celsius{spring=\"right\"} 20"));
     }
 }

@@ -73,7 +73,10 @@ pub struct AppState {
     pub backend_kind: BackendKind,
     /// The MCU link's state and counters (serial backend only).
     pub serial: Option<Arc<crate::engine::serial_backend::LinkShared>>,
+    /// The first spring's plant file's name.
     pub plant_name: String,
+    /// The gripper's springs, in order (index = the engine's spring index).
+    pub springs: Vec<SpringInfo>,
     pub verdicts_simulated: bool,
     /// Where the recorder put each recent run, and how far it has stored it.
     pub runs: recorder::RunDirectory,
@@ -82,6 +85,136 @@ pub struct AppState {
     pub stopping: tokio::sync::watch::Receiver<bool>,
     /// WebSocket clients admitted (at most `max_websocket_clients`).
     pub ws_clients: std::sync::atomic::AtomicUsize,
+}
+
+/// One spring as the API knows it.
+pub struct SpringInfo {
+    pub name: String,
+    /// Its plant file's name.
+    pub plant_name: String,
+    /// Its MCU channel (serial backend).
+    pub channel: u32,
+    /// The controller in charge (what the API last switched it to).
+    pub controller: std::sync::Mutex<crate::control::ControllerKind>,
+    /// Builds its controllers: its plant file for the MPC, its DQN model.
+    pub factory: ControllerFactory,
+}
+
+impl SpringInfo {
+    /// `onnxruntime`/`tract` while `kind` is the DQN, else `none`.
+    pub fn inference_backend(&self, kind: crate::control::ControllerKind) -> String {
+        (kind == crate::control::ControllerKind::Dqn)
+            .then(|| self.factory.inference_backend())
+            .flatten()
+            .map_or("none".to_owned(), |b| b.to_string())
+    }
+}
+
+/// The configured controller, or PID when it cannot be built (a missing or
+/// broken model), with an error logged.
+fn build_or_pid(
+    factory: &ControllerFactory,
+    kind: crate::control::ControllerKind,
+    spring: &str,
+) -> Result<
+    (
+        Box<dyn crate::control::Controller>,
+        crate::control::ControllerKind,
+    ),
+    ServeError,
+> {
+    match factory.build(kind) {
+        Ok(c) => Ok((c, kind)),
+        Err(e) => {
+            tracing::error!(
+                spring,
+                "cannot start the {kind} controller ({e}); falling back to PID"
+            );
+            let pid = crate::control::ControllerKind::Pid;
+            let c = factory.build(pid).map_err(|e| ServeError::Controller {
+                kind: pid.to_string(),
+                reason: e.to_string(),
+            })?;
+            Ok((c, pid))
+        }
+    }
+}
+
+/// The backends' channels, one per spring.
+type Channels = (
+    Vec<Box<dyn crate::engine::Backend>>,
+    BackendKind,
+    Option<Arc<crate::engine::serial_backend::LinkShared>>,
+);
+
+/// A backend channel per spring: the simulated plants (coupled when there are
+/// several), or the MCU link's channels.
+async fn backends(
+    config: &ServeConfig,
+    springs: &[config::ResolvedSpring],
+    plants: &[PlantParams],
+) -> Result<Channels, ServeError> {
+    match config.backend {
+        BackendChoice::Sim if springs.len() == 1 => Ok((
+            vec![Box::new(SimBackend::new(
+                plants[0].clone(),
+                springs[0].seed,
+            ))],
+            BackendKind::Sim,
+            None,
+        )),
+        BackendChoice::Sim => {
+            let set = springs
+                .iter()
+                .zip(plants)
+                .map(|(s, p)| crate::plant::Plant::new(p.clone(), s.seed))
+                .collect();
+            Ok((
+                crate::engine::sim_backend::SimChannel::set(set)
+                    .into_iter()
+                    .map(|c| Box::new(c) as Box<dyn crate::engine::Backend>)
+                    .collect(),
+                BackendKind::Sim,
+                None,
+            ))
+        }
+        BackendChoice::Serial => {
+            use crate::engine::serial_backend::{LinkError, SerialConfig, SerialLink};
+            let path = config.serial_port.clone().unwrap_or_default();
+            let mut cfg = SerialConfig::new(path.clone());
+            cfg.baud = config.serial_baud;
+            cfg.protocol = config.serial_protocol;
+            cfg.channels = springs.iter().map(|s| s.channel).collect();
+            let link = SerialLink::start(cfg, &tokio::runtime::Handle::current());
+            match link
+                .wait_for_hello(&path.display().to_string(), Duration::from_secs(3))
+                .await
+            {
+                Ok(info) => {
+                    tracing::info!(
+                        firmware = info.firmware_version,
+                        channels = info.channels,
+                        "MCU handshake complete"
+                    );
+                    link.wait_for_sample(Duration::from_secs(1)).await;
+                }
+                Err(e @ (LinkError::VersionMismatch { .. } | LinkError::Channels { .. })) => {
+                    return Err(e.into());
+                }
+                // Absent device: keep retrying; the supervisor holds the safe state meanwhile.
+                Err(e) => tracing::error!("{e}; starting in fault, reconnecting"),
+            }
+            let shared = link.shared();
+            Ok((
+                link.into_channels()
+                    .into_iter()
+                    .map(|c| Box::new(c) as Box<dyn crate::engine::Backend>)
+                    .collect(),
+                BackendKind::Serial,
+                Some(shared),
+            ))
+        }
+    }
 }
 
 /// A daemon that failed to start.
@@ -157,9 +290,8 @@ impl Daemon {
         mut factory: ControllerFactory,
     ) -> Result<Daemon, ServeError> {
         config.validate()?;
-        let plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
         // The MPC predicts with the plant file the daemon was given (on hardware: sysid's model).
-        factory.model_plant = plant.clone();
+        factory.model_plant = PlantParams::load_or_nominal(config.plant.as_deref())?;
         // Before the database is touched: a second daemon must not mark this one's runs interrupted.
         let lock = store::DataDirLock::acquire(
             &config.data_dir,
@@ -184,77 +316,79 @@ impl Daemon {
             inference.observe(d.as_secs_f64())
         }));
 
-        let (controller, kind) = match factory.build(config.controller) {
-            Ok(c) => (c, config.controller),
-            Err(e) => {
-                tracing::error!(
-                    "cannot start the {} controller ({e}); falling back to PID",
-                    config.controller
-                );
-                let kind = crate::control::ControllerKind::Pid;
-                let c = factory.build(kind).map_err(|e| ServeError::Controller {
-                    kind: kind.to_string(),
-                    reason: e.to_string(),
-                })?;
-                (c, kind)
-            }
-        };
-        let inference_backend = (kind == crate::control::ControllerKind::Dqn)
-            .then(|| factory.inference_backend())
-            .flatten()
-            .map_or("none".to_owned(), |b| b.to_string());
-
-        let (backend, backend_kind, serial): (Box<dyn crate::engine::Backend>, BackendKind, _) =
-            match config.backend {
-                BackendChoice::Sim => (
-                    Box::new(SimBackend::new(plant.clone(), config.seed)),
-                    BackendKind::Sim,
-                    None,
-                ),
-                BackendChoice::Serial => {
-                    let path = config.serial_port.clone().unwrap_or_default();
-                    let mut cfg = crate::engine::serial_backend::SerialConfig::new(path.clone());
-                    cfg.baud = config.serial_baud;
-                    cfg.protocol = config.serial_protocol;
-                    let serial = crate::engine::serial_backend::SerialBackend::start(
-                        cfg,
-                        &tokio::runtime::Handle::current(),
-                    );
-                    match serial
-                        .wait_for_hello(&path.display().to_string(), Duration::from_secs(3))
-                        .await
-                    {
-                        Ok(info) => {
-                            tracing::info!(
-                                firmware = info.firmware_version,
-                                "MCU handshake complete"
-                            );
-                            serial.wait_for_sample(Duration::from_secs(1)).await;
-                        }
-                        Err(
-                            e @ crate::engine::serial_backend::LinkError::VersionMismatch { .. },
-                        ) => return Err(e.into()),
-                        // Absent device: keep retrying; the supervisor holds the safe state meanwhile.
-                        Err(e) => tracing::error!("{e}; starting in fault, reconnecting"),
+        let springs = config.resolved_springs();
+        let mut plants = Vec::with_capacity(springs.len());
+        for s in &springs {
+            plants.push(PlantParams::load_or_nominal(s.plant.as_deref())?);
+        }
+        // Each spring's controllers predict with its own plant file; its own model if it names one.
+        let mut infos = Vec::with_capacity(springs.len());
+        let mut controllers = Vec::with_capacity(springs.len());
+        for (s, plant) in springs.iter().zip(&plants) {
+            let mut f = factory.clone().with_model_plant(plant.clone());
+            if s.model.is_some() && s.model != config.model {
+                f.dqn = match crate::dqn::inference::DqnModel::load_or_embedded(s.model.as_deref())
+                {
+                    Ok(m) => Some(m),
+                    Err(e) => {
+                        tracing::error!(spring = %s.name, "DQN model unavailable: {e}");
+                        None
                     }
-                    let shared = serial.shared();
-                    (Box::new(serial), BackendKind::Serial, Some(shared))
-                }
-            };
-        metrics.set_info(kind.as_str(), &inference_backend, &backend_kind.to_string());
-        let core = ControlCore::new(
-            CoreConfig {
-                period_s: config.period_s,
-                ..CoreConfig::default()
-            },
-            backend,
-            controller,
-            config.safety,
-        );
+                };
+            }
+            let (controller, kind) = build_or_pid(&f, s.controller, &s.name)?;
+            controllers.push(controller);
+            infos.push(SpringInfo {
+                name: s.name.clone(),
+                plant_name: plant.name.clone(),
+                channel: s.channel,
+                controller: std::sync::Mutex::new(kind),
+                factory: f,
+            });
+        }
+        let kind = *infos[0]
+            .controller
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+
+        let (backends, backend_kind, serial) = backends(&config, &springs, &plants).await?;
+        for info in &infos {
+            metrics.add_spring(&info.name);
+            let kind = *info.controller.lock().unwrap_or_else(|p| p.into_inner());
+            metrics.set_info(
+                &info.name,
+                kind.as_str(),
+                &info.inference_backend(kind),
+                &backend_kind.to_string(),
+            );
+        }
+        let cores: Vec<ControlCore> = backends
+            .into_iter()
+            .zip(controllers)
+            .zip(&springs)
+            .map(|((backend, controller), s)| {
+                ControlCore::new(
+                    CoreConfig {
+                        period_s: config.period_s,
+                        ..CoreConfig::default()
+                    },
+                    backend,
+                    controller,
+                    config.safety,
+                )
+                .with_name(&s.name)
+            })
+            .collect();
+        let gripper = crate::engine::Gripper::new(cores, config.fault_scope).map_err(|e| {
+            ServeError::Config(ConfigError::Invalid {
+                field: "springs",
+                reason: e.to_string(),
+            })
+        })?;
         let (rows_tx, rows_rx) =
             tokio::sync::mpsc::channel(crate::engine::recorder::RECORDER_QUEUE_ROWS);
         let engine = Engine::spawn_observed(
-            core,
+            gripper,
             EngineConfig {
                 pacing: Pacing::RealTime {
                     speed: config.speed,
@@ -272,7 +406,10 @@ impl Daemon {
             store.clone(),
             recorder::RunLabels {
                 backend: backend_kind.to_string(),
-                plant: plant.name.clone(),
+                springs: infos
+                    .iter()
+                    .map(|i| (i.name.clone(), i.plant_name.clone()))
+                    .collect(),
             },
             metrics.samples_dropped.clone(),
             run_directory,
@@ -302,7 +439,8 @@ impl Daemon {
             started: Instant::now(),
             backend_kind,
             serial,
-            plant_name: plant.name.clone(),
+            plant_name: infos[0].plant_name.clone(),
+            springs: infos,
             verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
             runs: runs.clone(),
             config: config.clone(),
@@ -356,7 +494,7 @@ impl Daemon {
                 })
                 .await
         });
-        tracing::info!(%addr, controller = %kind, inference_backend, plant = %plant.name, speed = config.speed, "smagrip serving");
+        tracing::info!(%addr, controller = %kind, springs = state.springs.len(), plant = %state.plant_name, speed = config.speed, "smagrip serving");
         Ok(Daemon {
             addr,
             state,
@@ -408,6 +546,16 @@ pub fn router(state: Arc<AppState>) -> Router {
             put(api::put_setpoint).delete(api::delete_setpoint),
         )
         .route("/controller", put(api::put_controller))
+        .route("/springs", get(api::list_springs))
+        .route("/springs/{name}", get(api::get_spring))
+        .route(
+            "/springs/{name}/setpoint",
+            put(api::put_spring_setpoint).delete(api::delete_spring_setpoint),
+        )
+        .route(
+            "/springs/{name}/controller",
+            put(api::put_spring_controller),
+        )
         .route("/faults/clear", post(api::clear_faults))
         .route("/grasp-jobs", post(api::create_job).get(api::list_jobs))
         .route("/grasp-jobs/{id}", delete(api::cancel_job))

@@ -13,13 +13,18 @@ use utoipa::{Modify, OpenApi};
     servers((url = "/", description = "the daemon serving this document (by default http://127.0.0.1:8080)")),
     info(
         title = "smagrip",
-        description = "Temperature control of SMA-spring grippers: setpoints, controllers, grasp jobs, runs, telemetry. Mutating endpoints and the WebSocket need `Authorization: Bearer <token>` when a token is configured; the WebSocket also accepts `?token=` (percent-encoded). Every request that changes something must send `content-type: application/json` (even without a body) and, from a browser, come from the daemon's own origin or a configured CORS origin; the daemon answers only to its own Host names (docs/api.md, Security). Every error is `{\"error\": {\"code\", \"message\", \"field\"}}`. GET /api/v1/telemetry/ws streams one JSON message per control tick (`{\"type\":\"sample\",…}`) plus events (`setpoint_changed`, `controller_changed`, `fault`, `faults_cleared`, `job`, and `lagged` when a slow client skipped samples). GET /metrics serves Prometheus text."
+        description = "Temperature control of SMA-spring grippers: setpoints, controllers, grasp jobs, runs, telemetry. Mutating endpoints and the WebSocket need `Authorization: Bearer <token>` when a token is configured; the WebSocket also accepts `?token=` (percent-encoded). Every request that changes something must send `content-type: application/json` (even without a body) and, from a browser, come from the daemon's own origin or a configured CORS origin; the daemon answers only to its own Host names (docs/api.md, Security). Every error is `{\"error\": {\"code\", \"message\", \"field\"}}`. GET /api/v1/telemetry/ws streams one JSON message per spring per control tick (`{\"type\":\"sample\",\"spring\":…,…}`) plus events (`setpoint_changed`, `controller_changed`, `fault`, `faults_cleared`, `job`, and `lagged` when a slow client skipped samples). GET /metrics serves Prometheus text."
     ),
     paths(
         api::status,
         api::put_setpoint,
         api::delete_setpoint,
         api::put_controller,
+        api::list_springs,
+        api::get_spring,
+        api::put_spring_setpoint,
+        api::delete_spring_setpoint,
+        api::put_spring_controller,
         api::clear_faults,
         api::create_job,
         api::list_jobs,
@@ -36,7 +41,8 @@ use utoipa::{Modify, OpenApi};
     ),
     modifiers(&CommonResponses),
     tags(
-        (name = "control", description = "setpoint, controller, faults"),
+        (name = "control", description = "setpoint, controller, faults: of every spring together"),
+        (name = "springs", description = "each spring of the gripper on its own"),
         (name = "grasp", description = "the paper's grasp procedure as jobs"),
         (name = "runs", description = "recorded regulation sessions"),
         (name = "telemetry", description = "recent history; live stream on /api/v1/telemetry/ws"),

@@ -25,18 +25,22 @@ pub struct RecordedRun {
     pub stored_through_s: Option<f64>,
 }
 
-/// The most recent runs the recorder has stored, by engine run number (the
-/// grasp job runner looks its run up here).
-pub type RunDirectory = watch::Receiver<BTreeMap<u64, RecordedRun>>;
+/// A run of the engine: (spring index, that spring's run number).
+pub type RunKey = (usize, u64);
 
-/// How many runs [`RunDirectory`] remembers.
-const DIRECTORY_RUNS: usize = 16;
+/// The most recent runs the recorder has stored, by spring and engine run
+/// number (the grasp job runner looks its runs up here).
+pub type RunDirectory = watch::Receiver<BTreeMap<RunKey, RecordedRun>>;
+
+/// How many runs [`RunDirectory`] remembers per spring.
+const DIRECTORY_RUNS_PER_SPRING: usize = 16;
 
 /// What the recorder needs to label a run.
 #[derive(Debug, Clone)]
 pub struct RunLabels {
     pub backend: String,
-    pub plant: String,
+    /// Per spring, in spring order: (name, plant file's name).
+    pub springs: Vec<(String, String)>,
 }
 
 /// Rows kept for retry while the database refuses writes.
@@ -47,10 +51,11 @@ pub async fn record_runs(
     store: Store,
     labels: RunLabels,
     dropped: prometheus::IntCounter,
-    directory: watch::Sender<BTreeMap<u64, RecordedRun>>,
+    directory: watch::Sender<BTreeMap<RunKey, RecordedRun>>,
 ) {
-    // Engine run number → (database id, engine time of the run's start).
-    let mut ids: HashMap<u64, (i64, f64)> = HashMap::new();
+    // (spring, engine run number) → (database id, engine time of the run's start).
+    let mut ids: HashMap<RunKey, (i64, f64)> = HashMap::new();
+    let directory_runs = DIRECTORY_RUNS_PER_SPRING * labels.springs.len().max(1);
     let mut pending: Vec<(i64, RecordingRow)> = Vec::new();
     // A fixed one-second cadence, however steadily rows arrive: a crash loses at most ~1 s.
     let mut flush_every = tokio::time::interval(std::time::Duration::from_secs(1));
@@ -72,36 +77,48 @@ pub async fn record_runs(
         };
         match event {
             RunEvent::Started {
+                spring,
                 run,
                 t_s,
                 setpoint_c,
                 controller,
             } => {
                 failing = !flush(&store, &mut pending, &dropped, &directory).await;
-                let (backend, plant, ctl) = (
-                    labels.backend.clone(),
-                    labels.plant.clone(),
-                    controller.to_string(),
-                );
+                let (name, plant) = labels
+                    .springs
+                    .get(spring)
+                    .cloned()
+                    .unwrap_or_else(|| (format!("spring{spring}"), "?".into()));
+                let (backend, ctl) = (labels.backend.clone(), controller.to_string());
                 match store
                     .write("run", move |c| {
-                        store::begin_run(c, &ctl, &backend, &plant, setpoint_c)
+                        let label = store::RunLabel {
+                            spring: &name,
+                            controller: &ctl,
+                            backend: &backend,
+                            plant: &plant,
+                        };
+                        store::begin_run(c, &label, setpoint_c)
                     })
                     .await
                 {
                     Ok(id) => {
-                        ids.insert(run, (id, t_s));
+                        ids.insert((spring, run), (id, t_s));
                         directory.send_modify(|runs| {
                             runs.insert(
-                                run,
+                                (spring, run),
                                 RecordedRun {
                                     id,
                                     t0_s: t_s,
                                     stored_through_s: None,
                                 },
                             );
-                            while runs.len() > DIRECTORY_RUNS {
-                                runs.pop_first();
+                            // Forget the oldest (the lowest database id) beyond the bound.
+                            while runs.len() > directory_runs {
+                                let oldest = runs.iter().min_by_key(|(_, r)| r.id).map(|(k, _)| *k);
+                                if let Some(k) = oldest {
+                                    runs.remove(&k);
+                                }
                             }
                         });
                     }
@@ -109,8 +126,12 @@ pub async fn record_runs(
                     Err(e) => tracing::error!("cannot record run: {e}"),
                 }
             }
-            RunEvent::Row { run, mut row } => {
-                if let Some(&(id, start_s)) = ids.get(&run) {
+            RunEvent::Row {
+                spring,
+                run,
+                mut row,
+            } => {
+                if let Some(&(id, start_s)) = ids.get(&(spring, run)) {
                     // Recordings count time from the start of their run.
                     row.t_s -= start_s;
                     pending.push((id, row));
@@ -121,9 +142,9 @@ pub async fn record_runs(
                     dropped.inc();
                 }
             }
-            RunEvent::Ended { run, .. } => {
+            RunEvent::Ended { spring, run, .. } => {
                 failing = !flush(&store, &mut pending, &dropped, &directory).await;
-                if let Some((id, _)) = ids.remove(&run)
+                if let Some((id, _)) = ids.remove(&(spring, run))
                     && let Err(e) = store
                         .write("run", move |c| store::end_run(c, id, "ended"))
                         .await
@@ -141,7 +162,7 @@ async fn flush(
     store: &Store,
     pending: &mut Vec<(i64, RecordingRow)>,
     dropped: &prometheus::IntCounter,
-    directory: &watch::Sender<BTreeMap<u64, RecordedRun>>,
+    directory: &watch::Sender<BTreeMap<RunKey, RecordedRun>>,
 ) -> bool {
     if pending.is_empty() {
         return true;

@@ -105,6 +105,8 @@ pub struct RunInfo {
     pub backend: String,
     /// The plant file's name.
     pub plant: String,
+    /// The spring the run is of (`[[springs]]` name; `default` with one spring).
+    pub spring: String,
     /// The setpoint that started it, °C.
     pub first_setpoint_c: f64,
     /// Rows stored so far.
@@ -138,7 +140,8 @@ CREATE TABLE IF NOT EXISTS runs (
     controller TEXT NOT NULL,
     backend TEXT NOT NULL,
     plant TEXT NOT NULL,
-    first_setpoint_c REAL NOT NULL
+    first_setpoint_c REAL NOT NULL,
+    spring TEXT NOT NULL DEFAULT 'default'
 );
 CREATE TABLE IF NOT EXISTS samples (
     run_id INTEGER NOT NULL REFERENCES runs(id),
@@ -218,6 +221,15 @@ impl Store {
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "NORMAL")?;
         conn.execute_batch(SCHEMA)?;
+        // Databases from before springs were named: their runs are of the one spring.
+        let has_spring: bool = conn
+            .prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = 'spring'")?
+            .exists([])?;
+        if !has_spring {
+            conn.execute_batch(
+                "ALTER TABLE runs ADD COLUMN spring TEXT NOT NULL DEFAULT 'default'",
+            )?;
+        }
         if let Some(bytes) = max_bytes {
             let page: i64 = conn.pragma_query_value(None, "page_size", |r| r.get(0))?;
             let pages = (bytes as i64 / page.max(512)).max(1);
@@ -369,16 +381,30 @@ pub fn mark_interrupted(conn: &mut Connection) -> rusqlite::Result<(usize, Vec<i
     Ok((runs, jobs))
 }
 
+/// What a new run is of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunLabel<'a> {
+    pub spring: &'a str,
+    pub controller: &'a str,
+    pub backend: &'a str,
+    pub plant: &'a str,
+}
+
 pub fn begin_run(
     conn: &mut Connection,
-    controller: &str,
-    backend: &str,
-    plant: &str,
+    label: &RunLabel<'_>,
     first_setpoint_c: f64,
 ) -> rusqlite::Result<i64> {
     conn.execute(
-        "INSERT INTO runs (started_at, status, controller, backend, plant, first_setpoint_c) VALUES (?1, 'active', ?2, ?3, ?4, ?5)",
-        params![now_rfc3339(), controller, backend, plant, first_setpoint_c],
+        "INSERT INTO runs (started_at, status, controller, backend, plant, first_setpoint_c, spring) VALUES (?1, 'active', ?2, ?3, ?4, ?5, ?6)",
+        params![
+            now_rfc3339(),
+            label.controller,
+            label.backend,
+            label.plant,
+            first_setpoint_c,
+            label.spring
+        ],
     )?;
     Ok(conn.last_insert_rowid())
 }
@@ -412,18 +438,19 @@ pub fn insert_rows(conn: &Connection, run_id: i64, rows: &[RecordingRow]) -> rus
     Ok(())
 }
 
-/// Newest first: `limit` runs with ids below `before`.
+/// Newest first: `limit` runs with ids below `before`, of one spring or of all (`None`).
 pub fn list_runs(
     conn: &mut Connection,
     limit: i64,
     before: Option<i64>,
+    spring: Option<&str>,
 ) -> rusqlite::Result<Vec<RunInfo>> {
     let mut stmt = conn.prepare(
         "SELECT r.id, r.started_at, r.ended_at, r.status, r.controller, r.backend, r.plant, r.first_setpoint_c,
-                (SELECT COUNT(*) FROM samples s WHERE s.run_id = r.id)
-         FROM runs r WHERE r.id < ?2 ORDER BY r.id DESC LIMIT ?1",
+                (SELECT COUNT(*) FROM samples s WHERE s.run_id = r.id), r.spring
+         FROM runs r WHERE r.id < ?2 AND (?3 IS NULL OR r.spring = ?3) ORDER BY r.id DESC LIMIT ?1",
     )?;
-    stmt.query_map(params![limit, before.unwrap_or(i64::MAX)], |r| {
+    stmt.query_map(params![limit, before.unwrap_or(i64::MAX), spring], |r| {
         Ok(RunInfo {
             id: r.get(0)?,
             started_at: r.get(1)?,
@@ -434,6 +461,7 @@ pub fn list_runs(
             plant: r.get(6)?,
             first_setpoint_c: r.get(7)?,
             samples: r.get(8)?,
+            spring: r.get(9)?,
         })
     })?
     .collect()
@@ -536,6 +564,13 @@ pub fn insert_event(conn: &mut Connection, kind: &str, json: &str) -> rusqlite::
 mod tests {
     use super::*;
 
+    const TEST_RUN: RunLabel<'static> = RunLabel {
+        spring: "default",
+        controller: "pid",
+        backend: "sim",
+        plant: "nominal",
+    };
+
     fn row(t: f64) -> RecordingRow {
         RecordingRow {
             t_s: t,
@@ -550,13 +585,42 @@ mod tests {
     }
 
     #[test]
+    fn a_database_from_before_springs_were_named_keeps_its_runs_as_the_default_springs() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let c = Connection::open(dir.path().join("smagrip.sqlite3")).unwrap();
+            c.execute_batch(
+                "CREATE TABLE runs (id INTEGER PRIMARY KEY AUTOINCREMENT, started_at TEXT NOT NULL, ended_at TEXT,
+                   status TEXT NOT NULL, controller TEXT NOT NULL, backend TEXT NOT NULL, plant TEXT NOT NULL,
+                   first_setpoint_c REAL NOT NULL);
+                 INSERT INTO runs (started_at, status, controller, backend, plant, first_setpoint_c)
+                   VALUES ('2026-01-01T00:00:00Z', 'ended', 'pid', 'sim', 'nominal', 40.0);",
+            )
+            .unwrap();
+        }
+        let store = Store::open(dir.path(), None).unwrap();
+        let left = RunLabel {
+            spring: "left",
+            ..TEST_RUN
+        };
+        store.call_sync(|c| begin_run(c, &left, 41.0)).unwrap();
+        let all = store.call_sync(|c| list_runs(c, 10, None, None)).unwrap();
+        let springs: Vec<&str> = all.iter().map(|r| r.spring.as_str()).collect();
+        assert_eq!(springs, ["left", "default"]);
+        let only = store
+            .call_sync(|c| list_runs(c, 10, None, Some("default")))
+            .unwrap();
+        assert_eq!((only.len(), only[0].first_setpoint_c), (1, 40.0));
+    }
+
+    #[test]
     fn runs_rows_and_interruption_survive_reopening() {
         let dir = tempfile::tempdir().unwrap();
         {
             let store = Store::open(dir.path(), None).unwrap();
             store
                 .call_sync(|c| {
-                    let id = begin_run(c, "pid", "sim", "nominal", 40.0)?;
+                    let id = begin_run(c, &TEST_RUN, 40.0)?;
                     insert_rows(c, id, &[row(0.0), row(0.5)])?;
                     insert_job(c, "running", "{}")?;
                     Ok(())
@@ -566,7 +630,7 @@ mod tests {
         let store = Store::open(dir.path(), None).unwrap();
         let (runs, jobs) = store.call_sync(mark_interrupted).unwrap();
         assert_eq!((runs, jobs.len()), (1, 1));
-        let listed = store.call_sync(|c| list_runs(c, 10, None)).unwrap();
+        let listed = store.call_sync(|c| list_runs(c, 10, None, None)).unwrap();
         assert_eq!(listed[0].status, "interrupted");
         assert_eq!(listed[0].samples, 2);
         let rows = store
@@ -620,9 +684,7 @@ mod tests {
             .enable_all()
             .build()
             .unwrap();
-        let id = store
-            .call_sync(|c| begin_run(c, "pid", "sim", "nominal", 40.0))
-            .unwrap();
+        let id = store.call_sync(|c| begin_run(c, &TEST_RUN, 40.0)).unwrap();
         let rows: Vec<RecordingRow> = (0..200).map(|i| row(f64::from(i))).collect();
         let mut failed = false;
         for _ in 0..100 {

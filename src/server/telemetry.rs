@@ -48,14 +48,14 @@ impl History {
         }
     }
 
-    /// Samples of the last `seconds` (engine time).
-    pub fn last(&self, seconds: f64) -> Vec<TelemetrySample> {
+    /// Samples of the last `seconds` (engine time), of one spring or of every spring (`None`).
+    pub fn last(&self, seconds: f64, spring: Option<&str>) -> Vec<TelemetrySample> {
         let q = self.samples.lock().unwrap_or_else(|p| p.into_inner());
         let Some(newest) = q.back().map(|s| s.t_s) else {
             return Vec::new();
         };
         q.iter()
-            .filter(|s| s.t_s >= newest - seconds)
+            .filter(|s| s.t_s >= newest - seconds && spring.is_none_or(|name| s.spring == name))
             .cloned()
             .collect()
     }
@@ -67,6 +67,8 @@ impl History {
 pub struct HistoryQuery {
     /// How many seconds back (engine time); default 300, at most the configured history.
     pub seconds: Option<f64>,
+    /// Only this spring's samples (default: every spring's, a sample per spring per tick).
+    pub spring: Option<String>,
 }
 
 /// Per-client send timeout: a socket that stalls this long is dropped.

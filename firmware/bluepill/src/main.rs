@@ -72,7 +72,8 @@ mod chip {
             MILLIS.load(Ordering::Relaxed)
         }
 
-        fn apply(&mut self, duty_permille: u16, fan: bool) {
+        // One channel (Config::paper_board): `_channel` is always 0.
+        fn apply(&mut self, _channel: usize, duty_permille: u16, fan: bool) {
             let max = u32::from(self.heater.get_max_duty());
             let duty = u32::from(duty_permille.min(1000)) * max / 1000;
             self.heater.set_duty(duty as u16);
@@ -83,14 +84,14 @@ mod chip {
             }
         }
 
-        fn applied(&self) -> (u16, bool) {
+        fn applied(&self, _channel: usize) -> (u16, bool) {
             // Read back from the timer's compare register and the pin's output latch.
             let max = u32::from(self.heater.get_max_duty()).max(1);
             let permille = u32::from(self.heater.get_duty()) * 1000 / max;
             (permille as u16, self.fan.is_set_high())
         }
 
-        fn read_adc(&mut self) -> u32 {
+        fn read_adc(&mut self, _channel: usize) -> u32 {
             // A conversion that fails reads as an open thermistor: the safe interpretation.
             let counts: u16 = self.adc.read(&mut self.thermistor_pin).unwrap_or(4095);
             u32::from(counts)

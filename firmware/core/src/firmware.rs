@@ -4,8 +4,12 @@
 //! calls [`Firmware::receive`] with the bytes that arrived and [`Firmware::poll`] often
 //! (every millisecond or so).
 //!
-//! Safe state = heater off, fan on: from boot until the first valid command, when the
-//! dead-man expires, on a thermistor fault and above the cutoff.
+//! A board has one or more **channels** (protocol v2): each a spring's heater, fan and
+//! thermistor, with its own command, dead-man timer, faults and samples. The paper's board has
+//! one.
+//!
+//! Safe state = heater off, fan on: from boot until the channel's first valid command, when its
+//! dead-man expires, on its thermistor fault and above the cutoff.
 
 use crate::frame::{Decoder, encode_message};
 use crate::pb;
@@ -14,16 +18,17 @@ use crate::{capabilities, fault_flags};
 use alloc::string::String;
 use alloc::vec::Vec;
 
-/// What the firmware needs of the hardware.
+/// What the firmware needs of the hardware. `channel` is below [`Config::channels`].
 pub trait Board {
     /// Milliseconds since boot (wrapping at 2³²).
     fn now_ms(&self) -> u32;
-    /// Drive the heater PWM (0–1000 ‰) and the fan.
-    fn apply(&mut self, duty_permille: u16, fan: bool);
-    /// What the outputs actually do (read back from the timer and the pin), reported in samples.
-    fn applied(&self) -> (u16, bool);
-    /// One thermistor ADC conversion.
-    fn read_adc(&mut self) -> u32;
+    /// Drive a channel's heater PWM (0–1000 ‰) and fan.
+    fn apply(&mut self, channel: usize, duty_permille: u16, fan: bool);
+    /// What a channel's outputs actually do (read back from the timer and the pin), reported in
+    /// samples.
+    fn applied(&self, channel: usize) -> (u16, bool);
+    /// One conversion of a channel's thermistor ADC.
+    fn read_adc(&mut self, channel: usize) -> u32;
     /// Bytes to the host (dropped when the line is full, as a UART would).
     fn write(&mut self, bytes: &[u8]);
 }
@@ -43,7 +48,12 @@ pub struct Config {
     pub cutoff_c: f64,
     pub thermistor: Thermistor,
     pub adc_bits: u32,
+    /// Heater/fan/thermistor channels (1..=[`MAX_CHANNELS`]).
+    pub channels: u32,
 }
+
+/// Most channels a firmware image drives.
+pub const MAX_CHANNELS: u32 = 8;
 
 impl Config {
     /// The paper's board: a 10 kΩ NTC (Beta 3950) under a 10 kΩ resistor on a 12-bit ADC, a
@@ -57,6 +67,7 @@ impl Config {
             cutoff_c: 85.0,
             thermistor: Thermistor::new(10_000.0, 3950.0, 10_000.0, 12),
             adc_bits: 12,
+            channels: 1,
         }
     }
 }
@@ -85,17 +96,23 @@ impl TxQueue {
     }
 }
 
+/// One channel's state.
+#[derive(Debug, Clone)]
+struct Channel {
+    command_seq: u32,
+    /// (armed at, timeout), milliseconds.
+    deadman: Option<(u32, u32)>,
+    flags: u32,
+    last_temp_c: f64,
+}
+
 /// The firmware's state.
 #[derive(Debug)]
 pub struct Firmware {
     cfg: Config,
     decoder: Decoder,
-    command_seq: u32,
-    /// (armed at, timeout), milliseconds.
-    deadman: Option<(u32, u32)>,
-    flags: u32,
+    channels: Vec<Channel>,
     next_sample_ms: u32,
-    last_temp_c: f64,
 }
 
 /// An action index (0–10: PWM 0–100 % fan off, 11: fan on) or duty + fan, as ‰ and fan.
@@ -112,24 +129,46 @@ pub fn command_outputs(cmd: &pb::Command) -> Option<(u16, bool)> {
 }
 
 impl Firmware {
-    /// Start after a reset: the safe state, then the hello.
-    pub fn boot(cfg: Config, board: &mut impl Board) -> Firmware {
-        board.apply(SAFE.0, SAFE.1);
+    /// Start after a reset: every channel in the safe state, then the hello.
+    pub fn boot(mut cfg: Config, board: &mut impl Board) -> Firmware {
+        cfg.channels = cfg.channels.clamp(1, MAX_CHANNELS);
+        // Protocol v1 has no channels: a v1 image drives one.
+        if cfg.protocol_version < 2 {
+            cfg.channels = 1;
+        }
+        for ch in 0..cfg.channels as usize {
+            board.apply(ch, SAFE.0, SAFE.1);
+        }
         let fw = Firmware {
             decoder: Decoder::new(),
-            command_seq: 0,
-            deadman: None,
-            flags: 0,
+            channels: alloc::vec![
+                Channel {
+                    command_seq: 0,
+                    deadman: None,
+                    flags: 0,
+                    last_temp_c: f64::NAN,
+                };
+                cfg.channels as usize
+            ],
             next_sample_ms: board.now_ms(),
-            last_temp_c: f64::NAN,
             cfg,
         };
         fw.send(board, &fw.hello());
         fw
     }
 
+    /// Every channel's fault flags together (the board's fault LED).
     pub fn flags(&self) -> u32 {
-        self.flags
+        self.channels.iter().fold(0, |acc, c| acc | c.flags)
+    }
+
+    /// One channel's fault flags (0 for a channel the board does not have).
+    pub fn channel_flags(&self, channel: usize) -> u32 {
+        self.channels.get(channel).map_or(0, |c| c.flags)
+    }
+
+    pub fn channel_count(&self) -> usize {
+        self.channels.len()
     }
 
     /// Move the over-temperature cutoff (the emulator's fault injection).
@@ -145,6 +184,12 @@ impl Firmware {
                 capabilities: capabilities::DUTY_FAN | capabilities::FAN,
                 adc_bits: self.cfg.adc_bits,
                 sample_period_ms: self.cfg.sample_period_ms,
+                // v1 has no channel count (a v1 host reads one channel).
+                channels: if self.cfg.protocol_version >= 2 {
+                    self.cfg.channels
+                } else {
+                    0
+                },
             })),
         }
     }
@@ -153,13 +198,15 @@ impl Firmware {
         board.write(&encode_message(frame));
     }
 
-    fn fault(&mut self, board: &mut impl Board, flag: u32, detail: &str) {
-        self.flags |= flag;
-        board.apply(SAFE.0, SAFE.1);
+    fn fault(&mut self, board: &mut impl Board, ch: usize, flag: u32, detail: &str) {
+        let c = &mut self.channels[ch];
+        c.flags |= flag;
+        board.apply(ch, SAFE.0, SAFE.1);
         let frame = pb::McuFrame {
             body: Some(pb::mcu_frame::Body::Fault(pb::Fault {
-                fault_flags: self.flags,
+                fault_flags: c.flags,
                 detail: detail.into(),
+                channel: ch as u32,
             })),
         };
         self.send(board, &frame);
@@ -186,7 +233,9 @@ impl Firmware {
                 self.send(board, &pong);
             }
             Some(pb::host_frame::Body::Command(cmd)) => {
-                // An invalid command is ignored and does not re-arm the dead-man.
+                // An invalid command, or one for a channel this board does not have, is
+                // ignored and re-arms no dead-man.
+                let ch = cmd.channel as usize;
                 let Some((duty, fan)) = command_outputs(&cmd) else {
                     return;
                 };
@@ -194,97 +243,114 @@ impl Firmware {
                     0 => self.cfg.default_deadman_ms,
                     ms => ms,
                 };
-                self.deadman = Some((board.now_ms(), timeout));
-                self.command_seq = cmd.seq;
-                self.flags &= !fault_flags::DEADMAN;
-                if self.flags & fault_flags::OVER_TEMPERATURE != 0 {
+                let cutoff_c = self.cfg.cutoff_c;
+                let now = board.now_ms();
+                let Some(c) = self.channels.get_mut(ch) else {
+                    return;
+                };
+                c.deadman = Some((now, timeout));
+                c.command_seq = cmd.seq;
+                c.flags &= !fault_flags::DEADMAN;
+                if c.flags & fault_flags::OVER_TEMPERATURE != 0 {
                     // Latched until the spring has cooled well below the cutoff and the host
                     // asks for no heat.
-                    let cool = self.last_temp_c < self.cfg.cutoff_c - 10.0;
+                    let cool = c.last_temp_c < cutoff_c - 10.0;
                     if cool && duty == 0 {
-                        self.flags &= !fault_flags::OVER_TEMPERATURE;
+                        c.flags &= !fault_flags::OVER_TEMPERATURE;
                     } else {
                         return;
                     }
                 }
-                if self.flags & (fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT) != 0 {
+                if c.flags & (fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT) != 0 {
                     return;
                 }
-                board.apply(duty, fan);
+                board.apply(ch, duty, fan);
             }
             None => {}
         }
     }
 
-    /// The periodic work: dead-man, and at each sample period the thermistor, its faults, the
-    /// cutoff and a sample to the host.
+    /// The periodic work: each channel's dead-man, and at each sample period each channel's
+    /// thermistor, its faults, the cutoff and a sample to the host.
     pub fn poll(&mut self, board: &mut impl Board) {
         let now = board.now_ms();
-        if let Some((armed, timeout)) = self.deadman
-            && now.wrapping_sub(armed) > timeout
-            && self.flags & fault_flags::DEADMAN == 0
-        {
-            self.fault(
-                board,
-                fault_flags::DEADMAN,
-                "dead-man timer expired: heater off, fan on",
-            );
+        for ch in 0..self.channels.len() {
+            let c = &self.channels[ch];
+            if let Some((armed, timeout)) = c.deadman
+                && now.wrapping_sub(armed) > timeout
+                && c.flags & fault_flags::DEADMAN == 0
+            {
+                self.fault(
+                    board,
+                    ch,
+                    fault_flags::DEADMAN,
+                    "dead-man timer expired: heater off, fan on",
+                );
+            }
         }
         // Not yet time for a sample (wrapping-safe: "due" is at most half the clock away).
         if now.wrapping_sub(self.next_sample_ms) > u32::MAX / 2 {
             return;
         }
         self.next_sample_ms = now.wrapping_add(self.cfg.sample_period_ms);
-        let adc = board.read_adc();
+        for ch in 0..self.channels.len() {
+            self.sample(board, ch, now);
+        }
+    }
+
+    /// One channel's sample: its thermistor, its faults, the cutoff, the frame.
+    fn sample(&mut self, board: &mut impl Board, ch: usize, now: u32) {
+        let adc = board.read_adc(ch);
         let temp_c = self.cfg.thermistor.temperature_c(adc);
         let sensor_flag = match self.cfg.thermistor.read(adc) {
             Reading::Open => fault_flags::SENSOR_OPEN,
             Reading::Short => fault_flags::SENSOR_SHORT,
             Reading::Celsius(_) => 0,
         };
-        if sensor_flag != 0 && self.flags & sensor_flag == 0 {
+        let flags = self.channels[ch].flags;
+        if sensor_flag != 0 && flags & sensor_flag == 0 {
             self.fault(
                 board,
+                ch,
                 sensor_flag,
                 "thermistor open or shorted: heater off, fan on",
             );
         } else if sensor_flag == 0 {
-            self.flags &= !(fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT);
-            self.last_temp_c = temp_c;
+            let c = &mut self.channels[ch];
+            c.flags &= !(fault_flags::SENSOR_OPEN | fault_flags::SENSOR_SHORT);
+            c.last_temp_c = temp_c;
         }
         if temp_c.is_finite()
             && temp_c > self.cfg.cutoff_c
-            && self.flags & fault_flags::OVER_TEMPERATURE == 0
+            && self.channels[ch].flags & fault_flags::OVER_TEMPERATURE == 0
         {
             self.fault(
                 board,
+                ch,
                 fault_flags::OVER_TEMPERATURE,
                 "firmware over-temperature cutoff",
             );
         }
         let temp_centi_c = if temp_c.is_finite() {
             let centi = (temp_c * 100.0).clamp(f64::from(i32::MIN), f64::from(i32::MAX));
-            // Round half away from zero without std.
-            (if centi >= 0.0 {
-                centi + 0.5
-            } else {
-                centi - 0.5
-            }) as i32
+            crate::float::round(centi) as i32
         } else if temp_c > 0.0 {
             i32::MAX
         } else {
             i32::MIN
         };
-        let (duty, fan) = board.applied();
+        let (duty, fan) = board.applied(ch);
+        let c = &self.channels[ch];
         let sample = pb::McuFrame {
             body: Some(pb::mcu_frame::Body::Sample(pb::Sample {
-                command_seq: self.command_seq,
+                command_seq: c.command_seq,
                 mcu_time_ms: now,
                 adc_raw: adc,
                 temp_centi_c,
                 duty_permille: u32::from(duty),
                 fan,
-                fault_flags: self.flags,
+                fault_flags: c.flags,
+                channel: ch as u32,
             })),
         };
         self.send(board, &sample);
@@ -302,8 +368,12 @@ mod tests {
     /// A board on the bench: a clock we move, outputs we read, an ADC we set.
     struct Bench {
         now: u32,
+        /// Channel 0's outputs and ADC.
         out: (u16, bool),
         adc: u32,
+        /// Channel 1's.
+        out1: (u16, bool),
+        adc1: u32,
         tx: Vec<u8>,
     }
 
@@ -311,14 +381,18 @@ mod tests {
         fn now_ms(&self) -> u32 {
             self.now
         }
-        fn apply(&mut self, duty: u16, fan: bool) {
-            self.out = (duty, fan);
+        fn apply(&mut self, ch: usize, duty: u16, fan: bool) {
+            match ch {
+                0 => self.out = (duty, fan),
+                1 => self.out1 = (duty, fan),
+                _ => panic!("the bench has two channels, not {ch}"),
+            }
         }
-        fn applied(&self) -> (u16, bool) {
-            self.out
+        fn applied(&self, ch: usize) -> (u16, bool) {
+            if ch == 0 { self.out } else { self.out1 }
         }
-        fn read_adc(&mut self) -> u32 {
-            self.adc
+        fn read_adc(&mut self, ch: usize) -> u32 {
+            if ch == 0 { self.adc } else { self.adc1 }
         }
         fn write(&mut self, bytes: &[u8]) {
             self.tx.extend_from_slice(bytes);
@@ -376,11 +450,16 @@ mod tests {
     }
 
     fn command(seq: u32, action: u32, deadman_ms: u32) -> Vec<u8> {
+        command_for(0, seq, action, deadman_ms)
+    }
+
+    fn command_for(channel: u32, seq: u32, action: u32, deadman_ms: u32) -> Vec<u8> {
         crate::frame::encode_message(&pb::HostFrame {
             body: Some(pb::host_frame::Body::Command(pb::Command {
                 seq,
                 actuation: Some(pb::command::Actuation::Action(action)),
                 deadman_ms,
+                channel,
             })),
         })
     }
@@ -391,6 +470,8 @@ mod tests {
             now: 0,
             out: (500, false),
             adc: 2047,
+            out1: (500, false),
+            adc1: 2047,
             tx: Vec::new(),
         }
     }
@@ -527,7 +608,7 @@ mod tests {
         let mut b = bench();
         let mut fw = Firmware::boot(config(), &mut b);
         frames(&mut b);
-        fw.receive(&mut b, &host_hello(2));
+        fw.receive(&mut b, &host_hello(7));
         let answers = frames(&mut b);
         let [
             pb::McuFrame {
@@ -538,7 +619,8 @@ mod tests {
             panic!("{answers:?}");
         };
         assert_eq!(
-            h.protocol_version, 1,
+            (h.protocol_version, h.channels),
+            (crate::PROTOCOL_VERSION, 1),
             "the host decides; it refuses a mismatch (tests/serial.rs)"
         );
         assert_eq!(h.capabilities, capabilities::DUTY_FAN | capabilities::FAN);
@@ -578,5 +660,91 @@ mod tests {
             frames(&mut b)[0].body,
             Some(pb::mcu_frame::Body::Hello(_))
         ));
+    }
+
+    fn two_channels() -> Config {
+        Config {
+            channels: 2,
+            ..config()
+        }
+    }
+
+    fn samples(bench: &mut Bench) -> Vec<pb::Sample> {
+        frames(bench)
+            .into_iter()
+            .filter_map(|f| match f.body {
+                Some(pb::mcu_frame::Body::Sample(s)) => Some(s),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn each_channel_has_its_own_command_dead_man_and_sample() {
+        let mut b = bench();
+        let mut fw = Firmware::boot(two_channels(), &mut b);
+        assert_eq!((b.out, b.out1), (SAFE, SAFE), "every channel boots safe");
+        let Some(pb::mcu_frame::Body::Hello(h)) = frames(&mut b).remove(0).body else {
+            panic!("a hello");
+        };
+        assert_eq!(h.channels, 2);
+        fw.receive(&mut b, &command_for(1, 1, 4, 500));
+        assert_eq!((b.out, b.out1), (SAFE, (400, false)), "only channel 1");
+        fw.receive(&mut b, &command_for(0, 2, 7, 300));
+        fw.receive(&mut b, &command_for(5, 3, 10, 300));
+        assert_eq!(
+            (b.out, b.out1),
+            ((700, false), (400, false)),
+            "channel 5 does not exist"
+        );
+        b.adc1 = 4095;
+        fw.poll(&mut b);
+        let s = samples(&mut b);
+        assert_eq!(
+            s.iter()
+                .map(|s| (s.channel, s.command_seq, s.duty_permille, s.fault_flags))
+                .collect::<Vec<_>>(),
+            [(0, 2, 700, 0), (1, 1, 0, fault_flags::SENSOR_OPEN)],
+            "a sample per channel; channel 1's open thermistor is its own"
+        );
+        assert_eq!(b.out, (700, false), "channel 0 keeps heating");
+        // Channel 0's dead-man (300 ms) expires; channel 1's (500 ms) not yet.
+        // The thermistor is back at the next sample; then channel 1 takes commands again.
+        b.adc1 = 2047;
+        b.now = 100;
+        fw.poll(&mut b);
+        fw.receive(&mut b, &command_for(1, 4, 4, 500));
+        b.now = 301;
+        fw.poll(&mut b);
+        assert_eq!(
+            (fw.channel_flags(0), fw.channel_flags(1)),
+            (fault_flags::DEADMAN, 0)
+        );
+        assert_eq!((b.out, b.out1), (SAFE, (400, false)));
+        let faults: Vec<u32> = frames(&mut b)
+            .into_iter()
+            .filter_map(|f| match f.body {
+                Some(pb::mcu_frame::Body::Fault(x)) => Some(x.channel),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(faults, [0], "the fault names its channel");
+    }
+
+    #[test]
+    fn a_protocol_v1_image_has_one_channel_and_no_channel_count() {
+        let mut b = bench();
+        let cfg = Config {
+            protocol_version: 1,
+            ..two_channels()
+        };
+        let mut fw = Firmware::boot(cfg, &mut b);
+        let Some(pb::mcu_frame::Body::Hello(h)) = frames(&mut b).remove(0).body else {
+            panic!("a hello");
+        };
+        assert_eq!((h.protocol_version, h.channels), (1, 0));
+        assert_eq!(fw.channel_count(), 1);
+        fw.poll(&mut b);
+        assert_eq!(samples(&mut b).len(), 1);
     }
 }

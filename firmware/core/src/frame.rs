@@ -141,6 +141,7 @@ mod tests {
                 duty_permille: 300,
                 fan: false,
                 fault_flags: 0,
+                channel: 1,
             })),
         };
         let bytes = encode_message(&frame);

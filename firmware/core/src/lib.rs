@@ -49,7 +49,7 @@ pub mod pb {
 }
 
 /// The protocol version this code speaks.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// `fault_flags` bits.
 pub mod fault_flags {

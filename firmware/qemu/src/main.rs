@@ -107,15 +107,16 @@ mod chip {
             MILLIS.load(Ordering::Relaxed)
         }
 
-        fn apply(&mut self, duty_permille: u16, fan: bool) {
+        // One channel (Config::paper_board): `_channel` is always 0.
+        fn apply(&mut self, _channel: usize, duty_permille: u16, fan: bool) {
             self.outputs = (duty_permille.min(1000), fan);
         }
 
-        fn applied(&self) -> (u16, bool) {
+        fn applied(&self, _channel: usize) -> (u16, bool) {
             self.outputs
         }
 
-        fn read_adc(&mut self) -> u32 {
+        fn read_adc(&mut self, _channel: usize) -> u32 {
             // The divider's counts at the spring's temperature, as the real ADC would read them.
             self.thermistor.counts(self.spring.temp_c)
         }
