@@ -349,3 +349,166 @@ async fn an_mcu_that_stops_applying_commands_is_an_actuation_mismatch() {
     assert!(detail.contains("the MCU applies"), "{detail}");
     s.daemon.stop().await;
 }
+
+/// Two springs on one MCU link (protocol v2), each on its channel.
+fn two_spring_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
+    let mut c = serial_config(dir, port);
+    c.controller = smagrip::control::ControllerKind::Pid;
+    c.springs = ["left", "right"]
+        .into_iter()
+        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
+        .collect();
+    c
+}
+
+/// Wait (at most 60 s: this is real time) until the status satisfies `pred`.
+async fn wait_real_time(
+    s: &common_server::TestServer,
+    what: &str,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let st = s.get_json("/api/v1/status").await;
+        if pred(&st) {
+            return st;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}: {st}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn spring_of<'a>(status: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    status["springs"]
+        .as_array()
+        .and_then(|s| s.iter().find(|s| s["name"] == name))
+        .unwrap_or_else(|| panic!("no spring {name}: {status}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_springs_on_one_link_regulate_apart_and_a_sensor_fault_on_one_makes_both_safe() {
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &["--channels", "2"]);
+    let s = common_server::start(two_spring_config(dir.path(), &emu.link)).await;
+    for (name, t) in [("left", 32.0), ("right", 36.0)] {
+        let (code, body) = s
+            .send_json(
+                reqwest::Method::PUT,
+                &format!("/api/v1/springs/{name}/setpoint"),
+                Some(serde_json::json!({ "temp_c": t })),
+            )
+            .await;
+        assert_eq!(code, 200, "{body}");
+    }
+    let near = |v: &serde_json::Value, name: &str, t: f64| {
+        spring_of(v, name)["temp_c"]
+            .as_f64()
+            .is_some_and(|x| (x - t).abs() < 1.0)
+    };
+    wait_real_time(&s, "each channel at its own setpoint", |v| {
+        near(v, "left", 32.0) && near(v, "right", 36.0)
+    })
+    .await;
+    // The all-springs setpoint moves both.
+    s.set_setpoint(34.0).await;
+    wait_real_time(&s, "both at 34 °C", |v| {
+        near(v, "left", 34.0) && near(v, "right", 34.0)
+    })
+    .await;
+
+    // The right spring's thermistor comes off: both springs go safe, the fault names it.
+    emu.control("sensor open 1");
+    let st = s
+        .wait_status("both safe", |v| {
+            ["left", "right"]
+                .iter()
+                .all(|n| spring_of(v, n)["state"] == "fault" && spring_of(v, n)["duty_pct"] == 0.0)
+        })
+        .await;
+    let faults = st["faults"].as_array().unwrap();
+    let right_own = faults
+        .iter()
+        .find(|f| f["spring"] == "right" && f["kind"] != "other_spring")
+        .unwrap_or_else(|| panic!("right's own fault: {st}"));
+    assert!(
+        ["sensor_invalid", "mcu_fault"].contains(&right_own["kind"].as_str().unwrap()),
+        "{right_own}"
+    );
+    let passed = faults
+        .iter()
+        .find(|f| f["spring"] == "left")
+        .unwrap_or_else(|| panic!("left holds a fault too: {st}"));
+    assert_eq!(passed["kind"], "other_spring");
+    assert!(
+        passed["detail"].as_str().unwrap().contains("spring right"),
+        "{passed}"
+    );
+    // The MCU applies the safe state on both channels (what it reports counts).
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    for n in ["left", "right"] {
+        let sp = &s.get_json(&format!("/api/v1/springs/{n}")).await;
+        assert_eq!(
+            (sp["duty_pct"].as_f64(), sp["fan"].as_bool()),
+            (Some(0.0), Some(true)),
+            "{sp}"
+        );
+    }
+    // Clearing is refused while right's thermistor is open, and taken once it is back.
+    let (code, body) = s.post_json("/api/v1/faults/clear", None).await;
+    assert_eq!(code, 409, "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("spring right"),
+        "{body}"
+    );
+    emu.control("sensor ok 1");
+    clear_when_healthy(&s).await;
+    wait_real_time(&s, "both regulating again", |v| {
+        ["left", "right"]
+            .iter()
+            .all(|n| spring_of(v, n)["state"] == "regulating")
+    })
+    .await;
+    s.daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_v1_board_or_too_few_channels_for_two_springs_is_refused_by_name() {
+    for (extra, says) in [
+        (
+            &["--protocol-version", "1"][..],
+            "speaks protocol v1 with 1 channel",
+        ),
+        (&["--channels", "1"][..], "v2 with 1 channel"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let emu = Emulator::start(dir.path(), extra);
+        smagrip::dqn::inference::init_runtime(&smagrip::dqn::inference::BackendRequest::Tract)
+            .unwrap();
+        let cfg = two_spring_config(dir.path(), &emu.link);
+        let factory = smagrip::controllers::ControllerFactory::new(cfg.controllers, None);
+        let err = match smagrip::server::Daemon::start(cfg, factory).await {
+            Ok(_) => panic!("{extra:?}: two springs on too few channels must refuse to start"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            err.contains(says) && err.contains("2 spring(s) on channel(s) 0, 1"),
+            "{err}"
+        );
+    }
+    // A v1 board still drives a one-spring configuration.
+    let dir = tempfile::tempdir().unwrap();
+    let emu = Emulator::start(dir.path(), &["--protocol-version", "1"]);
+    let s = common_server::start(serial_config(dir.path(), &emu.link)).await;
+    s.set_setpoint(33.0).await;
+    s.wait_status("regulating on a v1 board", |v| {
+        v["state"] == "regulating" && v["temp_c"].as_f64().is_some_and(|t| (t - 33.0).abs() < 1.0)
+    })
+    .await;
+    s.daemon.stop().await;
+}

@@ -284,7 +284,8 @@ fn api() -> String {
     smagrip::control::PidConfig,
     smagrip::control::BangBangConfig,
     smagrip::control::MpcConfig,
-    smagrip::control::ObserverConfig
+    smagrip::control::ObserverConfig,
+    smagrip::server::config::SpringConfig
 )))]
 struct ConfigDoc;
 
@@ -357,6 +358,10 @@ fn config() -> String {
         } else {
             format!("`[{prefix}]`")
         };
+        // A list of tables (`[[springs]]`): the anchor its type links to.
+        if let Some(name) = schema.get("x-name").and_then(Value::as_str) {
+            let _ = writeln!(out, "<a id=\"{}\"></a>\n", name.to_lowercase());
+        }
         let _ = writeln!(out, "## {section}\n");
         if let Some(d) = schema["description"].as_str() {
             let _ = writeln!(out, "{}\n", cell(d));
@@ -373,11 +378,26 @@ fn config() -> String {
                 nested.push((key, p.clone(), defaults[name].clone()));
                 continue;
             }
+            // A list of tables: its own section, `[[key]]`, after this table's rows.
+            if let Some(item) = target["items"].get("$ref").and_then(Value::as_str) {
+                let component = item.trim_start_matches("#/components/schemas/");
+                let mut item_schema = resolve(doc, &target["items"]).clone();
+                item_schema["x-name"] = Value::from(component);
+                nested.push((format!("[{key}]"), item_schema, Value::Null));
+            }
             let desc = match description(p).as_str() {
                 "" => description(target),
                 d => d.to_owned(),
             };
-            let (ty, default) = (type_of(doc, p), toml_value(&defaults[name]));
+            let required = schema["required"]
+                .as_array()
+                .is_some_and(|r| r.iter().any(|f| f == name.as_str()));
+            let default = if required && defaults.is_null() {
+                "(required)".to_owned()
+            } else {
+                toml_value(&defaults[name])
+            };
+            let ty = type_of(doc, p);
             if prefix.is_empty() {
                 let (flag, env) = flags
                     .get(name)
