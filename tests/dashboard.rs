@@ -381,3 +381,53 @@ async fn a_latched_fault_is_a_banner_that_cannot_be_missed() {
     assert!(page.wait().await.success());
     s.daemon.stop().await;
 }
+
+/// A two-spring gripper: a trace and a row per spring, each spring's own setpoint from its
+/// row, the presets setting both, one spring stopped alone — checked against the daemon.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_springs_each_have_a_trace_and_their_own_controls() {
+    check_prerequisites();
+    let _one = ONE_BROWSER.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&dir.path().join("data"), 100.0);
+    cfg.controller = smagrip::control::ControllerKind::Pid;
+    cfg.springs = ["left", "right"]
+        .into_iter()
+        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
+        .collect();
+    let s = start(cfg).await;
+    let shot = root().join("target/test-artifacts/dashboard-springs.png");
+    let mut page = Driver::spawn(&format!("{}/", s.base), &shot, "springs", None);
+    let setpoint = |v: &serde_json::Value, name: &str| {
+        v["springs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == name)
+            .unwrap()["setpoint_c"]
+            .clone()
+    };
+    page.expect("own setpoints").await;
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(
+        (setpoint(&st, "left"), setpoint(&st, "right")),
+        (serde_json::json!(40.0), serde_json::json!(52.0)),
+        "{st}"
+    );
+    page.ok();
+    page.expect("all springs").await;
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(st["setpoint_c"], 45.0, "{st}");
+    page.ok();
+    page.expect("right stopped").await;
+    let st = s.get_json("/api/v1/status").await;
+    assert_eq!(
+        (setpoint(&st, "left"), setpoint(&st, "right")),
+        (serde_json::json!(45.0), serde_json::Value::Null),
+        "{st}"
+    );
+    page.ok();
+    page.expect("done").await;
+    assert!(page.wait().await.success());
+    s.daemon.stop().await;
+}

@@ -10,6 +10,8 @@ export interface Fault {
   kind: string;
   t_s: number;
   detail: string;
+  /** The spring whose supervisor latched it. */
+  spring: string;
 }
 
 export interface Sample {
@@ -22,6 +24,23 @@ export interface Sample {
   fan: boolean;
   controller: ControllerKind;
   state: 'idle' | 'regulating' | 'fault';
+  faults: Fault[];
+  /** The spring this sample is of (`default` with one spring). */
+  spring: string;
+}
+
+/** One spring now (`GET /api/v1/springs`). */
+export interface SpringStatus {
+  name: string;
+  state: 'idle' | 'regulating' | 'fault';
+  temp_c: number | null;
+  setpoint_c: number | null;
+  duty_pct: number | null;
+  fan: boolean | null;
+  controller: ControllerKind | null;
+  inference_backend: string | null;
+  plant: string;
+  channel: number;
   faults: Fault[];
 }
 
@@ -40,6 +59,7 @@ export interface Status {
   engine_time_s: number | null;
   speed: number;
   grasp_job: number | null;
+  springs: SpringStatus[];
 }
 
 export interface GraspObject {
@@ -86,6 +106,7 @@ export interface RunInfo {
   controller: string;
   backend: string;
   plant: string;
+  spring: string;
   first_setpoint_c: number;
   samples: number;
 }
@@ -93,8 +114,8 @@ export interface RunInfo {
 /** Every message on /api/v1/telemetry/ws. */
 export type LiveEvent =
   | (Sample & { type: 'sample' })
-  | { type: 'setpoint_changed'; t_s: number; setpoint_c: number | null }
-  | { type: 'controller_changed'; t_s: number; controller: ControllerKind }
+  | { type: 'setpoint_changed'; t_s: number; spring: string; setpoint_c: number | null }
+  | { type: 'controller_changed'; t_s: number; spring: string; controller: ControllerKind }
   | { type: 'fault'; fault: Fault }
   | { type: 'faults_cleared'; t_s: number; cleared: number }
   | { type: 'job'; job: GraspJob }

@@ -19,6 +19,7 @@ import {
   type RunInfo,
   type Sample,
   setToken,
+  type SpringStatus,
   type Status,
 } from './api';
 import { Chart } from './chart';
@@ -56,6 +57,8 @@ interface DebugView {
   lagged: number;
   chartPoints: number;
   lastSample: Sample | null;
+  /** Each spring's newest live sample. */
+  springSamples: Record<string, Sample>;
   jobs: GraspJob[];
   columns: () => ReturnType<Chart['columns']>;
 }
@@ -72,6 +75,10 @@ class Dashboard {
   private jobs = new Map<number, GraspJob>();
   private status: Status | null = null;
   private last: Sample | null = null;
+  /** The springs' names, in order (from the status). */
+  private springs: string[] = [];
+  /** Each spring's newest sample. */
+  private latest = new Map<string, Sample>();
   /** Live samples that arrived while the history was loading. */
   private buffered: Sample[] | null = null;
   private debug: DebugView;
@@ -87,6 +94,7 @@ class Dashboard {
       lagged: 0,
       chartPoints: 0,
       lastSample: null,
+      springSamples: {},
       jobs: [],
       columns: () => this.chart.columns(),
     };
@@ -132,6 +140,8 @@ class Dashboard {
     this.debug.connects = this.live.connects;
     if (this.buffered) return; // a resync is under way; it keeps what arrives meanwhile
     this.buffered = [];
+    // The springs first: the chart draws a trace per spring.
+    await this.refreshStatus();
     try {
       const history = await api<Sample[]>('GET', '/api/v1/telemetry?seconds=900');
       this.chart.replace(history);
@@ -182,15 +192,18 @@ class Dashboard {
   private onSample(s: Sample): void {
     this.debug.samples += 1;
     this.debug.lastSample = s;
+    this.debug.springSamples[s.spring] = s;
     // Engine time going backwards: a new daemon behind the same socket path.
     if (s.t_s < this.chart.lastT - 1) this.chart.replace([]);
     if (this.buffered) this.buffered.push(s);
     else this.chart.push(s);
     this.debug.chartPoints = this.chart.length;
-    const faultChanged = (this.last?.faults.length ?? 0) !== s.faults.length;
+    const before = [...this.latest.values()].reduce((n, x) => n + x.faults.length, 0);
+    this.latest.set(s.spring, s);
+    const faults = [...this.latest.values()].flatMap((x) => x.faults);
     this.last = s;
     this.renderLive(s);
-    if (faultChanged) this.renderFaults(s.faults);
+    if (before !== faults.length) this.renderFaults(faults);
   }
 
   private showConn(s: ConnState): void {
@@ -223,6 +236,7 @@ class Dashboard {
       return; // the connection indicator tells
     }
     const st = this.status;
+    this.setSprings(st.springs);
     this.showState(st.state);
     $('st-plant').textContent = `${st.backend} · ${st.plant}${st.backend === 'sim' && st.speed !== 1 ? ` · ${st.speed}×` : ''}`;
     this.showController(st.controller);
@@ -233,12 +247,77 @@ class Dashboard {
     }
   }
 
+  /** The springs the daemon has: the chart's traces, the springs table (with several). */
+  private setSprings(springs: SpringStatus[]): void {
+    const names = springs.map((s) => s.name);
+    document.body.dataset.springs = String(names.length);
+    $('springs-panel').hidden = names.length < 2;
+    $('setpoint-scope').hidden = names.length < 2;
+    if (names.join('\n') !== this.springs.join('\n')) {
+      this.springs = names;
+      this.latest = new Map([...this.latest].filter(([n]) => names.includes(n)));
+      this.chart.setSprings(names);
+      $('springs').replaceChildren(...springs.map((sp) => this.springRow(sp)));
+    }
+    for (const sp of springs) {
+      if (!this.latest.has(sp.name)) this.renderSpring(sp.name, sp);
+      const row = $('springs').querySelector<HTMLElement>(`tr[data-spring="${CSS.escape(sp.name)}"]`);
+      row?.querySelector('.controller')?.replaceChildren(sp.controller ?? '–');
+    }
+  }
+
+  /** A spring's row: its live values and its own setpoint controls. */
+  private springRow(sp: SpringStatus): HTMLElement {
+    const input = h('input', { type: 'number', min: '30', max: '75', step: '0.5', value: '45', 'aria-label': `${sp.name} setpoint in °C` }) as HTMLInputElement;
+    const path = `/api/v1/springs/${encodeURIComponent(sp.name)}/setpoint`;
+    const set = this.button('Set', () => {
+      const v = input.valueAsNumber;
+      if (Number.isFinite(v)) return this.call('PUT', path, { temp_c: v });
+      this.notify('Enter a setpoint in °C.');
+      return Promise.resolve(false);
+    });
+    set.dataset.action = 'set';
+    const stop = this.button('Stop', () => this.call('DELETE', path));
+    stop.classList.add('danger');
+    stop.dataset.action = 'stop';
+    stop.title = `DELETE ${path}: this spring's heater off`;
+    return h(
+      'tr',
+      { 'data-spring': sp.name },
+      h('td', { class: 'spring-name' }, sp.name),
+      h('td', {}, h('span', { class: 'badge state' }, '–')),
+      h('td', { class: 'temp' }, '–'),
+      h('td', { class: 'setpoint' }, '–'),
+      h('td', { class: 'actuation wide' }, '–'),
+      h('td', { class: 'controller wide' }, sp.controller ?? '–'),
+      h('td', {}, h('span', { class: 'own' }, input, set, stop)),
+    );
+  }
+
+  private renderSpring(name: string, v: { state: string; temp_c: number | null; setpoint_c: number | null; duty_pct: number | null; fan: boolean | null }): void {
+    const row = $('springs').querySelector<HTMLElement>(`tr[data-spring="${CSS.escape(name)}"]`);
+    if (!row) return;
+    const badge = row.querySelector<HTMLElement>('.state');
+    if (badge) {
+      badge.textContent = v.state;
+      badge.dataset.state = v.state;
+    }
+    row.querySelector('.temp')?.replaceChildren(fmt(v.temp_c, 2, '°C'));
+    row.querySelector('.setpoint')?.replaceChildren(v.setpoint_c == null ? 'idle' : fmt(v.setpoint_c, 1, '°C'));
+    row.querySelector('.actuation')?.replaceChildren(v.duty_pct == null ? '–' : `${v.duty_pct.toFixed(0)} % · fan ${v.fan ? 'on' : 'off'}`);
+  }
+
   private renderLive(s: Sample): void {
-    $('st-temp').textContent = fmt(s.temp_c, 2, '°C');
-    $('st-setpoint').textContent = s.setpoint_c == null ? 'idle' : fmt(s.setpoint_c, 1, '°C');
-    $('st-actuation').textContent = `${s.duty_pct.toFixed(0)} % · fan ${s.fan ? 'on' : 'off'}`;
+    const several = this.springs.length > 1;
+    if (several) this.renderSpring(s.spring, s);
+    const all = several ? this.springs.map((n) => this.latest.get(n)).filter((x): x is Sample => !!x) : [s];
+    const each = (f: (x: Sample) => string) => all.map((x) => (several ? `${x.spring} ${f(x)}` : f(x))).join(' · ');
+    $('st-temp').textContent = each((x) => fmt(x.temp_c, 2, '°C'));
+    $('st-setpoint').textContent = each((x) => (x.setpoint_c == null ? 'idle' : fmt(x.setpoint_c, 1, '°C')));
+    $('st-actuation').textContent = each((x) => `${x.duty_pct.toFixed(0)} % · fan ${x.fan ? 'on' : 'off'}`);
     $('st-time').textContent = fmt(s.t_s, 1, 's');
-    const state = this.status?.state === 'grasping' && s.state === 'regulating' ? 'grasping' : s.state;
+    const worst = all.some((x) => x.state === 'fault') ? 'fault' : all.some((x) => x.state === 'regulating') ? 'regulating' : 'idle';
+    const state = this.status?.state === 'grasping' && worst === 'regulating' ? 'grasping' : worst;
     this.showState(state);
   }
 
@@ -264,14 +343,15 @@ class Dashboard {
     const list = $('faults');
     list.replaceChildren(
       ...(faults.length
-        ? faults.map((f) => h('li', {}, h('b', {}, f.kind), ` at ${f.t_s.toFixed(1)} s: ${f.detail}`))
+        ? faults.map((f) => h('li', {}, h('b', {}, this.springs.length > 1 ? `${f.spring}: ${f.kind}` : f.kind), ` at ${f.t_s.toFixed(1)} s: ${f.detail}`))
         : [h('li', { class: 'none' }, 'none')]),
     );
     $<HTMLButtonElement>('clear-faults').disabled = faults.length === 0;
     // The banner: above everything, as long as any fault is latched.
     const banner = $('fault-banner');
     banner.hidden = faults.length === 0;
-    $('fault-summary').textContent = faults.map((f) => `${f.kind} at ${f.t_s.toFixed(1)} s: ${f.detail}`).join(' · ');
+    const who = (f: Fault) => (this.springs.length > 1 ? `spring ${f.spring}: ` : '');
+    $('fault-summary').textContent = faults.map((f) => `${who(f)}${f.kind} at ${f.t_s.toFixed(1)} s: ${f.detail}`).join(' · ');
     if (faults.length) this.showState('fault');
   }
 
@@ -357,15 +437,16 @@ class Dashboard {
         'tr',
         { 'data-run': String(r.id) },
         h('td', {}, String(r.id)),
+        h('td', { class: 'spring-col' }, r.spring),
         h('td', { class: 'wide' }, new Date(r.started_at).toLocaleString()),
         h('td', {}, h('span', { class: 'badge', 'data-state': r.status }, r.status)),
         h('td', { class: 'wide' }, r.controller),
         h('td', {}, fmt(r.first_setpoint_c, 1, '°C')),
         h('td', { class: 'wide' }, String(r.samples)),
-        h('td', {}, h('a', { href: `/api/v1/runs/${r.id}/recording.csv`, download: `smagrip-run-${r.id}.csv` }, 'CSV')),
+        h('td', {}, h('a', { href: `/api/v1/runs/${r.id}/recording.csv`, download: `smagrip-run-${r.id}-${r.spring}.csv` }, 'CSV')),
       ),
     );
-    $('runs').replaceChildren(...(rows.length ? rows : [h('tr', {}, h('td', { colspan: '7', class: 'none' }, 'no runs yet'))]));
+    $('runs').replaceChildren(...(rows.length ? rows : [h('tr', {}, h('td', { colspan: '8', class: 'none' }, 'no runs yet'))]));
   }
 
   // ---- controls ----

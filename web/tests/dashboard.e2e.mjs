@@ -11,7 +11,9 @@
 // --scenario=token checks the token handling instead, against a daemon whose
 // token is in SMAGRIP_E2E_TOKEN. --scenario=fault checks the fault banner: the
 // referee latches a real fault (an emulated MCU's thermistor opens) and later
-// repairs it. Diagnostics go to stderr. Exit code 0 = every step passed.
+// repairs it. --scenario=springs checks a two-spring gripper (`left`, `right`): a trace
+// per spring, each spring's own setpoint controls, the all-springs setpoint. Diagnostics go
+// to stderr. Exit code 0 = every step passed.
 
 import { chromium } from 'playwright-core';
 import { mkdtemp, mkdir, rm } from 'node:fs/promises';
@@ -256,6 +258,54 @@ async function faultScenario(page, base) {
   await referee('cleared', { header: await page.textContent('#hdr-state') });
 }
 
+// Two springs: a trace and a row each, each row's own setpoint, the all-springs presets.
+async function springsScenario(page, base) {
+  await page.goto(base, { waitUntil: 'load' });
+  await waitFor(page, 'the live feed', () => window.__smagrip?.conn === 'live');
+  await waitFor(page, 'both springs live', () => ['left', 'right'].every((n) => window.__smagrip.springSamples[n]));
+  const layout = await page.evaluate(() => ({
+    panel: !document.getElementById('springs-panel').hidden,
+    rows: [...document.querySelectorAll('#springs tr')].map((r) => r.dataset.spring),
+    traces: Object.keys(window.__smagrip.columns().springs),
+    scope: !document.getElementById('setpoint-scope').hidden,
+  }));
+  if (!layout.panel || layout.rows.join() !== 'left,right' || layout.traces.join() !== 'left,right' || !layout.scope) {
+    throw new Error(`not a two-spring page: ${JSON.stringify(layout)}`);
+  }
+  const own = async (name, value) => {
+    const row = `#springs tr[data-spring="${name}"]`;
+    await page.fill(`${row} input`, String(value));
+    await page.click(`${row} button[data-action="set"]`);
+  };
+  await own('left', 40);
+  await own('right', 52);
+  const reached = (targets) => {
+    const s = window.__smagrip.springSamples;
+    return Object.entries(targets).every(([n, t]) => s[n]?.setpoint_c === t && Math.abs(s[n].temp_c - t) < 0.6);
+  };
+  await waitFor(page, 'each spring at its own setpoint', reached, { left: 40, right: 52 });
+  // Both traces drawn, each at its own temperature.
+  const drawn = await page.evaluate(() => {
+    const c = window.__smagrip.columns();
+    const last = (n) => c.springs[n].temp.filter((v) => v !== null).at(-1);
+    return { left: last('left'), right: last('right'), rowTemp: document.querySelector('#springs tr[data-spring="right"] .temp').textContent };
+  });
+  if (!(Math.abs(drawn.left - 40) < 0.6 && Math.abs(drawn.right - 52) < 0.6)) throw new Error(`traces: ${JSON.stringify(drawn)}`);
+  await referee('own setpoints', drawn);
+  // A preset is the all-springs setpoint.
+  await page.click('#presets button[data-preset="45"]');
+  await waitFor(page, 'both springs at 45 °C', reached, { left: 45, right: 45 });
+  await referee('all springs');
+  await page.click('#springs tr[data-spring="right"] button[data-action="stop"]');
+  await waitFor(page, 'right idle, left at 45 °C', () => {
+    const s = window.__smagrip.springSamples;
+    return s.right?.setpoint_c === null && s.left?.setpoint_c === 45;
+  });
+  await mkdir(dirname(screenshot), { recursive: true });
+  await page.screenshot({ path: screenshot, fullPage: true });
+  await referee('right stopped');
+}
+
 const profile = await mkdtemp(join(tmpdir(), 'smagrip-chromium-'));
 let context;
 const problems = [];
@@ -284,6 +334,7 @@ try {
   const started = Date.now();
   if (scenario === 'token') await tokenScenario(page, url);
   else if (scenario === 'fault') await faultScenario(page, url);
+  else if (scenario === 'springs') await springsScenario(page, url);
   else await mainScenario(page, fail);
   fail();
   emit('done', { seconds: (Date.now() - started) / 1000 });
