@@ -1,12 +1,15 @@
-//! Load benchmark: `cargo bench --bench load [-- CLIENTS SECONDS SPEED]`
-//! (defaults 200 clients, 60 s, speed 1).
+//! Load benchmark: `cargo bench --bench load [-- CLIENTS SECONDS SPEED SPRINGS]`
+//! (defaults 200 clients, 60 s, speed 1, 1 spring).
 //!
-//! Starts the real daemon on a loopback port with the shipped DQN, connects
+//! Starts the real daemon on a loopback port with the shipped DQN on every
+//! spring (SPRINGS > 1: `[[springs]]` s0, s1, … on the simulator), connects
 //! CLIENTS WebSocket clients that read every message, and drives REST traffic
 //! (status reads, telemetry-history reads, setpoint writes) from 4 workers
 //! while the control loop runs. Reports tick lateness (jitter) p50/p99/max,
 //! compute latency, overruns, dropped WebSocket samples and REST latency
-//! p50/p99/max. Traffic goes to 127.0.0.1 only and stops by itself.
+//! p50/p99/max. With several springs a tick's compute is every spring's
+//! together, and the WebSocket carries a message per spring per tick.
+//! Traffic goes to 127.0.0.1 only and stops by itself.
 
 use futures_util::StreamExt;
 use smagrip::controllers::ControllerFactory;
@@ -31,14 +34,15 @@ fn main() {
             .and_then(|a| a.parse().ok())
             .unwrap_or(if full { 60.0 } else { 2.0 });
     let speed: f64 = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(1.0);
+    let springs: usize = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(1);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .expect("runtime");
-    runtime.block_on(run(clients, seconds, speed));
+    runtime.block_on(run(clients, seconds, speed, springs));
 }
 
-async fn run(clients: usize, seconds: f64, speed: f64) {
+async fn run(clients: usize, seconds: f64, speed: f64, springs: usize) {
     init_runtime(&BackendRequest::Auto {
         onnxruntime_lib: None,
     })
@@ -56,6 +60,13 @@ async fn run(clients: usize, seconds: f64, speed: f64) {
         // Room for every client of the benchmark (the defaults cap WebSockets at 32).
         max_websocket_clients: clients.max(1),
         max_connections: clients + 64,
+        springs: if springs > 1 {
+            (0..springs)
+                .map(|i| toml::from_str(&format!("name = \"s{i}\"")).expect("a spring"))
+                .collect()
+        } else {
+            Vec::new()
+        },
         ..ServeConfig::default()
     };
     let factory = ControllerFactory::new(
@@ -162,16 +173,24 @@ async fn run(clients: usize, seconds: f64, speed: f64) {
         .json()
         .await
         .expect("json");
-    let mut lateness: Vec<f64> = history
-        .iter()
-        .filter_map(|s| s["tick_lateness_s"].as_f64())
-        .map(|v| v * 1e3)
-        .collect();
-    let mut compute: Vec<f64> = history
-        .iter()
-        .filter_map(|s| s["tick_latency_s"].as_f64())
-        .map(|v| v * 1e6)
-        .collect();
+    // A sample per spring per tick: a tick's lateness is its first sample's, its compute
+    // the springs' together (they tick one after the other).
+    let mut ticks: Vec<(f64, f64, f64)> = Vec::new();
+    for s in &history {
+        let (Some(t), Some(late), Some(compute)) = (
+            s["t_s"].as_f64(),
+            s["tick_lateness_s"].as_f64(),
+            s["tick_latency_s"].as_f64(),
+        ) else {
+            continue;
+        };
+        match ticks.last_mut() {
+            Some(last) if last.0 == t => last.2 += compute,
+            _ => ticks.push((t, late, compute)),
+        }
+    }
+    let mut lateness: Vec<f64> = ticks.iter().map(|t| t.1 * 1e3).collect();
+    let mut compute: Vec<f64> = ticks.iter().map(|t| t.2 * 1e6).collect();
     lateness.sort_by(f64::total_cmp);
     compute.sort_by(f64::total_cmp);
     reads.sort_by(f64::total_cmp);
@@ -186,7 +205,7 @@ async fn run(clients: usize, seconds: f64, speed: f64) {
     daemon.stop().await;
 
     println!(
-        "load benchmark: {clients} WebSocket clients, 4 REST workers, {elapsed:.0} s wall, speed {speed}, DQN on {backend}, control thread priority {}",
+        "load benchmark: {springs} spring(s), {clients} WebSocket clients, 4 REST workers, {elapsed:.0} s wall, speed {speed}, DQN on {backend}, control thread priority {}",
         daemon_priority
     );
     println!(

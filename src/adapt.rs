@@ -318,8 +318,14 @@ pub fn markdown(a: &Adapted, recording_name: &str) -> String {
     let _ = writeln!(s, "# Adaptation report\n");
     let _ = writeln!(
         s,
-        "Recording `{recording_name}` ({} samples fitted, {} held out). Whole run {:.0} s, of which training {:.0} s.\n",
-        r.samples, r.holdout_samples, a.total_s, a.train_s
+        "Recording `{recording_name}`{} ({} samples fitted, {} held out). Whole run {:.0} s, of which training {:.0} s.\n",
+        r.spring.as_ref().map_or(String::new(), |s| format!(
+            " of spring `{s}`: the result is that spring's `plant` and `model` in `[[springs]]`"
+        )),
+        r.samples,
+        r.holdout_samples,
+        a.total_s,
+        a.train_s
     );
     let _ = writeln!(s, "## 1. What the identification found\n");
     if r.findings.is_empty() {

@@ -113,6 +113,79 @@ async fn the_grasp_sweep_saves_exactly_each_jobs_rows() {
     s.daemon.stop().await;
 }
 
+/// Two springs: the client sets each spring's setpoint and waits for both; the sweep saves a
+/// recording per spring, each exactly that spring's rows of its run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_two_springs_the_client_names_them_and_the_sweep_saves_each() {
+    if skipped() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), 100.0);
+    cfg.controller = smagrip::control::ControllerKind::Pid;
+    cfg.springs = ["left", "right"]
+        .into_iter()
+        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
+        .collect();
+    let s = start(cfg).await;
+    let code = "from smagrip_client import Client\n\
+        with Client() as c:\n\
+        \x20   print(','.join(x.name for x in c.springs()))\n\
+        \x20   c.set_setpoint(41, spring='left')\n\
+        \x20   c.wait_settled(41, spring='left', timeout_s=60)\n\
+        \x20   c.set_setpoint(43)\n\
+        \x20   last = c.wait_settled(43, timeout_s=60)\n\
+        \x20   st = c.status()\n\
+        \x20   print(st.setpoint_c, sorted(x.setpoint_c for x in st.springs), len(c.telemetry(5, spring='right')) > 0)\n\
+        \x20   c.idle(spring='right')\n\
+        \x20   print(c.spring('right').setpoint_c, c.runs(spring='left')[0].spring)\n";
+    let o = python(&s, &["-c", code]).await;
+    let printed = stdout(&o);
+    assert_eq!(
+        printed.lines().collect::<Vec<_>>(),
+        ["left,right", "43.0 [43.0, 43.0] True", "None left"],
+        "{printed}"
+    );
+    s.set_setpoint(38.0).await;
+    let out = dir.path().join("sweep");
+    let o = python(
+        &s,
+        &[
+            "examples/grasp_sweep.py",
+            "--out",
+            out.to_str().unwrap(),
+            "--objects",
+            "thread_spool",
+            "--start-c",
+            "38",
+            "--hold-s",
+            "10",
+        ],
+    )
+    .await;
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let line = summary
+        .lines()
+        .nth(1)
+        .unwrap_or_else(|| panic!("{summary}\n{}", stdout(&o)));
+    let f: Vec<&str> = line.split(',').collect();
+    let job = s.get_json(&format!("/api/v1/grasp-jobs/{}", f[4])).await;
+    let files: Vec<&str> = f[6].split(';').collect();
+    assert_eq!(files.len(), 2, "{line}");
+    for (file, run) in files.iter().zip(job["runs"].as_array().unwrap()) {
+        assert!(
+            file.ends_with(&format!("-{}.csv", run["spring"].as_str().unwrap())),
+            "{file}"
+        );
+        let mut as_spring = job.clone();
+        as_spring["run_id"] = run["run_id"].clone();
+        as_spring["run_t0_s"] = run["run_t0_s"].clone();
+        let saved = std::fs::read_to_string(out.join(file)).unwrap();
+        s.assert_is_the_jobs_recording(&as_spring, &saved).await;
+    }
+    s.daemon.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn set_and_wait_and_the_telemetry_logger_and_errors() {
     if skipped() {

@@ -392,7 +392,17 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
         String::from_utf8_lossy(&synth.stderr)
     );
     assert!(dir.path().join("real.truth.json").exists());
-    let output = smagrip(&["sysid", "--json", "--recording", &csv, "--out", &out]);
+    // One spring's recording of a two-spring gripper (GET /runs?spring=left): named throughout.
+    let output = smagrip(&[
+        "sysid",
+        "--json",
+        "--recording",
+        &csv,
+        "--out",
+        &out,
+        "--spring",
+        "left",
+    ]);
     assert!(
         output.status.success(),
         "{}",
@@ -400,6 +410,7 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     );
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("JSON on stdout");
     assert_eq!(json["samples"], 4800);
+    assert_eq!(json["spring"], "left");
     assert!(json["nominal"]["params"]["h_natural_w_per_m2_k"].is_number());
     assert!(json["nominal"]["rmse_c"].is_number() && json["nominal"]["holdout_rmse_c"].is_number());
     assert!(json["mismatch"][0]["regime"].is_string());
@@ -429,6 +440,12 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     }
     let md = std::fs::read_to_string(report_dir.join("report.md")).expect("report");
     assert!(md.contains("| calibrated nominal (paper's model) |") && md.contains("sensor_lag"));
+    assert!(md.contains("Spring **left** of the gripper"), "{md}");
+    let plant_text = std::fs::read_to_string(plant_file).expect("plant file");
+    assert!(
+        plant_text.contains("spring left's recording"),
+        "{plant_text}"
+    );
     assert!(md.contains("![step 1](step-1-sensor_lag.svg)"), "{md}");
     assert!(md.contains("## What this recording can tell about each candidate"));
     assert_eq!(json["verdicts"].as_array().map(Vec::len), Some(9));

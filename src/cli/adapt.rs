@@ -22,6 +22,10 @@ pub struct AdaptArgs {
     /// The plant file identification starts from; default: the nominal plant.
     #[command(flatten)]
     pub plant: PlantArg,
+    /// The spring the recording is of (a `[[springs]]` name): named in the reports, and the
+    /// result is that spring's `plant` and `model`.
+    #[arg(long, value_name = "NAME")]
+    pub spring: Option<String>,
     /// Training; without --config the shipped model's configuration on 600 episodes of 200 s
     /// (so the whole run fits in ten minutes).
     #[command(flatten)]
@@ -99,6 +103,7 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
             }
         },
     )?;
+    adapted.analysis.report.spring = args.spring.clone();
     let name = args.recording.display().to_string();
     write_all(&mut adapted, &args.out, &name)?;
     println!("{}", comparison_table(&adapted.compared));

@@ -23,6 +23,10 @@ pub struct SysidArgs {
     /// Print the JSON report on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
+    /// The spring the recording is of (a `[[springs]]` name; `GET /api/v1/runs?spring=`):
+    /// named in the report and the plant file.
+    #[arg(long, value_name = "NAME")]
+    pub spring: Option<String>,
     /// Candidate effects to try (comma-separated); default: every candidate (nine).
     #[arg(long, value_name = "LIST")]
     pub candidates: Option<String>,
@@ -65,6 +69,7 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
         },
     )?;
     spinner.finish_and_clear();
+    analysis.report.spring = args.spring.clone();
     if let Some(dir) = &args.out {
         report::write_all(&mut analysis, dir)?;
         tracing::info!(dir = %dir.display(), "report written");

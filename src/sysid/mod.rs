@@ -151,6 +151,10 @@ pub struct SysidReport {
     pub verdicts: Vec<Verdict>,
     pub improved: Improved,
     pub elapsed_s: f64,
+    /// The gripper's spring the recording is of (`--spring`; a daemon records each spring's runs
+    /// apart), when named.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spring: Option<String>,
 }
 
 /// The full analysis with its fitted models (for figures and the plant file).
@@ -415,6 +419,7 @@ pub fn analyse_with_progress(
             mismatch: improved_mismatch,
         },
         elapsed_s: started.elapsed().as_secs_f64(),
+        spring: None,
     };
     Ok(Analysis {
         report,

@@ -37,6 +37,12 @@ pub fn plant_file_text(a: &Analysis) -> String {
     let r = &a.report;
     let mut out = String::new();
     let _ = writeln!(out, "# smagrip plant file written by `smagrip sysid`.");
+    if let Some(spring) = &r.spring {
+        let _ = writeln!(
+            out,
+            "# Identified from spring {spring}'s recording: use it as that spring's `plant` in [[springs]]."
+        );
+    }
     let _ = writeln!(
         out,
         "# Calibrated on {} samples; held-out RMSE {:.3} °C (calibrated nominal model: {:.3} °C).",
@@ -91,6 +97,12 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     let r: &SysidReport = &a.report;
     let mut out = String::new();
     let _ = writeln!(out, "# Sim-vs-real mismatch report\n");
+    if let Some(spring) = &r.spring {
+        let _ = writeln!(
+            out,
+            "Spring **{spring}** of the gripper (its recording alone: each spring is identified on its own).\n"
+        );
+    }
     let holdout = if r.holdout == "split" {
         "the last 30 % of the recording (the model runs on from the fitted part)"
     } else {

@@ -8,7 +8,7 @@ their recordings, runs, telemetry.
 """
 
 from .client import Client, SmagripError, Stream
-from .models import Attempt, GraspJob, Run, Sample, Status
+from .models import Attempt, GraspJob, Run, Sample, Spring, Status
 
-__all__ = ["Client", "SmagripError", "Stream", "Attempt", "GraspJob", "Run", "Sample", "Status"]
+__all__ = ["Client", "SmagripError", "Stream", "Attempt", "GraspJob", "Run", "Sample", "Spring", "Status"]
 __version__ = "0.1.0"

@@ -18,7 +18,7 @@ from urllib.parse import quote, urlsplit, urlunsplit
 import httpx
 from websockets.sync.client import connect as ws_connect
 
-from .models import GraspJob, Run, Sample, Status
+from .models import GraspJob, Run, Sample, Spring, Status
 
 DEFAULT_URL = "http://127.0.0.1:8080"
 # The daemon's longest long-poll is 300 s; shorter chunks survive proxies that cut idle requests.
@@ -102,17 +102,30 @@ class Client:
     def status(self) -> Status:
         return Status.from_json(self._json("GET", "/api/v1/status"))
 
-    def set_setpoint(self, temp_c: float) -> None:
-        """Regulate at ``temp_c`` (°C); 409 while a grasp job owns the setpoint."""
-        self._json("PUT", "/api/v1/setpoint", {"temp_c": temp_c})
+    def springs(self) -> list[Spring]:
+        """Every spring of the gripper, in order (one named ``default`` without ``[[springs]]``)."""
+        return [Spring.from_json(s) for s in self._json("GET", "/api/v1/springs")]
 
-    def idle(self) -> None:
-        """No setpoint: heater off, fan until cool."""
-        self._json("DELETE", "/api/v1/setpoint")
+    def spring(self, name: str) -> Spring:
+        return Spring.from_json(self._json("GET", f"/api/v1/springs/{quote(name, safe='')}"))
 
-    def set_controller(self, kind: str) -> dict[str, Any]:
-        """``dqn``, ``mpc``, ``pid`` or ``bangbang``."""
-        return self._json("PUT", "/api/v1/controller", {"kind": kind})
+    @staticmethod
+    def _scope(spring: Optional[str]) -> str:
+        """The path prefix of every spring (``None``) or of one."""
+        return "/api/v1" if spring is None else f"/api/v1/springs/{quote(spring, safe='')}"
+
+    def set_setpoint(self, temp_c: float, spring: Optional[str] = None) -> None:
+        """Regulate every spring (or the one named) at ``temp_c`` (°C); 409 while a grasp job
+        owns the setpoints."""
+        self._json("PUT", f"{self._scope(spring)}/setpoint", {"temp_c": temp_c})
+
+    def idle(self, spring: Optional[str] = None) -> None:
+        """No setpoint (every spring, or the one named): heater off, fan until cool."""
+        self._json("DELETE", f"{self._scope(spring)}/setpoint")
+
+    def set_controller(self, kind: str, spring: Optional[str] = None) -> dict[str, Any]:
+        """``dqn``, ``mpc``, ``pid`` or ``bangbang``, for every spring or the one named."""
+        return self._json("PUT", f"{self._scope(spring)}/controller", {"kind": kind})
 
     def clear_faults(self) -> list[dict[str, Any]]:
         return self._json("POST", "/api/v1/faults/clear")["cleared"]
@@ -123,22 +136,27 @@ class Client:
         band_c: float = 0.5,
         samples: int = 5,
         timeout_s: float = 300.0,
+        spring: Optional[str] = None,
     ) -> Sample:
-        """Block until ``samples`` consecutive telemetry samples are within ±``band_c`` of
-        ``temp_c`` (the grasp procedure's rule) and return the last; ``TimeoutError`` after
-        ``timeout_s`` wall seconds, ``SmagripError`` if the loop faults."""
-        inside = 0
+        """Block until ``samples`` consecutive telemetry samples of every spring (or of the one
+        named) are within ±``band_c`` of ``temp_c`` at that setpoint (the grasp procedure's
+        rule) and return the last; ``TimeoutError`` after ``timeout_s`` wall seconds,
+        ``SmagripError`` if a spring faults."""
+        names = [spring] if spring is not None else [s.name for s in self.springs()]
+        inside = {n: 0 for n in names}
         deadline = time.monotonic() + timeout_s
         with self.stream() as events:
             for event in events.iter(deadline=deadline):
                 if event.get("type") != "sample":
                     continue
                 s = Sample.from_json(event)
+                if s.spring not in inside:
+                    continue
                 if s.state == "fault":
-                    raise SmagripError(409, "fault", f"the loop faulted: {event.get('faults')}")
+                    raise SmagripError(409, "fault", f"spring {s.spring} faulted: {event.get('faults')}")
                 ok = s.temp_c is not None and abs(s.temp_c - temp_c) <= band_c and s.setpoint_c == temp_c
-                inside = inside + 1 if ok else 0
-                if inside >= samples:
+                inside[s.spring] = inside[s.spring] + 1 if ok else 0
+                if all(k >= samples for k in inside.values()):
                     return s
         raise TimeoutError(f"not settled at {temp_c} °C within {timeout_s} s")
 
@@ -199,33 +217,46 @@ class Client:
         """An observer's verdict for the running attempt (``grasp_verdicts = "observer"``)."""
         self._json("POST", f"/api/v1/grasp-jobs/{job_id}/verdict", {"held": held})
 
-    def grasp_job_recording(self, job_id: int) -> str:
-        """The job's own rows of its run, as canonical CSV (proto/recording.md)."""
-        return self._request("GET", f"/api/v1/grasp-jobs/{job_id}/recording.csv").text
+    def grasp_job_recording(self, job_id: int, spring: Optional[str] = None) -> str:
+        """The job's own rows of its run, as canonical CSV (proto/recording.md); with several
+        springs name one (each spring has its own run and CSV)."""
+        params = {} if spring is None else {"spring": spring}
+        return self._request("GET", f"/api/v1/grasp-jobs/{job_id}/recording.csv", params=params).text
 
-    def save_grasp_job_recording(self, job_id: int, path: Union[str, Path]) -> Path:
+    def save_grasp_job_recording(
+        self, job_id: int, path: Union[str, Path], spring: Optional[str] = None
+    ) -> Path:
         p = Path(path)
-        p.write_text(self.grasp_job_recording(job_id), encoding="utf-8")
+        p.write_text(self.grasp_job_recording(job_id, spring), encoding="utf-8")
         return p
 
     # ---- runs and telemetry -----------------------------------------------------
 
-    def runs(self, limit: int = 100, before: Optional[int] = None) -> list[Run]:
+    def runs(
+        self, limit: int = 100, before: Optional[int] = None, spring: Optional[str] = None
+    ) -> list[Run]:
         params: dict[str, Any] = {"limit": limit}
         if before is not None:
             params["before"] = before
+        if spring is not None:
+            params["spring"] = spring
         return [Run.from_json(r) for r in self._json("GET", "/api/v1/runs", params=params)]
 
     def run_recording(self, run_id: int) -> str:
         return self._request("GET", f"/api/v1/runs/{run_id}/recording.csv").text
 
-    def telemetry(self, seconds: float = 300.0) -> list[Sample]:
-        """The recent history (at most the daemon's ``telemetry_history_s``)."""
-        return [Sample.from_json(s) for s in self._json("GET", "/api/v1/telemetry", params={"seconds": seconds})]
+    def telemetry(self, seconds: float = 300.0, spring: Optional[str] = None) -> list[Sample]:
+        """The recent history (at most the daemon's ``telemetry_history_s``): a sample per
+        spring per tick, or the named spring's."""
+        params: dict[str, Any] = {"seconds": seconds}
+        if spring is not None:
+            params["spring"] = spring
+        return [Sample.from_json(s) for s in self._json("GET", "/api/v1/telemetry", params=params)]
 
     @contextmanager
     def stream(self) -> Iterator["Stream"]:
-        """The telemetry WebSocket: one ``{"type": "sample", …}`` per control tick, plus
+        """The telemetry WebSocket: one ``{"type": "sample", "spring": …}`` per spring per
+        control tick, plus
         events (``setpoint_changed``, ``fault``, ``job``, ``store``, ``lagged``, …)."""
         parts = urlsplit(self.url)
         scheme = "wss" if parts.scheme == "https" else "ws"

@@ -13,8 +13,42 @@ FINAL_JOB_STATES = frozenset({"succeeded", "failed", "cancelled", "interrupted"}
 
 
 @dataclass(frozen=True)
+class Spring:
+    """One spring of the gripper (``GET /api/v1/springs``; ``default`` with one spring)."""
+
+    name: str
+    state: str  # idle, regulating, fault
+    temp_c: Optional[float]
+    setpoint_c: Optional[float]
+    duty_pct: Optional[float]
+    fan: Optional[bool]
+    controller: Optional[str]
+    plant: str
+    channel: int
+    faults: list[dict[str, Any]]
+    raw: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def from_json(cls, j: dict[str, Any]) -> "Spring":
+        return cls(
+            name=j["name"],
+            state=j["state"],
+            temp_c=j.get("temp_c"),
+            setpoint_c=j.get("setpoint_c"),
+            duty_pct=j.get("duty_pct"),
+            fan=j.get("fan"),
+            controller=j.get("controller"),
+            plant=j["plant"],
+            channel=j.get("channel", 0),
+            faults=list(j.get("faults") or []),
+            raw=j,
+        )
+
+
+@dataclass(frozen=True)
 class Status:
-    """``GET /api/v1/status``."""
+    """``GET /api/v1/status``: the gripper. With several springs the top-level fields summarise
+    them (mean temperature, the shared setpoint or ``None``); ``springs`` has each."""
 
     state: str  # idle, regulating, grasping, fault
     temp_c: Optional[float]
@@ -29,6 +63,7 @@ class Status:
     engine_time_s: Optional[float]
     speed: float
     grasp_job: Optional[int]
+    springs: list[Spring]
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -47,6 +82,7 @@ class Status:
             engine_time_s=j.get("engine_time_s"),
             speed=j["speed"],
             grasp_job=j.get("grasp_job"),
+            springs=[Spring.from_json(s) for s in j.get("springs") or []],
             raw=j,
         )
 
@@ -90,6 +126,8 @@ class GraspJob:
     error: Optional[str]
     run_id: Optional[int]
     run_t0_s: Optional[float]
+    # Each spring's run: {"spring", "run_id", "run_t0_s"} (run_id/run_t0_s are the first's).
+    runs: list[dict[str, Any]]
     started_t_s: Optional[float]
     finished_t_s: Optional[float]
     raw: dict[str, Any] = field(repr=False)
@@ -111,6 +149,7 @@ class GraspJob:
             error=j.get("error"),
             run_id=j.get("run_id"),
             run_t0_s=j.get("run_t0_s"),
+            runs=list(j.get("runs") or []),
             started_t_s=j.get("started_t_s"),
             finished_t_s=j.get("finished_t_s"),
             raw=j,
@@ -127,6 +166,7 @@ class Run:
     status: str
     controller: str
     samples: int
+    spring: str
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -138,6 +178,7 @@ class Run:
             status=j["status"],
             controller=j["controller"],
             samples=j["samples"],
+            spring=j.get("spring", "default"),
             raw=j,
         )
 
@@ -154,6 +195,7 @@ class Sample:
     fan: bool
     controller: str
     state: str
+    spring: str
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -167,5 +209,6 @@ class Sample:
             fan=j["fan"],
             controller=j["controller"],
             state=j["state"],
+            spring=j.get("spring", "default"),
             raw=j,
         )
