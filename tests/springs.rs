@@ -142,6 +142,25 @@ async fn each_spring_holds_its_own_setpoint_and_the_all_springs_setpoint_moves_b
             .contains("left, right"),
         "{e}"
     );
+    for path in [
+        "/api/v1/telemetry?spring=middle",
+        "/api/v1/runs?spring=middle",
+        "/api/v1/grasp-jobs/1/recording.csv?spring=middle",
+    ] {
+        let r = s.get(path).await;
+        let status = r.status().as_u16();
+        let e: Value = r.json().await.unwrap();
+        // A filter naming no spring is a bad parameter (a missing job is still a 404).
+        let expected = if path.contains("grasp-jobs") {
+            404
+        } else {
+            422
+        };
+        assert_eq!(status, expected, "{path}: {e}");
+        if expected == 422 {
+            assert_eq!(e["error"]["field"], "spring", "{path}: {e}");
+        }
+    }
     let (code, body) = put(
         &s,
         "/api/v1/springs/left/controller",

@@ -46,19 +46,19 @@ y = 0
 row("Now", y); y += 1
 stat_opts = {"reduceOptions": {"calcs": ["lastNotNull"], "fields": "", "values": False},
              "colorMode": "value", "graphMode": "area", "textMode": "auto", "justifyMode": "auto", "orientation": "auto"}
-panel("stat", "Temperature", [t(f"smagrip_temperature_celsius{{{SEL}}}", "{{instance}}")], 0, y, 4, 4, "celsius",
+panel("stat", "Temperature", [t(f"smagrip_temperature_celsius{{{SEL}}}", "{{instance}} {{spring}}")], 0, y, 4, 4, "celsius",
       options=stat_opts, defaults={"decimals": 1, "thresholds": {"mode": "absolute", "steps": [
           {"color": "blue", "value": None}, {"color": "green", "value": 30}, {"color": "orange", "value": 75}, {"color": "red", "value": 78}]}})
-panel("stat", "Setpoint", [t(f"smagrip_setpoint_celsius{{{SEL}}}", "{{instance}}")], 4, y, 4, 4, "celsius",
+panel("stat", "Setpoint", [t(f"smagrip_setpoint_celsius{{{SEL}}}", "{{instance}} {{spring}}")], 4, y, 4, 4, "celsius",
       desc="NaN (shown as no value) while idle.", options=stat_opts, defaults={"decimals": 1, "noValue": "idle"})
-panel("stat", "Fault latched", [t(f"smagrip_fault_latched{{{SEL}}}", "{{instance}}")], 8, y, 4, 4,
+panel("stat", "Fault latched", [t(f"smagrip_fault_latched{{{SEL}}}", "{{instance}} {{spring}}")], 8, y, 4, 4,
       desc="1 while the safety supervisor holds the safe state (heater off, fan on); POST /api/v1/faults/clear after fixing the cause.",
       options=dict(stat_opts, colorMode="background", graphMode="none"),
       defaults={"mappings": [{"type": "value", "options": {"0": {"text": "OK", "color": "green"}, "1": {"text": "FAULT", "color": "red"}}}],
                 "thresholds": {"mode": "absolute", "steps": [{"color": "green", "value": None}, {"color": "red", "value": 1}]}})
 panel("stat", "Heater duty", [t(f"smagrip_heater_duty_ratio{{{SEL}}}", "{{instance}}")], 12, y, 4, 4, "percentunit",
       options=stat_opts, defaults={"min": 0, "max": 1})
-panel("stat", "Fan", [t(f"smagrip_fan_on{{{SEL}}}", "{{instance}}")], 16, y, 2, 4, options=dict(stat_opts, graphMode="none"),
+panel("stat", "Fan", [t(f"smagrip_fan_on{{{SEL}}}", "{{instance}} {{spring}}")], 16, y, 2, 4, options=dict(stat_opts, graphMode="none"),
       defaults={"mappings": [{"type": "value", "options": {"0": {"text": "off"}, "1": {"text": "ON", "color": "blue"}}}]})
 panel("table", "Controller", [dict(t(f"smagrip_info{{{SEL}}}", ""), format="table", instant=True)], 18, y, 6, 4,
       desc="smagrip_info: controller, inference backend and plant backend in use.",
@@ -67,22 +67,22 @@ y += 4
 
 row("Regulation", y); y += 1
 panel("timeseries", "Temperature and setpoint", [
-    t(f"smagrip_temperature_celsius{{{SEL}}}", "temperature {{instance}}"),
-    t(f"smagrip_setpoint_celsius{{{SEL}}}", "setpoint {{instance}}"),
+    t(f"smagrip_temperature_celsius{{{SEL}}}", "temperature {{instance}} {{spring}}"),
+    t(f"smagrip_setpoint_celsius{{{SEL}}}", "setpoint {{instance}} {{spring}}"),
 ], 0, y, 16, 9, "celsius", options=legend, defaults=dict(ts_line, decimals=1),
     overrides=[{"matcher": {"id": "byRegexp", "options": "setpoint.*"},
                 "properties": [{"id": "custom.lineStyle", "value": {"fill": "dash", "dash": [10, 6]}}]}])
 panel("timeseries", "Heater duty and fan", [
-    t(f"smagrip_heater_duty_ratio{{{SEL}}}", "duty {{instance}}"),
-    t(f"smagrip_fan_on{{{SEL}}}", "fan {{instance}}"),
+    t(f"smagrip_heater_duty_ratio{{{SEL}}}", "duty {{instance}} {{spring}}"),
+    t(f"smagrip_fan_on{{{SEL}}}", "fan {{instance}} {{spring}}"),
 ], 16, y, 8, 9, "percentunit", options=legend,
     defaults={"min": 0, "max": 1, "custom": {"drawStyle": "line", "lineInterpolation": "stepAfter", "fillOpacity": 20, "showPoints": "never"}})
 y += 9
-panel("timeseries", "Steady-state error", [t(f"smagrip_steady_state_error_celsius{{{SEL}}}", "{{instance}}")], 0, y, 8, 8, "celsius",
+panel("timeseries", "Steady-state error", [t(f"smagrip_steady_state_error_celsius{{{SEL}}}", "{{instance}} {{spring}}")], 0, y, 8, 8, "celsius",
       desc="|mean(T) - setpoint| over metrics_window_s (60 s) once the setpoint has been constant that long; NaN otherwise. Threshold line: the paper's ±0.5 °C goal band.",
       options=legend, defaults=dict(ts_line, decimals=2, thresholds={"mode": "absolute", "steps": [{"color": "green", "value": None}, {"color": "red", "value": 0.5}]},
                                     custom=dict(ts_line["custom"], thresholdsStyle={"mode": "dashed"})))
-panel("timeseries", "Action switching rate", [t(f"60 * rate(smagrip_action_switches_total{{{SEL}}}[1m])", "{{instance}}")], 8, y, 8, 8, "short",
+panel("timeseries", "Action switching rate", [t(f"60 * rate(smagrip_action_switches_total{{{SEL}}}[1m])", "{{instance}} {{spring}}")], 8, y, 8, 8, "short",
       desc="Action changes per minute: 60 x the rate of smagrip_action_switches_total over 1 min (actuator wear; the paper compares controllers by it).",
       options=legend, defaults=ts_line)
 panel("timeseries", "Actions (share of control periods)", [
@@ -111,7 +111,7 @@ row("Faults and links", y); y += 1
 panel("timeseries", "Faults by kind", [t(f"sum by (kind) (increase(smagrip_faults_total{{{SEL}}}[$__rate_interval])) > 0", "{{kind}}")],
       0, y, 8, 8, "short", desc="Faults latched by the safety supervisor (src/safety.rs).", options=legend,
       defaults={"custom": {"drawStyle": "bars", "fillOpacity": 80, "showPoints": "never"}})
-panel("state-timeline", "Fault latched", [t(f"smagrip_fault_latched{{{SEL}}}", "{{instance}}")], 8, y, 8, 8,
+panel("state-timeline", "Fault latched", [t(f"smagrip_fault_latched{{{SEL}}}", "{{instance}} {{spring}}")], 8, y, 8, 8,
       options={"showValue": "never", "mergeValues": True, "rowHeight": 0.8},
       defaults={"mappings": [{"type": "value", "options": {"0": {"text": "ok", "color": "green"}, "1": {"text": "fault", "color": "red"}}}]})
 panel("timeseries", "Serial link (serial backend)", [

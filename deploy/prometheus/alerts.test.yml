@@ -29,8 +29,10 @@ tests:
   - name: SmagripOverTemperature
     interval: 5s
     input_series:
-      - series: 'smagrip_temperature_celsius{job="smagrip", instance="smagrip:8080"}'
+      - series: 'smagrip_temperature_celsius{job="smagrip", instance="smagrip:8080", spring="left"}'
         values: '77x6 79x6'
+      - series: 'smagrip_temperature_celsius{job="smagrip", instance="smagrip:8080", spring="right"}'
+        values: '60x12'
     alert_rule_test:
       - eval_time: 30s
         alertname: SmagripOverTemperature
@@ -41,22 +43,22 @@ tests:
       - eval_time: 50s
         alertname: SmagripOverTemperature
         exp_alerts:
-          - exp_labels: {severity: critical, job: smagrip, instance: "smagrip:8080"}
+          - exp_labels: {severity: critical, job: smagrip, instance: "smagrip:8080", spring: left}
             exp_annotations:
-              summary: "smagrip:8080: spring at 79.0 °C"
+              summary: "smagrip:8080: spring left at 79.0 °C"
               description: "The measured spring temperature has been above 78 °C for 10 s (hard limit 80 °C, highest setpoint 75 °C). Check the fan and the heater driver; the supervisor latches the safe state at 80 °C."
 
   # 8 °C above a 50 °C setpoint for over 2 minutes fires; idle (setpoint NaN) at 60 °C does not.
   - name: SmagripTemperatureAboveSetpoint
     interval: 15s
     input_series:
-      - series: 'smagrip_temperature_celsius{job="smagrip", instance="a:8080"}'
+      - series: 'smagrip_temperature_celsius{job="smagrip", instance="a:8080", spring="default"}'
         values: '51x3 58x12'
-      - series: 'smagrip_setpoint_celsius{job="smagrip", instance="a:8080"}'
+      - series: 'smagrip_setpoint_celsius{job="smagrip", instance="a:8080", spring="default"}'
         values: '50x15'
-      - series: 'smagrip_temperature_celsius{job="smagrip", instance="idle:8080"}'
+      - series: 'smagrip_temperature_celsius{job="smagrip", instance="idle:8080", spring="default"}'
         values: '60x15'
-      - series: 'smagrip_setpoint_celsius{job="smagrip", instance="idle:8080"}'
+      - series: 'smagrip_setpoint_celsius{job="smagrip", instance="idle:8080", spring="default"}'
         values: 'NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN NaN'
     alert_rule_test:
       - eval_time: 2m
@@ -65,20 +67,20 @@ tests:
       - eval_time: 3m
         alertname: SmagripTemperatureAboveSetpoint
         exp_alerts:
-          - exp_labels: {severity: warning, job: smagrip, instance: "a:8080"}
+          - exp_labels: {severity: warning, job: smagrip, instance: "a:8080", spring: default}
             exp_annotations:
-              summary: "a:8080: 8.0 °C above the setpoint"
+              summary: "a:8080: spring default 8.0 °C above the setpoint"
               description: "The spring has been more than 5 °C above its setpoint for 2 minutes: the controller is not regulating (cooling too weak, ambient too hot, or a plant/model mismatch)."
 
   # A fault latched for longer than 15 s; a momentary one only leaves its count.
   - name: SmagripFaultLatched and SmagripFaultRecorded
     interval: 5s
     input_series:
-      - series: 'smagrip_fault_latched{job="smagrip", instance="smagrip:8080"}'
+      - series: 'smagrip_fault_latched{job="smagrip", instance="smagrip:8080", spring="right"}'
         values: '0x4 1x10'
-      - series: 'smagrip_faults_total{job="smagrip", instance="smagrip:8080", kind="over_temperature"}'
+      - series: 'smagrip_faults_total{job="smagrip", instance="smagrip:8080", spring="right", kind="over_temperature"}'
         values: '0x4 1x10'
-      - series: 'smagrip_faults_total{job="smagrip", instance="smagrip:8080", kind="sensor_stuck"}'
+      - series: 'smagrip_faults_total{job="smagrip", instance="smagrip:8080", spring="right", kind="sensor_stuck"}'
         values: '0x14'
     alert_rule_test:
       - eval_time: 15s
@@ -90,9 +92,9 @@ tests:
       - eval_time: 45s
         alertname: SmagripFaultLatched
         exp_alerts:
-          - exp_labels: {severity: critical, job: smagrip, instance: "smagrip:8080"}
+          - exp_labels: {severity: critical, job: smagrip, instance: "smagrip:8080", spring: right}
             exp_annotations:
-              summary: "smagrip:8080: a fault holds the safe state"
+              summary: "smagrip:8080: a fault holds spring right in the safe state"
               description: "The safety supervisor latched a fault (heater off, fan on) and regulation is stopped until someone clears it with POST /api/v1/faults/clear. GET /api/v1/status lists the active faults; smagrip_faults_total{kind} counts them."
       - eval_time: 15s
         alertname: SmagripFaultRecorded
@@ -100,9 +102,9 @@ tests:
       - eval_time: 30s
         alertname: SmagripFaultRecorded
         exp_alerts:
-          - exp_labels: {severity: warning, job: smagrip, instance: "smagrip:8080", kind: over_temperature}
+          - exp_labels: {severity: warning, job: smagrip, instance: "smagrip:8080", spring: right, kind: over_temperature}
             exp_annotations:
-              summary: "smagrip:8080: over_temperature fault in the last 10 minutes"
+              summary: "smagrip:8080: over_temperature fault of spring right in the last 10 minutes"
               description: "The safety supervisor latched a over_temperature fault within the last 10 minutes (it may already be cleared)."
 
   # One overrun every 10 s (30 per 5 minutes) for 10 minutes fires; the healthy loop, with a

@@ -23,7 +23,7 @@ groups:
         labels:
           severity: critical
         annotations:
-          summary: "{{ $labels.instance }}: spring at {{ $value | printf \"%.1f\" }} °C"
+          summary: "{{ $labels.instance }}: spring {{ $labels.spring }} at {{ $value | printf \"%.1f\" }} °C"
           description: "The measured spring temperature has been above 78 °C for 10 s (hard limit 80 °C, highest setpoint 75 °C). Check the fan and the heater driver; the supervisor latches the safe state at 80 °C."
 
       # Regulation lost while a setpoint is active (setpoint is NaN while idle, and comparisons
@@ -34,7 +34,7 @@ groups:
         labels:
           severity: warning
         annotations:
-          summary: "{{ $labels.instance }}: {{ $value | printf \"%.1f\" }} °C above the setpoint"
+          summary: "{{ $labels.instance }}: spring {{ $labels.spring }} {{ $value | printf \"%.1f\" }} °C above the setpoint"
           description: "The spring has been more than 5 °C above its setpoint for 2 minutes: the controller is not regulating (cooling too weak, ambient too hot, or a plant/model mismatch)."
 
       - alert: SmagripFaultLatched
@@ -43,7 +43,7 @@ groups:
         labels:
           severity: critical
         annotations:
-          summary: "{{ $labels.instance }}: a fault holds the safe state"
+          summary: "{{ $labels.instance }}: a fault holds spring {{ $labels.spring }} in the safe state"
           description: "The safety supervisor latched a fault (heater off, fan on) and regulation is stopped until someone clears it with POST /api/v1/faults/clear. GET /api/v1/status lists the active faults; smagrip_faults_total{kind} counts them."
 
       # A fault that was latched and cleared between scrapes still leaves its count.
@@ -52,7 +52,7 @@ groups:
         labels:
           severity: warning
         annotations:
-          summary: "{{ $labels.instance }}: {{ $labels.kind }} fault in the last 10 minutes"
+          summary: "{{ $labels.instance }}: {{ $labels.kind }} fault of spring {{ $labels.spring }} in the last 10 minutes"
           description: "The safety supervisor latched a {{ $labels.kind }} fault within the last 10 minutes (it may already be cleared)."
 
       # Overruns: ticks that started or finished more than one control period late. A few per

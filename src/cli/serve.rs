@@ -196,9 +196,12 @@ async fn wait_for_signal() {
 
 /// `--check-config`: what `serve` would start with, or why it would not.
 fn check(config: &ServeConfig, model: &super::ModelArg) -> anyhow::Result<()> {
-    if let Some(path) = &config.plant {
-        smagrip::plant::PlantParams::load(path)
-            .with_context(|| format!("plant file {}", path.display()))?;
+    for spring in config.resolved_springs() {
+        if let Some(path) = &spring.plant {
+            smagrip::plant::PlantParams::load(path).with_context(|| {
+                format!("plant file {} (spring {})", path.display(), spring.name)
+            })?;
+        }
     }
     if config.controller == ControllerKind::Dqn {
         model.load().context("the DQN model (controller = dqn)")?;
@@ -211,6 +214,21 @@ fn check(config: &ServeConfig, model: &super::ModelArg) -> anyhow::Result<()> {
             smagrip::dqn::inference::runtime_backend().map_or("?", |b| b.as_str())
         );
     }
+    // A spring's own DQN model (on the runtime `model.load()` starts).
+    let mut runtime_up = config.controller == ControllerKind::Dqn;
+    for spring in config.resolved_springs() {
+        if spring.controller == ControllerKind::Dqn
+            && spring.model.is_some()
+            && spring.model != config.model
+        {
+            if !runtime_up {
+                model.load().context("the DQN runtime")?;
+                runtime_up = true;
+            }
+            smagrip::dqn::inference::DqnModel::load_or_embedded(spring.model.as_deref())
+                .with_context(|| format!("the DQN model of spring {}", spring.name))?;
+        }
+    }
     let mut shown = config.clone();
     if shown.token.is_some() {
         shown.token = Some("(set)".into());
@@ -219,10 +237,16 @@ fn check(config: &ServeConfig, model: &super::ModelArg) -> anyhow::Result<()> {
         "{}",
         toml::to_string(&shown).context("printing the configuration")?
     );
+    let springs: Vec<String> = config
+        .resolved_springs()
+        .into_iter()
+        .map(|s| s.name)
+        .collect();
     eprintln!(
-        "configuration OK: would listen on {} with the {} backend",
+        "configuration OK: would listen on {} with the {} backend, springs {}",
         config.listen,
-        format!("{:?}", config.backend).to_lowercase()
+        format!("{:?}", config.backend).to_lowercase(),
+        springs.join(", ")
     );
     Ok(())
 }

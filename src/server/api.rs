@@ -203,6 +203,20 @@ fn spring_index(s: &AppState, name: &str) -> Result<usize, ApiError> {
     })
 }
 
+/// A `?spring=` filter that names no spring: a 422 naming the field and listing the springs.
+fn check_spring_query(s: &AppState, name: &str) -> Result<usize, ApiError> {
+    s.engine.spring_index(name).ok_or_else(|| {
+        ApiError::unprocessable(
+            "unknown_spring",
+            "spring",
+            format!(
+                "no spring {name:?}; this gripper has {}",
+                s.engine.springs().join(", ")
+            ),
+        )
+    })
+}
+
 /// The gripper's springs.
 ///
 /// Each with its state, temperature, setpoint, action, controller, plant, MCU channel and
@@ -536,7 +550,7 @@ pub async fn get_job(
 /// stored.
 #[utoipa::path(get, path = "/api/v1/grasp-jobs/{id}/recording.csv", tag = "grasp", params(("id" = i64, Path, description = "the grasp job's id"), SpringQuery),
     responses((status = 200, content_type = "text/csv", body = String, description = "the job's rows of its run (`run_id`), from its first attempt's first sample to its end (so far, while it runs), in the canonical format (proto/recording.md); `t_s` counts from the run's start (engine time = `t_s` + the job's `run_t0_s`)"),
-        (status = 400, body = ErrorBody, description = "several springs and no `spring` named"), (status = 404, body = ErrorBody, description = "no such job or spring"), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
+        (status = 400, body = ErrorBody, description = "several springs and no `spring` named"), (status = 404, body = ErrorBody, description = "no such job"), (status = 422, body = ErrorBody, description = "`spring` names no spring"), (status = 409, body = ErrorBody, description = "the job has no rows (it has not started heating, or its run was not recorded)"),
         (status = 503, body = ErrorBody, description = "the job's last rows are not stored yet (the database is failing); retry")))]
 pub async fn job_recording(
     State(s): Shared,
@@ -549,7 +563,7 @@ pub async fn job_recording(
         .ok_or_else(|| ApiError::not_found(format!("no grasp job {id}")))?;
     let spring = match (q.spring, s.springs.len()) {
         (Some(name), _) => {
-            spring_index(&s, &name)?;
+            check_spring_query(&s, &name)?;
             Some(name)
         }
         (None, 1) => None,
@@ -688,7 +702,7 @@ pub struct RunsQuery {
 /// A run is one regulation session of one spring: from a setpoint set while it is idle until
 /// it is idle again. Each spring has runs of its own (`spring`).
 #[utoipa::path(get, path = "/api/v1/runs", tag = "runs", params(RunsQuery),
-    responses((status = 200, body = Vec<RunInfo>, description = "newest first"), (status = 404, body = ErrorBody, description = "no such spring")))]
+    responses((status = 200, body = Vec<RunInfo>, description = "newest first"), (status = 422, body = ErrorBody, description = "`spring` names no spring")))]
 pub async fn list_runs(
     State(s): Shared,
     ApiQuery(q): ApiQuery<RunsQuery>,
@@ -699,7 +713,7 @@ pub async fn list_runs(
     }
     .page()?;
     if let Some(name) = &q.spring {
-        spring_index(&s, name)?;
+        check_spring_query(&s, name)?;
     }
     let spring = q.spring;
     s.store
@@ -751,7 +765,7 @@ fn csv_response(rows: &[crate::recording::RecordingRow]) -> Result<Response, Api
 /// One per control tick, at most `telemetry_history_s` back: to fill a chart on load. The live
 /// stream is the WebSocket `/api/v1/telemetry/ws`.
 #[utoipa::path(get, path = "/api/v1/telemetry", tag = "telemetry", params(HistoryQuery),
-    responses((status = 200, body = Vec<TelemetrySample>, description = "oldest first"), (status = 422, body = ErrorBody, description = "`seconds` is negative or not a number")))]
+    responses((status = 200, body = Vec<TelemetrySample>, description = "oldest first"), (status = 422, body = ErrorBody, description = "`seconds` is negative or not a number, or `spring` names no spring")))]
 pub async fn telemetry_history(
     State(s): Shared,
     ApiQuery(q): ApiQuery<HistoryQuery>,
@@ -765,7 +779,7 @@ pub async fn telemetry_history(
         ));
     }
     if let Some(name) = &q.spring {
-        spring_index(&s, name)?;
+        check_spring_query(&s, name)?;
     }
     Ok(Json(s.history.last(
         seconds.min(s.config.telemetry_history_s),

@@ -167,7 +167,9 @@ class Dashboard {
         this.scheduleRuns();
         break;
       case 'controller_changed':
-        this.showController(e.controller);
+        // With several springs one spring's switch is not the gripper's: ask the status.
+        if (this.springs.length > 1) void this.refreshStatus();
+        else this.showController(e.controller);
         break;
       case 'fault':
       case 'faults_cleared':
