@@ -201,9 +201,9 @@ for m in smagrip_temperature_celsius smagrip_setpoint_celsius smagrip_heater_dut
   smagrip_fault_latched smagrip_faults_total smagrip_serial_connected; do
   grep -q "^$m" "$work/metrics.txt" || fail "/metrics has no $m"
 done
-grep -q '^smagrip_info{backend="sim",controller="dqn",inference_backend="onnxruntime"} 1' "$work/metrics.txt" ||
+grep -q '^smagrip_info{backend="sim",controller="dqn",inference_backend="onnxruntime",spring="default"} 1' "$work/metrics.txt" ||
   fail "smagrip_info does not say sim + dqn on onnxruntime"
-grep -q '^smagrip_setpoint_celsius 45$' "$work/metrics.txt" || fail "setpoint metric is not 45"
+grep -q '^smagrip_setpoint_celsius{spring="default"} 45$' "$work/metrics.txt" || fail "setpoint metric is not 45"
 promtool check metrics <"$work/metrics.txt"
 python3 deploy/check-deploy.py --metrics "$work/metrics.txt"
 echo "$(grep -c '^smagrip_' "$work/metrics.txt") smagrip series"

@@ -391,10 +391,7 @@ async fn two_springs_each_have_a_trace_and_their_own_controls() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&dir.path().join("data"), 100.0);
     cfg.controller = smagrip::control::ControllerKind::Pid;
-    cfg.springs = ["left", "right"]
-        .into_iter()
-        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
-        .collect();
+    let cfg = common_server::with_springs(cfg, &["left", "right"]);
     let s = start(cfg).await;
     let shot = root().join("target/test-artifacts/dashboard-springs.png");
     let mut page = Driver::spawn(&format!("{}/", s.base), &shot, "springs", None);

@@ -123,10 +123,7 @@ async fn with_two_springs_the_client_names_them_and_the_sweep_saves_each() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(dir.path(), 100.0);
     cfg.controller = smagrip::control::ControllerKind::Pid;
-    cfg.springs = ["left", "right"]
-        .into_iter()
-        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
-        .collect();
+    let cfg = common_server::with_springs(cfg, &["left", "right"]);
     let s = start(cfg).await;
     let code = "from smagrip_client import Client\n\
         with Client() as c:\n\

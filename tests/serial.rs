@@ -354,11 +354,7 @@ async fn an_mcu_that_stops_applying_commands_is_an_actuation_mismatch() {
 fn two_spring_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     let mut c = serial_config(dir, port);
     c.controller = smagrip::control::ControllerKind::Pid;
-    c.springs = ["left", "right"]
-        .into_iter()
-        .map(|name| toml::from_str(&format!("name = \"{name}\"")).unwrap())
-        .collect();
-    c
+    common_server::with_springs(c, &["left", "right"])
 }
 
 /// Wait (at most 60 s: this is real time) until the status satisfies `pred`.

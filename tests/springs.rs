@@ -11,11 +11,7 @@ use serde_json::{Value, json};
 fn two_springs(dir: &std::path::Path) -> smagrip::server::ServeConfig {
     let mut c = config(dir, 100.0);
     c.controller = smagrip::control::ControllerKind::Pid;
-    c.springs = ["left", "right"]
-        .into_iter()
-        .map(|name| toml::from_str(&format!("name = \"{name}\"")).expect("a spring table"))
-        .collect();
-    c
+    common_server::with_springs(c, &["left", "right"])
 }
 
 fn spring<'a>(status: &'a Value, name: &str) -> &'a Value {

@@ -41,6 +41,16 @@ impl SimulatedPlant for Plant {
     }
 }
 
+/// A simulated reading as the loop's sample: taken just now, no device to report an actuation.
+fn fresh(r: Reading) -> Sample {
+    Sample {
+        temp_c: r.temp_c,
+        adc_counts: Some(r.adc_counts),
+        age_s: 0.0,
+        applied: None,
+    }
+}
+
 pub struct SimBackend<P: SimulatedPlant = Plant> {
     plant: P,
     applied: Actuation,
@@ -79,13 +89,7 @@ impl<P: SimulatedPlant> Backend for SimBackend<P> {
         if dt > 0.0 {
             self.plant.step(self.applied, dt);
         }
-        let r = self.plant.measure();
-        Ok(Some(Sample {
-            temp_c: r.temp_c,
-            adc_counts: Some(r.adc_counts),
-            age_s: 0.0,
-            applied: None,
-        }))
+        Ok(Some(fresh(self.plant.measure())))
     }
 
     fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError> {
@@ -162,12 +166,7 @@ impl Backend for SimChannel {
             .plant_mut(index)
             .map(Plant::measure)
             .ok_or_else(|| BackendError::Unsupported(format!("no simulated spring {index}")))?;
-        Ok(Some(Sample {
-            temp_c: r.temp_c,
-            adc_counts: Some(r.adc_counts),
-            age_s: 0.0,
-            applied: None,
-        }))
+        Ok(Some(fresh(r)))
     }
 
     fn actuate(&mut self, actuation: Actuation) -> Result<(), BackendError> {

@@ -20,6 +20,16 @@ pub fn config(data_dir: &Path, speed: f64) -> ServeConfig {
     }
 }
 
+/// `config` with a `[[springs]]` table per name (each with the top-level defaults).
+#[allow(dead_code)]
+pub fn with_springs(mut config: ServeConfig, names: &[&str]) -> ServeConfig {
+    config.springs = names
+        .iter()
+        .map(|name| toml::from_str(&format!("name = \"{name}\"")).expect("a spring table"))
+        .collect();
+    config
+}
+
 pub async fn start(config: ServeConfig) -> TestServer {
     init_runtime(&BackendRequest::Tract).expect("tract backend");
     let model = DqnModel::load_or_embedded(config.model.as_deref()).expect("DQN model");
