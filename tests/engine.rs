@@ -106,6 +106,13 @@ async fn commands_take_effect_and_are_announced() {
     // Out of the envelope: refused with the limits in the message.
     let err = h.set_setpoint(Some(95.0)).await.unwrap_err();
     assert!(err.to_string().contains("25–80"), "{err}");
+    // A spring this engine does not have is refused before it reaches the loop.
+    assert_eq!(
+        h.set_springs_setpoint(smagrip::engine::Springs::One(1), Some(40.0))
+            .await,
+        Err(smagrip::engine::EngineError::NoSuchSpring(1))
+    );
+    assert_eq!(h.commanded_setpoint(0), Some(40.0));
     h.set_controller(baseline(ControllerKind::BangBang))
         .await
         .unwrap();

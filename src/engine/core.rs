@@ -260,28 +260,34 @@ impl ControlCore {
     }
 
     /// Latch a fault found outside this spring (another spring's, under
-    /// `fault_scope = "gripper"`) and command the safe state now, replacing
-    /// this tick's action. Returns the fault if it newly latched.
-    pub fn hold_safe(
-        &mut self,
-        t_s: f64,
-        kind: crate::safety::FaultKind,
-        detail: String,
-    ) -> Option<Fault> {
-        let fault = self.supervisor.latch(kind, t_s, detail);
+    /// `fault_scope = "gripper"`) after this tick's `tick`, and command the
+    /// safe state now: the tick's action, sample and row become the safe
+    /// state's, and the fault joins its new faults if it newly latched.
+    pub fn hold_safe(&mut self, tick: &mut Tick, kind: crate::safety::FaultKind, detail: String) {
+        let t_s = tick.sample.t_s;
+        if let Some(fault) = self.supervisor.latch(kind, t_s, detail) {
+            tick.new_faults.push(fault);
+        }
         self.fresh_start = true;
         if self.program.take().is_some() {
             tracing::warn!(t_s, spring = self.name(), "experiment stopped by a fault");
             self.open_loop = None;
             self.setpoint_c = None;
         }
-        if self.last_action != Action::SAFE {
-            self.last_action = Action::SAFE;
-            if let Err(e) = self.backend.actuate(Action::SAFE.actuation()) {
+        let safe = Action::SAFE;
+        if self.last_action != safe {
+            self.last_action = safe;
+            if let Err(e) = self.backend.actuate(safe.actuation()) {
                 self.pending_backend_error = Some(e);
             }
         }
-        fault
+        let s = &mut tick.sample;
+        s.state = EngineState::Fault;
+        (s.action, s.duty_pct, s.fan) = (safe, safe.duty_pct(), safe.is_fan());
+        s.faults = self.supervisor.faults().to_vec();
+        if let Some(row) = tick.row.as_mut() {
+            (row.action, row.duty_pct, row.fan) = (Some(safe), safe.duty_pct(), safe.is_fan());
+        }
     }
 
     /// Leave the plant safe: heater off, fan on (shutdown, loop exit).

@@ -14,7 +14,6 @@
 //! engine ([`super::Engine`]) paces it, tests drive it in lockstep.
 
 use super::core::{ClearRefused, ControlCore, SetpointRejected, Tick};
-use crate::actions::Action;
 use crate::safety::FaultKind;
 use serde::{Deserialize, Serialize};
 
@@ -109,11 +108,13 @@ impl Gripper {
         self.scope
     }
 
-    /// The springs a target names (an index past the end names none).
+    /// The springs a target names (an index past the end names none: the
+    /// engine's handle refuses one before it reaches the loop).
     fn targets(&self, target: Springs) -> std::ops::Range<usize> {
+        let n = self.springs.len();
         match target {
-            Springs::All => 0..self.springs.len(),
-            Springs::One(i) => i.min(self.springs.len())..(i + 1).min(self.springs.len()),
+            Springs::All => 0..n,
+            Springs::One(i) => i.min(n)..(i + 1).min(n),
         }
     }
 
@@ -201,20 +202,7 @@ impl Gripper {
             if tripped.iter().any(|(n, _)| n == core.name()) {
                 continue;
             }
-            let detail = detail.clone();
-            if let Some(fault) = core.hold_safe(t_s, FaultKind::OtherSpring, detail) {
-                tick.new_faults.push(fault);
-            }
-            tick.sample.state = super::EngineState::Fault;
-            tick.sample.action = Action::SAFE;
-            tick.sample.duty_pct = Action::SAFE.duty_pct();
-            tick.sample.fan = Action::SAFE.is_fan();
-            tick.sample.faults = core.supervisor().faults().to_vec();
-            if let Some(row) = tick.row.as_mut() {
-                row.action = Some(Action::SAFE);
-                row.duty_pct = Action::SAFE.duty_pct();
-                row.fan = Action::SAFE.is_fan();
-            }
+            core.hold_safe(tick, FaultKind::OtherSpring, detail.clone());
         }
         ticks
     }
@@ -223,6 +211,7 @@ impl Gripper {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::actions::Action;
     use crate::control::{Pid, PidConfig};
     use crate::engine::EngineState;
     use crate::engine::backend::{Backend, BackendError, BackendKind, Sample, SimTruth};

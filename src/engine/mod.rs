@@ -140,6 +140,8 @@ pub enum EngineError {
     Stopped,
     #[error("the control engine's command queue is full; try again")]
     Busy,
+    #[error("the gripper has no spring {0}")]
+    NoSuchSpring(usize),
     #[error(transparent)]
     Setpoint(#[from] SetpointRejected),
     #[error(transparent)]
@@ -214,6 +216,14 @@ impl EngineHandle {
         &self.springs
     }
 
+    fn check_spring(&self, index: usize) -> Result<(), EngineError> {
+        if index < self.springs.len() {
+            Ok(())
+        } else {
+            Err(EngineError::NoSuchSpring(index))
+        }
+    }
+
     /// The index of the spring named `name`.
     pub fn spring_index(&self, name: &str) -> Option<usize> {
         self.springs.iter().position(|s| s == name)
@@ -231,6 +241,9 @@ impl EngineHandle {
         springs: Springs,
         setpoint_c: Option<f64>,
     ) -> Result<(), EngineError> {
+        if let Springs::One(i) = springs {
+            self.check_spring(i)?;
+        }
         self.request(|reply| EngineCommand::SetSetpoint {
             springs,
             setpoint_c,
@@ -259,6 +272,9 @@ impl EngineHandle {
         &self,
         controllers: Vec<(usize, Box<dyn Controller>)>,
     ) -> Result<(), EngineError> {
+        for (i, _) in &controllers {
+            self.check_spring(*i)?;
+        }
         self.request(|reply| EngineCommand::SetController { controllers, reply })
             .await
     }
@@ -515,6 +531,8 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
     let mut current_run: Vec<Option<u64>> = vec![None; core.len()];
     let mut last_t_s = 0.0;
     let mut deferred: Vec<EngineEvent> = Vec::with_capacity(8);
+    // Reused every tick: the recorder's messages of the tick.
+    let mut messages: Vec<RunEvent> = Vec::with_capacity(4 * core.len());
     'ticks: loop {
         let (t_s, lateness) = match cfg.pacing {
             Pacing::RealTime { .. } => {
@@ -589,8 +607,11 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
                 publish(EngineEvent::Fault { fault });
             }
         }
-        latest.send_replace(ticks.iter().map(|t| t.sample.clone()).collect());
-        let mut messages = Vec::with_capacity(2 * ticks.len());
+        // In place: the watch keeps its buffer, the tick allocates no new one.
+        latest.send_modify(|all| {
+            all.clear();
+            all.extend(ticks.iter().map(|t| t.sample.clone()));
+        });
         for (spring, tick) in ticks.into_iter().enumerate() {
             let (controller, setpoint) = (tick.sample.controller, tick.sample.setpoint_c);
             publish(EngineEvent::Sample(tick.sample));
@@ -617,7 +638,7 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
             }
         }
         if let Some(tx) = rows.as_ref() {
-            for message in messages {
+            for message in messages.drain(..) {
                 let delivered = match cfg.pacing {
                     Pacing::Lockstep => tx.send(message).await.is_ok(),
                     Pacing::RealTime { .. } => tx.try_send(message).is_ok(),

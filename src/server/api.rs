@@ -111,9 +111,7 @@ fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -
         duty_pct: latest.map(|l| l.duty_pct),
         fan: latest.map(|l| l.fan),
         controller,
-        inference_backend: controller
-            .map(|k| info.inference_backend(k))
-            .filter(|b| b != "none"),
+        inference_backend: controller.and_then(|k| info.inference_backend(k)),
         plant: info.plant_name.clone(),
         channel: info.channel,
         faults: latest.map(|l| l.faults.clone()).unwrap_or_default(),
@@ -193,28 +191,24 @@ pub async fn status(State(s): Shared) -> Json<Status> {
     })
 }
 
-/// The spring named `name`, or a 404 that lists the springs there are.
-fn spring_index(s: &AppState, name: &str) -> Result<usize, ApiError> {
+/// The index of the spring named `name`, or what to tell a client that names none.
+fn find_spring(s: &AppState, name: &str) -> Result<usize, String> {
     s.engine.spring_index(name).ok_or_else(|| {
-        ApiError::not_found(format!(
+        format!(
             "no spring {name:?}; this gripper has {}",
             s.engine.springs().join(", ")
-        ))
+        )
     })
+}
+
+/// The spring a path names, or a 404 that lists the springs there are.
+fn spring_index(s: &AppState, name: &str) -> Result<usize, ApiError> {
+    find_spring(s, name).map_err(ApiError::not_found)
 }
 
 /// A `?spring=` filter that names no spring: a 422 naming the field and listing the springs.
 fn check_spring_query(s: &AppState, name: &str) -> Result<usize, ApiError> {
-    s.engine.spring_index(name).ok_or_else(|| {
-        ApiError::unprocessable(
-            "unknown_spring",
-            "spring",
-            format!(
-                "no spring {name:?}; this gripper has {}",
-                s.engine.springs().join(", ")
-            ),
-        )
-    })
+    find_spring(s, name).map_err(|m| ApiError::unprocessable("unknown_spring", "spring", m))
 }
 
 /// The gripper's springs.
@@ -402,11 +396,14 @@ async fn switch_controller(
     let mut backend = None;
     for &i in &targets {
         let info = &s.springs[i];
-        *info.controller.lock().unwrap_or_else(|p| p.into_inner()) = kind;
-        let b = info.inference_backend(kind);
-        s.metrics
-            .set_info(&info.name, kind.as_str(), &b, &s.backend_kind.to_string());
-        backend = (b != "none").then_some(b);
+        backend = info.inference_backend(kind);
+        let shown = backend.as_deref().unwrap_or("none");
+        s.metrics.set_info(
+            &info.name,
+            kind.as_str(),
+            shown,
+            &s.backend_kind.to_string(),
+        );
     }
     Ok(Json(ControllerResponse {
         controller: kind,

@@ -91,6 +91,7 @@ impl From<crate::engine::EngineError> for ApiError {
             EngineError::Busy => ApiError::unavailable(e.to_string()),
             EngineError::ClearRefused(_) => ApiError::conflict(e.to_string()),
             EngineError::Stopped => ApiError::unavailable(e.to_string()),
+            EngineError::NoSuchSpring(_) => ApiError::not_found(e.to_string()),
         }
     }
 }

@@ -368,8 +368,15 @@ impl MetricsUpdater {
         m.fault_latched
             .with_label_values(&spring)
             .set(i64::from(s.state == EngineState::Fault));
-        // At most MAX_SPRINGS names: the engine's springs are fixed at start.
-        let w = self.springs.entry(s.spring.clone()).or_default();
+        // At most MAX_SPRINGS names: the engine's springs are fixed at start (a name is
+        // allocated once per spring, not per sample).
+        if !self.springs.contains_key(&s.spring) {
+            self.springs
+                .insert(s.spring.clone(), SpringWindow::default());
+        }
+        let Some(w) = self.springs.get_mut(&s.spring) else {
+            return;
+        };
         if let Some(prev) = &w.last {
             if prev.action != s.action {
                 m.switches.with_label_values(&spring).inc();

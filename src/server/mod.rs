@@ -73,8 +73,6 @@ pub struct AppState {
     pub backend_kind: BackendKind,
     /// The MCU link's state and counters (serial backend only).
     pub serial: Option<Arc<crate::engine::serial_backend::LinkShared>>,
-    /// The first spring's plant file's name.
-    pub plant_name: String,
     /// The gripper's springs, in order (index = the engine's spring index).
     pub springs: Vec<SpringInfo>,
     pub verdicts_simulated: bool,
@@ -94,19 +92,17 @@ pub struct SpringInfo {
     pub plant_name: String,
     /// Its MCU channel (serial backend).
     pub channel: u32,
-    /// The controller in charge (what the API last switched it to).
-    pub controller: std::sync::Mutex<crate::control::ControllerKind>,
     /// Builds its controllers: its plant file for the MPC, its DQN model.
     pub factory: ControllerFactory,
 }
 
 impl SpringInfo {
-    /// `onnxruntime`/`tract` while `kind` is the DQN, else `none`.
-    pub fn inference_backend(&self, kind: crate::control::ControllerKind) -> String {
+    /// `onnxruntime`/`tract` while `kind` is the DQN.
+    pub fn inference_backend(&self, kind: crate::control::ControllerKind) -> Option<String> {
         (kind == crate::control::ControllerKind::Dqn)
             .then(|| self.factory.inference_backend())
             .flatten()
-            .map_or("none".to_owned(), |b| b.to_string())
+            .map(|b| b.to_string())
     }
 }
 
@@ -324,6 +320,7 @@ impl Daemon {
         // Each spring's controllers predict with its own plant file; its own model if it names one.
         let mut infos = Vec::with_capacity(springs.len());
         let mut controllers = Vec::with_capacity(springs.len());
+        let mut kinds = Vec::with_capacity(springs.len());
         for (s, plant) in springs.iter().zip(&plants) {
             let mut f = factory.clone().with_model_plant(plant.clone());
             if s.model.is_some() && s.model != config.model {
@@ -338,27 +335,22 @@ impl Daemon {
             }
             let (controller, kind) = build_or_pid(&f, s.controller, &s.name)?;
             controllers.push(controller);
+            kinds.push(kind);
             infos.push(SpringInfo {
                 name: s.name.clone(),
                 plant_name: plant.name.clone(),
                 channel: s.channel,
-                controller: std::sync::Mutex::new(kind),
                 factory: f,
             });
         }
-        let kind = *infos[0]
-            .controller
-            .lock()
-            .unwrap_or_else(|p| p.into_inner());
 
         let (backends, backend_kind, serial) = backends(&config, &springs, &plants).await?;
-        for info in &infos {
+        for (info, kind) in infos.iter().zip(&kinds) {
             metrics.add_spring(&info.name);
-            let kind = *info.controller.lock().unwrap_or_else(|p| p.into_inner());
             metrics.set_info(
                 &info.name,
                 kind.as_str(),
-                &info.inference_backend(kind),
+                info.inference_backend(*kind).as_deref().unwrap_or("none"),
                 &backend_kind.to_string(),
             );
         }
@@ -439,7 +431,6 @@ impl Daemon {
             started: Instant::now(),
             backend_kind,
             serial,
-            plant_name: infos[0].plant_name.clone(),
             springs: infos,
             verdicts_simulated: config.grasp_verdicts == VerdictChoice::Model,
             runs: runs.clone(),
@@ -494,7 +485,7 @@ impl Daemon {
                 })
                 .await
         });
-        tracing::info!(%addr, controller = %kind, springs = state.springs.len(), plant = %state.plant_name, speed = config.speed, "smagrip serving");
+        tracing::info!(%addr, controller = %kinds[0], springs = state.springs.len(), plant = %state.springs[0].plant_name, speed = config.speed, "smagrip serving");
         Ok(Daemon {
             addr,
             state,
