@@ -234,7 +234,7 @@ pub fn adapt(
     };
     if let Some(old) = old {
         run("previous DQN", &mut || {
-            Ok(Box::new(old.controller()?) as Box<dyn Controller>)
+            Ok(Box::new(old.controller(opts.controllers.dqn)?) as Box<dyn Controller>)
         })?;
     }
     // The summary the card carries is the new model's on the improved plant; evaluate
@@ -257,7 +257,7 @@ pub fn adapt(
     let bytes = onnx::export(&outcome.weights, &card.metadata(), &doc);
     let adapted_model = DqnModel::from_bytes(bytes.clone(), "<adapted dqn.onnx>")?;
     run("adapted DQN", &mut || {
-        Ok(Box::new(adapted_model.controller()?) as Box<dyn Controller>)
+        Ok(Box::new(adapted_model.controller(opts.controllers.dqn)?) as Box<dyn Controller>)
     })?;
     let factory = ControllerFactory::new(opts.controllers, None).with_model_plant(plant.clone());
     for kind in [ControllerKind::Pid, ControllerKind::Mpc] {

@@ -171,6 +171,35 @@ fn shipped_dqn_meets_the_acceptance_in_the_nominal_sim() {
     assert!(s["mean_switches_per_min"].is_number());
 }
 
+/// The integral trim around the network: on a spring whose thermistor reads
+/// below it (the synth plant with all eight effects), the network alone holds
+/// the reading a few tenths of a degree low at 50–70 °C; with the trim (the
+/// default) the reading's mean sits on the setpoint.
+#[test]
+fn the_integral_trim_removes_the_networks_offset() {
+    let alone = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(alone.path(), "[dqn]\nintegral_time_s = 0.0\n").unwrap();
+    let synth = [
+        "--synth-effects",
+        "sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence",
+        "--synth-seed",
+        "1",
+    ];
+    let sse = |extra: &[&str]| {
+        let mut args = vec!["eval", "--controller", "dqn", "--json"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&synth);
+        let o = smagrip(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        report["summary"]["sse_50_to_70_c"].as_f64().unwrap()
+    };
+    let network_alone = sse(&["--controller-config", alone.path().to_str().unwrap()]);
+    let trimmed = sse(&[]);
+    assert!(network_alone > 0.15, "network alone: {network_alone}");
+    assert!(trimmed < 0.05, "trimmed: {trimmed} (network alone {network_alone})");
+}
+
 #[test]
 fn a_model_whose_observation_this_build_does_not_know_is_refused_by_name() {
     use smagrip::dqn::onnx::{export, read_weights};

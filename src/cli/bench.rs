@@ -52,7 +52,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchKind::Inference { model, iterations } => {
             let model = model.load()?;
-            let mut controller = model.controller()?;
+            // The controller as the daemon runs it, the integral trim included.
+            let mut controller = model.controller(smagrip::control::TrimConfig::default())?;
             let backend = controller.backend();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
             let mut observer = ObservationBuilder::new();

@@ -183,7 +183,7 @@ impl ControllerArg {
             None
         };
         let settings = self.settings()?;
-        settings.mpc.validate().map_err(anyhow::Error::msg)?;
+        settings.validate().map_err(anyhow::Error::msg)?;
         Ok(ControllerFactory::new(settings, dqn).with_model_plant(model_plant.clone()))
     }
 }

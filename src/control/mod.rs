@@ -13,17 +13,20 @@
 //! - [`observer`]: an extended Kalman filter on the plant file's model (the
 //!   spring behind a lagging sensor, commands in flight, unmodelled heat).
 //! - [`mpc`]: model-predictive control over the 12 actions on that observer.
+//! - [`trim`]: the integral trim of the setpoint around the MPC and the DQN.
 //! - The DQN (ONNX through `ort`) implements the same trait.
 
 pub mod bangbang;
 pub mod mpc;
 pub mod observer;
 pub mod pid;
+pub mod trim;
 
 pub use bangbang::{BangBang, BangBangConfig};
 pub use mpc::{Mpc, MpcConfig};
 pub use observer::{ObserverConfig, PlantObserver};
 pub use pid::{Pid, PidConfig};
+pub use trim::{SetpointTrim, TrimConfig};
 
 use crate::actions::Action;
 use serde::{Deserialize, Serialize};
@@ -154,6 +157,17 @@ pub struct ControllerSettings {
     pub pid: PidConfig,
     pub bangbang: BangBangConfig,
     pub mpc: MpcConfig,
+    /// The integral trim around the DQN's network (the network itself has no
+    /// tuning; `integral_time_s = 0` runs it alone, as the paper did).
+    pub dqn: TrimConfig,
+}
+
+impl ControllerSettings {
+    /// Reject tuning outside its ranges, naming the field (`mpc.horizon_s = …`).
+    pub fn validate(&self) -> Result<(), String> {
+        self.mpc.validate()?;
+        self.dqn.validate("dqn")
+    }
 }
 
 /// Build a fresh classical controller; `None` for kinds that need a trained

@@ -19,6 +19,7 @@
 //! grid dithered the way a sigma-delta modulator would.
 
 use super::observer::{ObserverConfig, PlantObserver};
+use super::trim::{SetpointTrim, TrimConfig};
 use super::{Controller, ControllerKind, Observation};
 use crate::actions::{Action, Actuation};
 use crate::plant::{Plant, PlantInput, PlantParams};
@@ -57,9 +58,9 @@ impl Default for MpcConfig {
             switch_cost: 0.5,
             overshoot_weight: 50.0,
             overshoot_margin_c: 0.15,
-            integral_time_s: 60.0,
-            integral_band_c: 0.5,
-            integral_limit_c: 0.5,
+            integral_time_s: TrimConfig::default().integral_time_s,
+            integral_band_c: TrimConfig::default().integral_band_c,
+            integral_limit_c: TrimConfig::default().integral_limit_c,
             observer: ObserverConfig::default(),
         }
     }
@@ -73,15 +74,21 @@ impl MpcConfig {
             ("mpc.switch_cost", self.switch_cost, 0.0, 1e6),
             ("mpc.overshoot_weight", self.overshoot_weight, 0.0, 1e6),
             ("mpc.overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
-            ("mpc.integral_time_s", self.integral_time_s, 0.0, 1e5),
-            ("mpc.integral_band_c", self.integral_band_c, 0.0, 20.0),
-            ("mpc.integral_limit_c", self.integral_limit_c, 0.0, 5.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(format!("{field} = {v} (allowed {lo}–{hi})"));
             }
         }
-        Ok(())
+        self.trim().validate("mpc")
+    }
+
+    /// The integral trim's part of this table.
+    pub fn trim(&self) -> TrimConfig {
+        TrimConfig {
+            integral_time_s: self.integral_time_s,
+            integral_band_c: self.integral_band_c,
+            integral_limit_c: self.integral_limit_c,
+        }
     }
 }
 
@@ -90,10 +97,8 @@ pub struct Mpc {
     cfg: MpcConfig,
     observer: PlantObserver,
     last: Option<Action>,
-    /// Integral trim added to the setpoint the plans aim at, °C.
-    trim_c: f64,
-    /// The setpoint the trim was learnt at.
-    trim_for_c: Option<f64>,
+    /// Integral trim added to the setpoint the plans aim at.
+    trim: SetpointTrim,
 }
 
 impl Mpc {
@@ -110,24 +115,7 @@ impl Mpc {
             cfg,
             observer: PlantObserver::new(model, cfg.observer),
             last: None,
-            trim_c: 0.0,
-            trim_for_c: None,
-        }
-    }
-
-    /// Update the integral trim from the filtered reading.
-    fn update_trim(&mut self, setpoint_c: f64, dt_s: f64) {
-        if self.trim_for_c != Some(setpoint_c) {
-            self.trim_c = 0.0;
-            self.trim_for_c = Some(setpoint_c);
-        }
-        if self.cfg.integral_time_s <= 0.0 {
-            return;
-        }
-        let e = self.observer.estimate().sensed_c - setpoint_c;
-        if e.abs() <= self.cfg.integral_band_c {
-            let limit = self.cfg.integral_limit_c;
-            self.trim_c = (self.trim_c - e * dt_s / self.cfg.integral_time_s).clamp(-limit, limit);
+            trim: SetpointTrim::new(cfg.trim()),
         }
     }
 
@@ -170,7 +158,7 @@ impl Mpc {
     /// One period's cost of the predicted reading `y` (error against the
     /// trimmed target, overshoot against the setpoint itself).
     fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64) -> f64 {
-        let e = y - (setpoint_c + self.trim_c);
+        let e = y - (setpoint_c + self.trim.trim_c());
         let over = y - setpoint_c - self.cfg.overshoot_margin_c;
         let mut c = e * e * dt_s;
         if over > 0.0 {
@@ -207,7 +195,7 @@ impl Mpc {
 
     /// The cheapest first action from the observer's current estimate.
     fn plan(&self, setpoint_c: f64, period_s: f64) -> Action {
-        let holding = self.holding_duty(setpoint_c + self.trim_c);
+        let holding = self.holding_duty(setpoint_c + self.trim.trim_c());
         let steps = (self.cfg.horizon_s / period_s).ceil().max(1.0) as usize;
         let longest = BLOCKS
             .iter()
@@ -270,7 +258,9 @@ impl Controller for Mpc {
             return Action::OFF;
         }
         let period_s = if obs.dt_s > 0.0 { obs.dt_s } else { 0.5 };
-        self.update_trim(obs.setpoint_c, period_s);
+        // The trim integrates the filtered reading (the observer's), not the noisy one.
+        self.trim
+            .update(obs.setpoint_c, self.observer.estimate().sensed_c, period_s);
         let action = self.plan(obs.setpoint_c, period_s);
         self.last = Some(action);
         action
@@ -279,8 +269,7 @@ impl Controller for Mpc {
     fn reset(&mut self) {
         self.observer.reset();
         self.last = None;
-        self.trim_c = 0.0;
-        self.trim_for_c = None;
+        self.trim.reset();
     }
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {

@@ -20,7 +20,7 @@ use super::network::greedy;
 use super::observation::{self, FeatureBuilder, ObservationSpec};
 use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_input_width, read_metadata};
 use crate::actions::{ACTION_COUNT, Action};
-use crate::control::{Controller, ControllerKind, Observation};
+use crate::control::{Controller, ControllerKind, Observation, SetpointTrim, TrimConfig};
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
@@ -364,12 +364,14 @@ impl DqnModel {
         self.card.observation
     }
 
-    /// A controller for the engine.
-    pub fn controller(&self) -> Result<DqnController, InferenceError> {
+    /// A controller for the engine: the network, with the integral trim
+    /// `trim` around it (`integral_time_s = 0`: the network alone).
+    pub fn controller(&self, trim: TrimConfig) -> Result<DqnController, InferenceError> {
         Ok(DqnController {
             session: self.session()?,
             features: self.card.observation.builder(self.card.state_scaling),
             input: Vec::with_capacity(self.card.observation.dim()),
+            trim: SetpointTrim::new(trim),
         })
     }
 }
@@ -432,12 +434,17 @@ impl DqnSession {
     }
 }
 
-/// The DQN as a [`Controller`]: greedy on the network's Q-values.
+/// The DQN as a [`Controller`]: greedy on the network's Q-values, the error
+/// it sees taken against the setpoint plus the integral trim
+/// ([`SetpointTrim`]): the network's limit cycle holds the reading a few
+/// tenths of a degree off the setpoint, and the trim moves the target it
+/// aims at until the reading's mean sits on the setpoint.
 pub struct DqnController {
     session: DqnSession,
     features: FeatureBuilder,
     /// Reused input buffer (no allocation per decision).
     input: Vec<f32>,
+    trim: SetpointTrim,
 }
 
 impl DqnController {
@@ -452,7 +459,14 @@ impl Controller for DqnController {
     }
 
     fn decide(&mut self, obs: &Observation) -> Action {
-        self.features.features_into(obs, &mut self.input);
+        let trim_c = self.trim.update(obs.setpoint_c, obs.temp_c, obs.dt_s);
+        // Only the error moves: the setpoint input (and the observation's
+        // reset of its integral on a setpoint change) stays the operator's.
+        let aimed = Observation {
+            error_c: obs.error_c + trim_c,
+            ..*obs
+        };
+        self.features.features_into(&aimed, &mut self.input);
         match self.session.q_values(&self.input) {
             Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
             Err(e) => {
@@ -465,10 +479,12 @@ impl Controller for DqnController {
 
     fn reset(&mut self) {
         self.features.reset();
+        self.trim.reset();
     }
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {
         self.features.seed(previous);
+        self.trim.reset();
     }
 }
 

@@ -320,6 +320,9 @@ impl ServeConfig {
             return Err(ConfigError::SpeedOnHardware(self.speed));
         }
         let invalid = |field, reason: String| Err(ConfigError::Invalid { field, reason });
+        if let Err(reason) = self.controllers.validate() {
+            return invalid("controllers", reason);
+        }
         if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 1000.0) {
             return invalid("speed", format!("{} is outside (0, 1000]", self.speed));
         }
