@@ -15,6 +15,13 @@
 //!    old DQN, the new one (run from the exported ONNX bytes, so the artifact
 //!    itself is what is measured), PID and the MPC on the same plant file.
 //!
+//! 4. **Choose**: the DQN that scores better on the improved plant
+//!    ([`comparison_score`]) is the one written as `dqn.onnx` — the new one,
+//!    unless the previous model does better on the model of this gripper, in
+//!    which case the previous one is kept and the new one is written beside it
+//!    as `dqn-trained.onnx`. The choice is made on the improved plant only
+//!    (the recording's model), never on anything adapt was not given.
+//!
 //! [`write_all`] then writes the model, its card, the plant file, sysid's
 //! report and a Markdown report with the before/after table and figures.
 
@@ -88,18 +95,50 @@ pub struct Compared {
     pub tracking: Vec<RecordingRow>,
 }
 
+/// How one controller did on the improved plant, as one number (lower is
+/// better, °C): both steady-state errors, the worst overshoot, the tracking
+/// error, and 1 °C for every tracking step that never settled. It weighs
+/// overshoot as much as error because on this spring the overshoot is what a
+/// grasp feels.
+pub fn comparison_score(r: &EvalReport) -> f64 {
+    let s = &r.summary;
+    let t = &r.tracking;
+    s.sse_below_50_c
+        + s.sse_50_to_70_c
+        + s.max_overshoot_c
+        + t.mae_c
+        + t.steps.saturating_sub(t.steps_settled) as f64
+}
+
+/// Which DQN adapt writes as `dqn.onnx`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Chosen {
+    /// The model trained on the improved plant.
+    Trained,
+    /// The model adapt started from: it scored better on the improved plant.
+    Previous,
+}
+
 /// Everything adapt produced.
 pub struct Adapted {
     pub analysis: Analysis,
     pub plant: PlantParams,
     pub config: TrainConfig,
     pub outcome: TrainOutcome,
+    /// The trained model's card and ONNX bytes.
     pub card: ModelCard,
     pub onnx: Vec<u8>,
+    /// The model adapt started from (its card and bytes), when there was one.
+    pub previous: Option<(ModelCard, Vec<u8>)>,
+    pub chosen: Chosen,
     pub compared: Vec<Compared>,
     pub train_s: f64,
     pub total_s: f64,
 }
+
+/// The names of the two DQNs in the comparison.
+pub const PREVIOUS_DQN: &str = "previous DQN";
+pub const ADAPTED_DQN: &str = "adapted DQN";
 
 /// Why adapt stopped.
 #[derive(Debug, thiserror::Error)]
@@ -233,7 +272,7 @@ pub fn adapt(
         Ok(())
     };
     if let Some(old) = old {
-        run("previous DQN", &mut || {
+        run(PREVIOUS_DQN, &mut || {
             Ok(Box::new(old.controller(opts.controllers.dqn)?) as Box<dyn Controller>)
         })?;
     }
@@ -256,7 +295,7 @@ pub fn adapt(
     );
     let bytes = onnx::export(&outcome.weights, &card.metadata(), &doc);
     let adapted_model = DqnModel::from_bytes(bytes.clone(), "<adapted dqn.onnx>")?;
-    run("adapted DQN", &mut || {
+    run(ADAPTED_DQN, &mut || {
         Ok(Box::new(adapted_model.controller(opts.controllers.dqn)?) as Box<dyn Controller>)
     })?;
     let factory = ControllerFactory::new(opts.controllers, None).with_model_plant(plant.clone());
@@ -264,6 +303,16 @@ pub fn adapt(
         let name = kind.to_string().to_uppercase();
         run(&name, &mut || Ok(factory.build(kind)?))?;
     }
+    let score = |name: &str| {
+        compared
+            .iter()
+            .find(|c| c.name == name)
+            .map(|c| comparison_score(&c.report))
+    };
+    let chosen = match (score(PREVIOUS_DQN), score(ADAPTED_DQN)) {
+        (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
+        _ => Chosen::Trained,
+    };
     Ok(Adapted {
         analysis,
         plant,
@@ -271,6 +320,8 @@ pub fn adapt(
         outcome,
         card,
         onnx: bytes,
+        previous: old.map(|m| (m.card().clone(), m.bytes().to_vec())),
+        chosen,
         compared,
         train_s,
         total_s: started.elapsed().as_secs_f64(),
@@ -372,6 +423,7 @@ pub fn markdown(a: &Adapted, recording_name: &str) -> String {
     );
     s.push_str(&comparison_table(&a.compared));
     let _ = writeln!(s);
+    let _ = writeln!(s, "{}\n", choice_sentence(a));
     for c in &a.compared {
         let file = figure_name(&c.name);
         let _ = writeln!(s, "- {}: ![{} tracking]({file})", c.name, c.name);
@@ -382,6 +434,26 @@ pub fn markdown(a: &Adapted, recording_name: &str) -> String {
         dir = "DIR"
     );
     s
+}
+
+/// What `dqn.onnx` is, and why (the report and the command line say it).
+pub fn choice_sentence(a: &Adapted) -> String {
+    let score = |name: &str| {
+        a.compared
+            .iter()
+            .find(|c| c.name == name)
+            .map_or(f64::NAN, |c| comparison_score(&c.report))
+    };
+    let (previous, trained) = (score(PREVIOUS_DQN), score(ADAPTED_DQN));
+    match (a.chosen, a.previous.is_some()) {
+        (Chosen::Previous, _) => format!(
+            "**`dqn.onnx` is the previous model**: on the improved plant it scores {previous:.3} against the newly trained model's {trained:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), so adapt keeps it. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`)."
+        ),
+        (Chosen::Trained, true) => format!(
+            "**`dqn.onnx` is the newly trained model**: on the improved plant it scores {trained:.3} against the previous model's {previous:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better)."
+        ),
+        (Chosen::Trained, false) => "`dqn.onnx` is the newly trained model.".to_owned(),
+    }
 }
 
 fn figure_name(controller: &str) -> String {
@@ -398,9 +470,26 @@ pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<()
         path: dir.display().to_string(),
         source,
     })?;
-    write(&dir.join("dqn.onnx"), &a.onnx)?;
-    let card = serde_json::to_string_pretty(&a.card).unwrap_or_default() + "\n";
-    write(&dir.join("dqn.card.json"), card.as_bytes())?;
+    let card_text =
+        |card: &ModelCard| serde_json::to_string_pretty(card).unwrap_or_default() + "\n";
+    match (&a.chosen, &a.previous) {
+        (Chosen::Previous, Some((previous_card, previous_bytes))) => {
+            write(&dir.join("dqn.onnx"), previous_bytes)?;
+            write(
+                &dir.join("dqn.card.json"),
+                card_text(previous_card).as_bytes(),
+            )?;
+            write(&dir.join("dqn-trained.onnx"), &a.onnx)?;
+            write(
+                &dir.join("dqn-trained.card.json"),
+                card_text(&a.card).as_bytes(),
+            )?;
+        }
+        _ => {
+            write(&dir.join("dqn.onnx"), &a.onnx)?;
+            write(&dir.join("dqn.card.json"), card_text(&a.card).as_bytes())?;
+        }
+    }
     write(
         &dir.join("improved-plant.toml"),
         report::plant_file_text(&a.analysis).as_bytes(),

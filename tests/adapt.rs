@@ -57,25 +57,39 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     for row in ["| previous DQN |", "| adapted DQN |", "| PID |", "| MPC |"] {
         assert!(report.contains(row), "no {row} in {report}");
     }
+    // Twelve episodes train a model far worse than the shipped one on the
+    // improved plant, so adapt keeps the shipped one as dqn.onnx, says so, and
+    // writes the trained one beside it.
+    assert!(
+        report.contains("`dqn.onnx` is the previous model"),
+        "{report}"
+    );
+    let shipped = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/dqn.onnx")).unwrap();
+    assert_eq!(std::fs::read(out.join("dqn.onnx")).unwrap(), shipped);
     let card: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("dqn.card.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("dqn-trained.card.json")).unwrap())
+            .unwrap();
     assert_eq!(card["observation"]["kind"], "history");
+    assert_eq!(card["training"]["episodes"], 12, "{}", card["training"]);
     assert!(
         card["plant"]["effects"]["sensor_lag"].is_object(),
         "{}",
         card["plant"]
     );
+    assert!(out.join("dqn-trained.onnx").exists());
 
     // What it wrote is what eval and serve load.
-    let o = smagrip(&[
-        "eval",
-        "--model",
-        out.join("dqn.onnx").to_str().unwrap(),
-        "--plant",
-        out.join("improved-plant.toml").to_str().unwrap(),
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(r["controller"], "dqn");
+    for model in ["dqn.onnx", "dqn-trained.onnx"] {
+        let o = smagrip(&[
+            "eval",
+            "--model",
+            out.join(model).to_str().unwrap(),
+            "--plant",
+            out.join("improved-plant.toml").to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["controller"], "dqn");
+    }
 }

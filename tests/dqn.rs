@@ -177,8 +177,8 @@ fn shipped_dqn_meets_the_acceptance_in_the_nominal_sim() {
 /// default) the reading's mean sits on the setpoint.
 #[test]
 fn the_integral_trim_removes_the_networks_offset() {
-    let alone = tempfile::NamedTempFile::new().unwrap();
-    std::fs::write(alone.path(), "[dqn]\nintegral_time_s = 0.0\n").unwrap();
+    // The shipped config that runs the network alone (docs/results.md's rows).
+    let alone = concat!(env!("CARGO_MANIFEST_DIR"), "/models/dqn-network-only.toml");
     let synth = [
         "--synth-effects",
         "sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence",
@@ -194,10 +194,13 @@ fn the_integral_trim_removes_the_networks_offset() {
         let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         report["summary"]["sse_50_to_70_c"].as_f64().unwrap()
     };
-    let network_alone = sse(&["--controller-config", alone.path().to_str().unwrap()]);
+    let network_alone = sse(&["--controller-config", alone]);
     let trimmed = sse(&[]);
     assert!(network_alone > 0.15, "network alone: {network_alone}");
-    assert!(trimmed < 0.05, "trimmed: {trimmed} (network alone {network_alone})");
+    assert!(
+        trimmed < 0.05,
+        "trimmed: {trimmed} (network alone {network_alone})"
+    );
 }
 
 #[test]

@@ -108,6 +108,10 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     write_all(&mut adapted, &args.out, &name)?;
     println!("{}", comparison_table(&adapted.compared));
     println!(
+        "{}\n",
+        smagrip::adapt::choice_sentence(&adapted).replace("**", "")
+    );
+    println!(
         "written to {} in {:.0} s: load it with `smagrip serve --model {}/dqn.onnx --plant {}/improved-plant.toml`",
         args.out.display(),
         adapted.total_s,

@@ -337,6 +337,11 @@ impl DqnModel {
         &self.card
     }
 
+    /// The ONNX file's bytes.
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
     pub fn source(&self) -> &str {
         &self.source
     }
