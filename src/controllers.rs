@@ -87,11 +87,7 @@ impl ControllerFactory {
             return Ok(Box::new(Mpc::new(&self.model_plant, self.settings.mpc)));
         }
         let model = self.dqn.as_ref().ok_or(ControllerError::NoModel)?;
-        let dqn: Box<dyn Controller> = Box::new(model.shielded_controller(
-            self.settings.dqn,
-            self.settings.dqn_shield,
-            &self.model_plant,
-        )?);
+        let dqn: Box<dyn Controller> = Box::new(model.controller(self.settings.dqn)?);
         Ok(match &self.dqn_observer {
             Some(observer) => Box::new(Timed {
                 inner: dqn,

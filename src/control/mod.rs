@@ -20,14 +20,12 @@ pub mod bangbang;
 pub mod mpc;
 pub mod observer;
 pub mod pid;
-pub mod shield;
 pub mod trim;
 
 pub use bangbang::{BangBang, BangBangConfig};
 pub use mpc::{Mpc, MpcConfig};
 pub use observer::{ObserverConfig, PlantObserver};
 pub use pid::{Pid, PidConfig};
-pub use shield::{OvershootShield, ShieldConfig};
 pub use trim::{SetpointTrim, TrimConfig};
 
 use crate::actions::Action;
@@ -162,8 +160,6 @@ pub struct ControllerSettings {
     /// The integral trim around the DQN's network (the network itself has no
     /// tuning; `integral_time_s = 0` runs it alone, as the paper did).
     pub dqn: TrimConfig,
-    /// The DQN's overshoot shield (an experiment, off by default: docs/controllers.md).
-    pub dqn_shield: ShieldConfig,
 }
 
 impl ControllerSettings {

@@ -20,11 +20,7 @@ use super::network::greedy;
 use super::observation::{self, FeatureBuilder, ObservationSpec};
 use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_input_width, read_metadata};
 use crate::actions::{ACTION_COUNT, Action};
-use crate::control::{
-    Controller, ControllerKind, Observation, OvershootShield, SetpointTrim, ShieldConfig,
-    TrimConfig,
-};
-use crate::plant::PlantParams;
+use crate::control::{Controller, ControllerKind, Observation, SetpointTrim, TrimConfig};
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
@@ -376,22 +372,11 @@ impl DqnModel {
     /// A controller for the engine: the network, with the integral trim
     /// `trim` around it (`integral_time_s = 0`: the network alone).
     pub fn controller(&self, trim: TrimConfig) -> Result<DqnController, InferenceError> {
-        self.shielded_controller(trim, ShieldConfig::default(), &PlantParams::nominal())
-    }
-
-    /// [`Self::controller`] with the overshoot shield predicting on `model_plant`.
-    pub fn shielded_controller(
-        &self,
-        trim: TrimConfig,
-        shield: ShieldConfig,
-        model_plant: &PlantParams,
-    ) -> Result<DqnController, InferenceError> {
         Ok(DqnController {
             session: self.session()?,
             features: self.card.observation.builder(self.card.state_scaling),
             input: Vec::with_capacity(self.card.observation.dim()),
             trim: SetpointTrim::new(trim),
-            shield: OvershootShield::on(model_plant, shield),
         })
     }
 }
@@ -465,7 +450,6 @@ pub struct DqnController {
     /// Reused input buffer (no allocation per decision).
     input: Vec<f32>,
     trim: SetpointTrim,
-    shield: Option<OvershootShield>,
 }
 
 impl DqnController {
@@ -488,17 +472,8 @@ impl Controller for DqnController {
             ..*obs
         };
         self.features.features_into(&aimed, &mut self.input);
-        if let Some(shield) = &mut self.shield {
-            shield.observe(obs);
-        }
         match self.session.q_values(&self.input) {
-            Ok(q) => match &self.shield {
-                Some(shield) => {
-                    let period_s = if obs.dt_s > 0.0 { obs.dt_s } else { 0.5 };
-                    shield.choose(&q, obs.setpoint_c, period_s)
-                }
-                None => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
-            },
+            Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
             Err(e) => {
                 // The supervisor still guards the plant; heater off is the conservative answer.
                 tracing::error!("DQN inference failed, heater off this tick: {e}");
@@ -510,17 +485,11 @@ impl Controller for DqnController {
     fn reset(&mut self) {
         self.features.reset();
         self.trim.reset();
-        if let Some(shield) = &mut self.shield {
-            shield.reset();
-        }
     }
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {
         self.features.seed(previous);
         self.trim.reset();
-        if let Some(shield) = &mut self.shield {
-            shield.reset();
-        }
     }
 }
 
