@@ -10,7 +10,7 @@
 //! |---|---|
 //! | [`actions`] | the paper's 12 discrete actions and the physical actuation behind them |
 //! | [`plant`] | the one physics model: heat balance of composable terms, RK4, sensor, Eq. 3 calibration |
-//! | [`control`] | the controller trait, the observation, PID, bang-bang, the model observer and the MPC |
+//! | [`control`] | the controller trait, the observation, PID, bang-bang, the model observer, the MPC and the setpoint trim |
 //! | [`controllers`] | the factory that builds any controller kind (baselines, MPC on a plant file, DQN when a model is loaded) |
 //! | [`dqn`] | the paper's DQN and its extended observation: training in the simulator, ONNX export, inference through `ort` |
 //! | [`safety`] | the supervisor: limits, sensor faults, heater runaway, stale data, safe state |
@@ -20,7 +20,7 @@
 //! | [`eval`] | the paper's evaluation protocol and metrics |
 //! | [`synth`] | recordings from a plant with concealed physics of its own laws (the mismatch tool's proof) |
 //! | [`sysid`] | the mismatch tool: calibrate, locate residuals by regime, name and fit missing physics, report |
-//! | [`adapt`] | the whole loop for one gripper: sysid → improved plant → DQN trained on it → comparison and report |
+//! | [`adapt`] | the whole loop for one gripper: sysid → improved plant → DQN trained on it → comparison, the better DQN kept, report |
 //!
 //! The dependency direction is strictly downward in that table: `engine`
 //! knows controllers and backends only through their traits, and nothing
