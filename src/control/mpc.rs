@@ -155,11 +155,17 @@ impl Mpc {
         (-losses_w / full.joule_w).clamp(0.0, 1.0)
     }
 
-    /// One period's cost of the predicted reading `y` (error against the
-    /// trimmed target, overshoot against the setpoint itself).
+    /// One period's cost of the predicted reading `y`: error against the
+    /// trimmed target, overshoot above it by more than the margin. The trim is
+    /// what the model's prediction is off by at steady state (it moves only
+    /// while the real reading sits below or above the setpoint), so the whole
+    /// cost moves with it: an overshoot threshold left at the setpoint would,
+    /// once the trim exceeds the margin, price every plan that reaches the
+    /// target and make waiting below it the cheapest plan.
     fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64) -> f64 {
-        let e = y - (setpoint_c + self.trim.trim_c());
-        let over = y - setpoint_c - self.cfg.overshoot_margin_c;
+        let target_c = setpoint_c + self.trim.trim_c();
+        let e = y - target_c;
+        let over = y - target_c - self.cfg.overshoot_margin_c;
         let mut c = e * e * dt_s;
         if over > 0.0 {
             c += self.cfg.overshoot_weight * over * over * dt_s;
