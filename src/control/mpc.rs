@@ -137,7 +137,7 @@ impl Mpc {
                 fan: false,
             },
             ambient_c,
-            unmodelled_w: 0.0,
+            unmodelled_w: self.observer.estimate().unmodelled_heat_w,
         };
         if let Some(enc) = model.params().effects.enclosure_heating {
             // h·A from one evaluation 1 K below the spring, then the air's steady state.
@@ -148,7 +148,7 @@ impl Mpc {
         }
         let idle = model.heat_flows(&x, &input(0.0));
         let full = model.heat_flows(&x, &input(100.0));
-        let losses_w = idle.convection_w + idle.radiation_w;
+        let losses_w = idle.convection_w + idle.radiation_w + idle.unmodelled_w;
         if full.joule_w <= 0.0 {
             return 0.0;
         }

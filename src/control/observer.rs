@@ -29,10 +29,10 @@ pub struct ObserverConfig {
     pub spring_noise_c: f64,
     /// Chamber air temperature (enclosure effect), °C/√s.
     pub enclosure_noise_c: f64,
-    /// Ambient offset, °C/√s (experiment: the disturbance as the room's offset).
-    pub ambient_noise_c: f64,
-    /// Initial uncertainty of the ambient offset, °C.
-    pub initial_ambient_c: f64,
+    /// Unmodelled heat flow, W/√s: how fast the disturbance estimate may move.
+    pub disturbance_noise_w: f64,
+    /// Initial uncertainty of the unmodelled heat flow, W.
+    pub initial_disturbance_w: f64,
     /// Measurement noise, °C; `None` derives it from the plant file's sensor
     /// noise plus the ADC's quantisation.
     pub measurement_noise_c: Option<f64>,
@@ -43,8 +43,8 @@ impl Default for ObserverConfig {
         ObserverConfig {
             spring_noise_c: 0.01,
             enclosure_noise_c: 0.01,
-            ambient_noise_c: 0.1,
-            initial_ambient_c: 4.0,
+            disturbance_noise_w: 0.003,
+            initial_disturbance_w: 0.1,
             measurement_noise_c: None,
         }
     }
@@ -185,8 +185,8 @@ impl PlantObserver {
         self.plant = Plant::new(self.params.clone(), 0);
         self.plant.set_temperature(measured_c);
         self.heat_w = 0.0;
-        self.plant.set_ambient_offset_c(0.0);
-        let init_std = [1.0, 0.5, 3.0, 0.5, 0.3, self.cfg.initial_ambient_c];
+        self.plant.set_unmodelled_heat_w(0.0);
+        let init_std = [1.0, 0.5, 3.0, 0.5, 0.3, self.cfg.initial_disturbance_w];
         self.p = [[0.0; N]; N];
         for i in 0..N {
             if self.active[i] {
@@ -201,7 +201,7 @@ impl PlantObserver {
         let mut plant = self.plant.clone();
         let (state, heat_w) = from_vec(v);
         plant.set_state(state);
-        plant.set_ambient_offset_c(heat_w);
+        plant.set_unmodelled_heat_w(heat_w);
         plant.step(actuation, dt_s);
         to_vec(&plant.state(), heat_w)
     }
@@ -211,7 +211,7 @@ impl PlantObserver {
         let x = to_vec(&self.plant.state(), self.heat_w);
         // Jacobian by forward differences of the model's own step.
         let base = self.step_from(&x, actuation, dt_s);
-        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-3];
+        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4];
         let mut f = [[0.0; N]; N];
         for j in 0..N {
             if !self.active[j] {
@@ -243,7 +243,7 @@ impl PlantObserver {
             self.cfg.enclosure_noise_c,
             0.01,
             0.01,
-            self.cfg.ambient_noise_c,
+            self.cfg.disturbance_noise_w,
         ];
         for i in 0..N {
             if self.active[i] {
@@ -290,7 +290,7 @@ impl PlantObserver {
         let (state, heat_w) = from_vec(&x);
         self.plant.set_state(state);
         self.heat_w = heat_w;
-        self.plant.set_ambient_offset_c(heat_w);
+        self.plant.set_unmodelled_heat_w(heat_w);
     }
 
     /// The current estimate.
@@ -373,7 +373,6 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "experiment: the disturbance is an ambient offset here"]
     fn a_wrong_model_is_absorbed_by_the_unmodelled_heat() {
         // The real heater is 15 % weaker than the plant file says.
         let mut truth = lagged();

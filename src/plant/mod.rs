@@ -68,8 +68,6 @@ pub struct Plant {
     unmodelled_w: f64,
     /// Heat from neighbouring springs' chambers (W), set by [`CoupledPlants`] each step.
     coupled_w: f64,
-    /// Added to the room temperature (°C): zero in simulation, an observer's estimate.
-    ambient_offset_c: f64,
 }
 
 const IDLE: Actuation = Actuation {
@@ -93,7 +91,6 @@ impl Plant {
             acting: IDLE,
             unmodelled_w: 0.0,
             coupled_w: 0.0,
-            ambient_offset_c: 0.0,
         }
     }
 
@@ -123,11 +120,6 @@ impl Plant {
     /// Add a constant heat flow into the spring that no term models (W).
     pub fn set_unmodelled_heat_w(&mut self, watts: f64) {
         self.unmodelled_w = watts;
-    }
-
-    /// Shift the room temperature by `offset_c` from the plant file's (and its drift's).
-    pub fn set_ambient_offset_c(&mut self, offset_c: f64) {
-        self.ambient_offset_c = offset_c;
     }
 
     /// Heat flowing in from neighbouring chambers over the next steps (W).
@@ -162,7 +154,7 @@ impl Plant {
             .ambient_drift
             .map_or(0.0, |d| d.rate_c_per_h * t_s / 3600.0);
         let cycle = p.effects.room_cycle.map_or(0.0, |c| c.offset_c(t_s));
-        p.environment.ambient_c + drift + cycle + self.ambient_offset_c
+        p.environment.ambient_c + drift + cycle
     }
 
     /// Put the spring (and its sensor) at a temperature, the chamber air at
