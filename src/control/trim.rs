@@ -9,9 +9,10 @@
 //! close to the setpoint and moves the target the policy aims at by that
 //! much, within a limit: a classical integral action around the policy,
 //! which the policy itself does not need to know about. It starts afresh at
-//! every setpoint change and never integrates during a transient, so it does
-//! not add overshoot. The MPC aims its plans at the trimmed target; the DQN
-//! controller hands its network the error against it.
+//! every setpoint change and integrates only near the setpoint, so it does
+//! not act on a step's approach; at steady state the limit cycle's mean moves
+//! onto the setpoint, and its peaks with it. The MPC aims its plans at the
+//! trimmed target; the DQN controller hands its network the error against it.
 
 use serde::{Deserialize, Serialize};
 
