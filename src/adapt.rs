@@ -110,6 +110,14 @@ pub fn comparison_score(r: &EvalReport) -> f64 {
         + t.steps.saturating_sub(t.steps_settled) as f64
 }
 
+/// The [`comparison_score`] of the controller named `name` in the comparison.
+fn score_of(compared: &[Compared], name: &str) -> Option<f64> {
+    compared
+        .iter()
+        .find(|c| c.name == name)
+        .map(|c| comparison_score(&c.report))
+}
+
 /// Which DQN adapt writes as `dqn.onnx`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Chosen {
@@ -303,13 +311,10 @@ pub fn adapt(
         let name = kind.to_string().to_uppercase();
         run(&name, &mut || Ok(factory.build(kind)?))?;
     }
-    let score = |name: &str| {
-        compared
-            .iter()
-            .find(|c| c.name == name)
-            .map(|c| comparison_score(&c.report))
-    };
-    let chosen = match (score(PREVIOUS_DQN), score(ADAPTED_DQN)) {
+    let chosen = match (
+        score_of(&compared, PREVIOUS_DQN),
+        score_of(&compared, ADAPTED_DQN),
+    ) {
         (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
         _ => Chosen::Trained,
     };
@@ -438,12 +443,7 @@ pub fn markdown(a: &Adapted, recording_name: &str) -> String {
 
 /// What `dqn.onnx` is, and why (the report and the command line say it).
 pub fn choice_sentence(a: &Adapted) -> String {
-    let score = |name: &str| {
-        a.compared
-            .iter()
-            .find(|c| c.name == name)
-            .map_or(f64::NAN, |c| comparison_score(&c.report))
-    };
+    let score = |name| score_of(&a.compared, name).unwrap_or(f64::NAN);
     let (previous, trained) = (score(PREVIOUS_DQN), score(ADAPTED_DQN));
     match (a.chosen, a.previous.is_some()) {
         (Chosen::Previous, _) => format!(
