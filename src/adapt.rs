@@ -136,12 +136,27 @@ pub struct Adapted {
     /// The trained model's card and ONNX bytes.
     pub card: ModelCard,
     pub onnx: Vec<u8>,
-    /// The model adapt started from (its card and bytes), when there was one.
-    pub previous: Option<(ModelCard, Vec<u8>)>,
-    pub chosen: Chosen,
+    /// The model adapt started from, when there was one.
+    pub previous: Option<DqnModel>,
     pub compared: Vec<Compared>,
     pub train_s: f64,
     pub total_s: f64,
+}
+
+impl Adapted {
+    /// Which DQN is written as `dqn.onnx`: the previous one when it scores
+    /// better than the trained one on the improved plant.
+    pub fn chosen(&self) -> Chosen {
+        match (
+            self.previous
+                .as_ref()
+                .and(score_of(&self.compared, PREVIOUS_DQN)),
+            score_of(&self.compared, ADAPTED_DQN),
+        ) {
+            (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
+            _ => Chosen::Trained,
+        }
+    }
 }
 
 /// The names of the two DQNs in the comparison.
@@ -311,13 +326,6 @@ pub fn adapt(
         let name = kind.to_string().to_uppercase();
         run(&name, &mut || Ok(factory.build(kind)?))?;
     }
-    let chosen = match (
-        score_of(&compared, PREVIOUS_DQN),
-        score_of(&compared, ADAPTED_DQN),
-    ) {
-        (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
-        _ => Chosen::Trained,
-    };
     Ok(Adapted {
         analysis,
         plant,
@@ -325,8 +333,7 @@ pub fn adapt(
         outcome,
         card,
         onnx: bytes,
-        previous: old.map(|m| (m.card().clone(), m.bytes().to_vec())),
-        chosen,
+        previous: old.cloned(),
         compared,
         train_s,
         total_s: started.elapsed().as_secs_f64(),
@@ -445,7 +452,7 @@ pub fn markdown(a: &Adapted, recording_name: &str) -> String {
 pub fn choice_sentence(a: &Adapted) -> String {
     let score = |name| score_of(&a.compared, name).unwrap_or(f64::NAN);
     let (previous, trained) = (score(PREVIOUS_DQN), score(ADAPTED_DQN));
-    match (a.chosen, a.previous.is_some()) {
+    match (a.chosen(), a.previous.is_some()) {
         (Chosen::Previous, _) => format!(
             "**`dqn.onnx` is the previous model**: on the improved plant it scores {previous:.3} against the newly trained model's {trained:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), so adapt keeps it. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`)."
         ),
@@ -472,12 +479,12 @@ pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<()
     })?;
     let card_text =
         |card: &ModelCard| serde_json::to_string_pretty(card).unwrap_or_default() + "\n";
-    match (&a.chosen, &a.previous) {
-        (Chosen::Previous, Some((previous_card, previous_bytes))) => {
-            write(&dir.join("dqn.onnx"), previous_bytes)?;
+    match (a.chosen(), &a.previous) {
+        (Chosen::Previous, Some(previous)) => {
+            write(&dir.join("dqn.onnx"), previous.bytes())?;
             write(
                 &dir.join("dqn.card.json"),
-                card_text(previous_card).as_bytes(),
+                card_text(previous.card()).as_bytes(),
             )?;
             write(&dir.join("dqn-trained.onnx"), &a.onnx)?;
             write(

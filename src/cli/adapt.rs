@@ -41,7 +41,6 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let train = args.training.resolve(smagrip::adapt::default_training)?;
     let old = args.controller.model.load()?;
     let settings = args.controller.settings()?;
-    settings.validate().map_err(anyhow::Error::msg)?;
     let opts = AdaptOptions {
         sysid: SysidOptions::default(),
         train,

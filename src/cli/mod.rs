@@ -162,16 +162,19 @@ impl ModelArg {
 }
 
 impl ControllerArg {
+    /// The controller tuning of `--controller-config` (defaults without it), checked.
     pub fn settings(&self) -> anyhow::Result<ControllerSettings> {
-        match &self.controller_config {
-            None => Ok(ControllerSettings::default()),
+        let settings: ControllerSettings = match &self.controller_config {
+            None => ControllerSettings::default(),
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("reading {}", path.display()))?;
                 toml::from_str(&text)
-                    .with_context(|| format!("parsing controller config {}", path.display()))
+                    .with_context(|| format!("parsing controller config {}", path.display()))?
             }
-        }
+        };
+        settings.validate().map_err(anyhow::Error::msg)?;
+        Ok(settings)
     }
 
     /// The controller factory, with the DQN model loaded when the DQN is asked
@@ -183,7 +186,6 @@ impl ControllerArg {
             None
         };
         let settings = self.settings()?;
-        settings.validate().map_err(anyhow::Error::msg)?;
         Ok(ControllerFactory::new(settings, dqn).with_model_plant(model_plant.clone()))
     }
 }

@@ -432,6 +432,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn controller_tuning_out_of_range_is_refused_naming_the_field() {
+        let mut c = ServeConfig::default();
+        c.controllers.dqn.integral_limit_c = 9.0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("`controllers`") && e.contains("dqn.integral_limit_c = 9"),
+            "{e}"
+        );
+        let mut c = ServeConfig::default();
+        c.controllers.mpc.horizon_s = 0.0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("mpc.horizon_s"), "{e}");
+    }
+
+    #[test]
     fn defaults_are_valid_and_off_loopback_needs_a_token() {
         let mut c = ServeConfig::default();
         c.validate().unwrap();
