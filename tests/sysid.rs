@@ -440,6 +440,27 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     }
     let md = std::fs::read_to_string(report_dir.join("report.md")).expect("report");
     assert!(md.contains("| calibrated nominal (paper's model) |") && md.contains("sensor_lag"));
+    // The held-out replay as CSV: one row per held-out sample, and the
+    // improved column's RMS error is the report's held-out RMSE.
+    let csv = std::fs::read_to_string(report_dir.join("holdout.csv")).expect("holdout.csv");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t_s,measured_c,nominal_c,improved_c"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(Some(rows.len() as u64), json["holdout_samples"].as_u64());
+    let rms = |col: usize| {
+        (rows.iter().map(|r| (r[1] - r[col]).powi(2)).sum::<f64>() / rows.len() as f64).sqrt()
+    };
+    for (col, key) in [(2, "nominal"), (3, "improved")] {
+        let reported = json[key]["holdout_rmse_c"].as_f64().expect("held-out RMSE");
+        assert!(
+            (rms(col) - reported).abs() < 1e-3,
+            "{key}: {} vs {reported}",
+            rms(col)
+        );
+    }
+    assert!(md.contains("`holdout.csv`"), "{md}");
     assert!(md.contains("Spring **left** of the gripper"), "{md}");
     let plant_text = std::fs::read_to_string(plant_file).expect("plant file");
     assert!(

@@ -5,6 +5,8 @@
 //! - `report.md`: findings in words, RMSE table, parameters with uncertainty,
 //!   residuals by regime before and after, the candidates tried;
 //! - `trajectories.svg`, `residual-by-temperature.svg`: the figures it embeds;
+//! - `holdout.csv`: the held-out samples with both models' replay, to plot or
+//!   inspect the residual that is left (`t_s,measured_c,nominal_c,improved_c`);
 //! - `report.json`: the same content as `--json`.
 
 use super::{Analysis, RegimeStat, SysidReport, figures};
@@ -181,7 +183,9 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     );
     let _ = writeln!(
         out,
-        "![measured vs nominal vs improved](trajectories.svg)\n"
+        "![measured vs nominal vs improved](trajectories.svg)\n\n\
+         The held-out samples with both models' replay are in `holdout.csv` \
+         (`t_s,measured_c,nominal_c,improved_c`), to look at what is left.\n"
     );
     let _ = writeln!(
         out,
@@ -270,6 +274,20 @@ fn step_figure(k: usize, step: &super::Step) -> String {
     format!("step-{}-{}.svg", k + 1, names.join("+"))
 }
 
+/// The held-out samples, measured and replayed by both models, as CSV.
+pub fn holdout_csv(a: &Analysis) -> String {
+    let mut out = String::from("t_s,measured_c,nominal_c,improved_c\n");
+    let trace = &a.holdout_trace;
+    for i in a.holdout_range.clone() {
+        let _ = writeln!(
+            out,
+            "{:.3},{:.4},{:.4},{:.4}",
+            trace.t_s[i], trace.measured_c[i], a.nominal.holdout_sim[i], a.improved.holdout_sim[i]
+        );
+    }
+    out
+}
+
 /// Write everything into `dir`; sets `report.improved.plant_file`.
 pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
     std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
@@ -284,6 +302,7 @@ pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
     for (k, step) in a.steps.iter().enumerate() {
         figures::residual_by_regime(&dir.join(step_figure(k, step)), a, step)?;
     }
+    write(&dir.join("holdout.csv"), &holdout_csv(a))?;
     write(&dir.join("report.md"), &markdown(a, "improved-plant.toml"))?;
     write(
         &dir.join("report.json"),
