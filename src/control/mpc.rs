@@ -258,9 +258,6 @@ impl Controller for Mpc {
     }
 
     fn decide(&mut self, obs: &Observation) -> Action {
-        self.observer.hold_disturbance(
-            (obs.temp_c - obs.setpoint_c).abs() > self.cfg.observer.disturbance_band_c,
-        );
         self.observer.update(obs.last_action, obs.dt_s, obs.temp_c);
         if !self.observer.is_primed() {
             // No reading yet: nothing to predict from.

@@ -36,9 +36,6 @@ pub struct ObserverConfig {
     /// Measurement noise, °C; `None` derives it from the plant file's sensor
     /// noise plus the ADC's quantisation.
     pub measurement_noise_c: Option<f64>,
-    /// The unmodelled heat adapts only while the reading is within this of the
-    /// setpoint (°C); outside it the estimate is held.
-    pub disturbance_band_c: f64,
 }
 
 impl Default for ObserverConfig {
@@ -49,7 +46,6 @@ impl Default for ObserverConfig {
             disturbance_noise_w: 0.003,
             initial_disturbance_w: 0.1,
             measurement_noise_c: None,
-            disturbance_band_c: f64::INFINITY,
         }
     }
 }
@@ -90,8 +86,6 @@ pub struct PlantObserver {
     measured: usize,
     r_c2: f64,
     primed: bool,
-    /// The disturbance estimate is held (no process noise, no gain).
-    hold_disturbance: bool,
 }
 
 fn to_vec(x: &PlantState, heat_w: f64) -> [f64; N] {
@@ -147,7 +141,6 @@ impl PlantObserver {
             measured: if lag { SENSOR } else { SPRING },
             r_c2: r * r,
             primed: false,
-            hold_disturbance: false,
         }
     }
 
@@ -157,11 +150,6 @@ impl PlantObserver {
         self.heat_w = 0.0;
         self.p = [[0.0; N]; N];
         self.primed = false;
-    }
-
-    /// Hold the disturbance estimate from the next update on (or let it adapt again).
-    pub fn hold_disturbance(&mut self, hold: bool) {
-        self.hold_disturbance = hold;
     }
 
     pub fn is_primed(&self) -> bool {
@@ -258,7 +246,7 @@ impl PlantObserver {
             self.cfg.disturbance_noise_w,
         ];
         for i in 0..N {
-            if self.active[i] && !(i == HEAT && self.hold_disturbance) {
+            if self.active[i] {
                 p[i][i] += q[i] * q[i] * dt_s;
             } else {
                 p[i] = [0.0; N];
@@ -281,38 +269,14 @@ impl PlantObserver {
         if s <= 0.0 || !s.is_finite() {
             return;
         }
-        let k: [f64; N] = std::array::from_fn(|i| {
-            if i == HEAT && self.hold_disturbance {
-                0.0
-            } else {
-                self.p[i][m] / s
-            }
-        });
+        let k: [f64; N] = std::array::from_fn(|i| self.p[i][m] / s);
         for i in 0..N {
             x[i] += k[i] * innovation;
         }
-        if self.hold_disturbance {
-            // Joseph form, P ← (I − K H) P (I − K H)ᵀ + K R Kᵀ: valid for the
-            // suboptimal gain of a held disturbance.
-            let a: Mat = std::array::from_fn(|i| {
-                std::array::from_fn(|j| {
-                    f64::from(u8::from(i == j)) - if j == m { k[i] } else { 0.0 }
-                })
-            });
-            let ap: Mat = std::array::from_fn(|i| {
-                std::array::from_fn(|j| (0..N).map(|l| a[i][l] * self.p[l][j]).sum())
-            });
-            self.p = std::array::from_fn(|i| {
-                std::array::from_fn(|j| {
-                    (0..N).map(|l| ap[i][l] * a[j][l]).sum::<f64>() + k[i] * k[j] * self.r_c2
-                })
-            });
-        } else {
-            let row_m = self.p[m];
-            for i in 0..N {
-                for j in 0..N {
-                    self.p[i][j] -= k[i] * row_m[j];
-                }
+        let row_m = self.p[m];
+        for i in 0..N {
+            for j in 0..N {
+                self.p[i][j] -= k[i] * row_m[j];
             }
         }
         // Keep P symmetric against rounding.
