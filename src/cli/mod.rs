@@ -208,8 +208,9 @@ pub fn read_recordings(
 /// `--config FILE --episodes N --seed S`, shared by every subcommand that trains.
 #[derive(Args, Debug, Clone)]
 pub struct TrainingArg {
-    /// Hyperparameters as TOML (the `TrainConfig` fields; docs/training.md); fields left out
-    /// take the shipped model's values. Flags override it.
+    /// Hyperparameters as TOML (the `TrainConfig` fields; docs/training.md); fields left out,
+    /// inside tables too, keep the values of the set-up being trained (the shipped model's, the
+    /// paper's with `--observation paper`, adapt's for adapt). Flags override it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     #[arg(long)]
@@ -229,7 +230,7 @@ impl TrainingArg {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("reading {}", path.display()))?;
-                toml::from_str(&text)
+                smagrip::dqn::train::TrainConfig::from_toml_over(&default(), &text)
                     .with_context(|| format!("parsing training config {}", path.display()))?
             }
             None => default(),

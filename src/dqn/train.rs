@@ -128,6 +128,53 @@ impl TrainConfig {
     }
 }
 
+/// A training configuration file that could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    #[error("cannot represent the base configuration as TOML: {0}")]
+    Base(#[from] toml::ser::Error),
+}
+
+impl TrainConfig {
+    /// `text` (TOML, `TrainConfig`'s fields) over `base`: every field the file
+    /// leaves out keeps `base`'s value, inside nested tables too — a file with
+    /// `[reward]` `fan_bonus = 0` changes that one constant, not the whole
+    /// reward back to the paper's. `[observation]` names one observation kind
+    /// with its own fields, so a file that has it replaces it whole.
+    pub fn from_toml_over(base: &TrainConfig, text: &str) -> Result<TrainConfig, ConfigFileError> {
+        let overrides: toml::Table = toml::from_str(text)?;
+        let sets_randomize = overrides.contains_key("randomize");
+        let mut merged = toml::Table::try_from(base)?;
+        merge_tables(&mut merged, overrides, true);
+        let mut cfg: TrainConfig = toml::Value::Table(merged).try_into()?;
+        // TOML has no null: a base without randomisation serialises without the
+        // table, which would deserialise as the shipped randomisation.
+        if base.randomize.is_none() && !sets_randomize {
+            cfg.randomize = None;
+        }
+        Ok(cfg)
+    }
+}
+
+/// Merge `over` into `into`, tables field by field (`top`: this is the
+/// configuration's top level, where `observation` is replaced whole).
+fn merge_tables(into: &mut toml::Table, over: toml::Table, top: bool) {
+    for (key, value) in over {
+        match (into.get_mut(&key), value) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b))
+                if !(top && key == "observation") =>
+            {
+                merge_tables(a, b, false)
+            }
+            (_, value) => {
+                into.insert(key, value);
+            }
+        }
+    }
+}
+
 /// One line of the training log.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpisodeLog {
@@ -566,4 +613,120 @@ fn gradient_step(
     let loss = candle_nn::loss::huber(&q, &td_target, cfg.huber_delta)?;
     opt.backward_step(&loss)?;
     loss.to_dtype(DType::F64)?.to_scalar::<f64>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_file_is_the_base_configuration() {
+        for base in [TrainConfig::default(), TrainConfig::paper()] {
+            assert_eq!(
+                TrainConfig::from_toml_over(&base, "").expect("parses"),
+                base
+            );
+        }
+    }
+
+    #[test]
+    fn a_field_of_a_table_changes_only_that_field() {
+        let base = TrainConfig::default();
+        let cfg =
+            TrainConfig::from_toml_over(&base, "[reward]\nfan_bonus = 0.0\n").expect("parses");
+        assert_eq!(cfg.reward.fan_bonus, 0.0);
+        // The shipped model's narrowed margins stay (the paper's would be 1.0 / 0.5).
+        assert_eq!(
+            cfg.reward.overshoot_margin_c,
+            base.reward.overshoot_margin_c
+        );
+        assert_eq!(cfg.reward.goal_band_c, base.reward.goal_band_c);
+        assert_eq!(
+            TrainConfig {
+                reward: base.reward,
+                ..cfg.clone()
+            },
+            base
+        );
+        // The paper set-up keeps having no randomisation unless the file adds it.
+        let paper =
+            TrainConfig::from_toml_over(&TrainConfig::paper(), "episodes = 3\n").expect("parses");
+        assert_eq!(paper.randomize, None);
+        assert_eq!(paper.episodes, 3);
+        let randomized =
+            TrainConfig::from_toml_over(&TrainConfig::paper(), "[randomize]\nh_rel = 0.1\n")
+                .expect("parses");
+        assert_eq!(randomized.randomize.map(|r| r.h_rel), Some(0.1));
+    }
+
+    #[test]
+    fn an_observation_table_replaces_the_observation() {
+        let cfg = TrainConfig::from_toml_over(
+            &TrainConfig::default(),
+            "[observation]\nkind = \"paper\"\n",
+        )
+        .expect("parses");
+        assert_eq!(cfg.observation, ObservationSpec::Paper);
+    }
+
+    #[test]
+    fn an_unknown_field_is_refused_with_its_name() {
+        let err =
+            TrainConfig::from_toml_over(&TrainConfig::default(), "[reward]\nfan_bonsu = 0.0\n")
+                .expect_err("unknown field");
+        assert!(err.to_string().contains("fan_bonsu"), "{err}");
+    }
+
+    /// docs/training.md's ablation rows are reproduced from these files: each
+    /// one loads, and the reward it trains on is the one its row names.
+    #[test]
+    fn the_ablation_files_load_with_the_rewards_their_rows_name() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ablation");
+        let load = |name: &str| {
+            let text =
+                std::fs::read_to_string(dir.join(format!("{name}.toml"))).expect("ablation file");
+            TrainConfig::from_toml_over(&TrainConfig::default(), &text).expect(name)
+        };
+        let paper = RewardConfig::default();
+        for name in [
+            "h1",
+            "h1-1-step",
+            "h1-no-double",
+            "h1-no-effects",
+            "h1-paper-observation",
+        ] {
+            assert_eq!(load(name).reward, paper, "{name}: the paper's reward");
+        }
+        // h3 is the shipped configuration.
+        assert_eq!(
+            load("h3"),
+            TrainConfig {
+                seed: 1,
+                ..TrainConfig::default()
+            }
+        );
+        assert_eq!(
+            load("h10").reward,
+            RewardConfig {
+                fan_bonus: 0.0,
+                ..TrainConfig::default().reward
+            }
+        );
+        assert_eq!(
+            load("h11").reward,
+            RewardConfig {
+                overshoot_penalty: -200.0,
+                ..TrainConfig::default().reward
+            }
+        );
+        for entry in std::fs::read_dir(&dir).expect("models/ablation") {
+            let path = entry.expect("entry").path();
+            let name = path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .expect("name")
+                .to_owned();
+            load(&name);
+        }
+    }
 }
