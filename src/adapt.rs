@@ -20,7 +20,11 @@
 //!    unless the previous model does better on the model of this gripper, in
 //!    which case the previous one is kept and the new one is written beside it
 //!    as `dqn-trained.onnx`. The choice is made on the improved plant only
-//!    (the recording's model), never on anything adapt was not given.
+//!    (the recording's model), never on anything adapt was not given — and
+//!    only when that plant predicts the held-out data to within
+//!    [`AdaptOptions::trusted_holdout_rmse_c`]: a model that misses the
+//!    recording by more than the figures being compared cannot rank two
+//!    controllers on them, so then the previous model is kept.
 //!
 //! [`write_all`] then writes the model, its card, the plant file, sysid's
 //! report and a Markdown report with the before/after table and figures.
@@ -69,7 +73,15 @@ pub struct AdaptOptions {
     pub eval_seed: u64,
     /// Controller tuning for PID and the MPC in the comparison.
     pub controllers: ControllerSettings,
+    /// The improved plant's held-out RMSE up to which the comparison on it may
+    /// replace the previous DQN, °C ([`DEFAULT_TRUSTED_HOLDOUT_RMSE_C`]).
+    pub trusted_holdout_rmse_c: f64,
 }
+
+/// The default of [`AdaptOptions::trusted_holdout_rmse_c`]: 0.5 °C, the
+/// overshoot issue #11 allows — a model that mispredicts the held-out part of
+/// the recording by more than that cannot tell which controller overshoots less.
+pub const DEFAULT_TRUSTED_HOLDOUT_RMSE_C: f64 = 0.5;
 
 /// Where adapt is, for a progress display.
 #[derive(Debug, Clone)]
@@ -125,6 +137,9 @@ pub enum Chosen {
     Trained,
     /// The model adapt started from: it scored better on the improved plant.
     Previous,
+    /// The model adapt started from: the improved plant predicts the recording
+    /// too poorly for the comparison on it to replace it.
+    PreviousUntrusted,
 }
 
 /// Everything adapt produced.
@@ -139,14 +154,20 @@ pub struct Adapted {
     /// The model adapt started from, when there was one.
     pub previous: Option<DqnModel>,
     pub compared: Vec<Compared>,
+    /// [`AdaptOptions::trusted_holdout_rmse_c`] of the run.
+    pub trusted_holdout_rmse_c: f64,
     pub train_s: f64,
     pub total_s: f64,
 }
 
 impl Adapted {
-    /// Which DQN is written as `dqn.onnx`: the previous one when it scores
-    /// better than the trained one on the improved plant.
+    /// Which DQN is written as `dqn.onnx`: the previous one when the improved
+    /// plant predicts the recording too poorly to judge by, or when it scores
+    /// better than the trained one on it.
     pub fn chosen(&self) -> Chosen {
+        if self.previous.is_some() && !self.model_is_trusted() {
+            return Chosen::PreviousUntrusted;
+        }
         match (
             self.previous
                 .as_ref()
@@ -156,6 +177,17 @@ impl Adapted {
             (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
             _ => Chosen::Trained,
         }
+    }
+
+    /// The improved plant's held-out RMSE, °C.
+    pub fn model_holdout_rmse_c(&self) -> f64 {
+        self.analysis.report.improved.holdout_rmse_c
+    }
+
+    /// Whether the improved plant predicts the held-out data well enough for
+    /// the comparison on it to decide (a NaN error is not).
+    pub fn model_is_trusted(&self) -> bool {
+        self.model_holdout_rmse_c() <= self.trusted_holdout_rmse_c
     }
 }
 
@@ -335,6 +367,7 @@ pub fn adapt(
         onnx: bytes,
         previous: old.cloned(),
         compared,
+        trusted_holdout_rmse_c: opts.trusted_holdout_rmse_c,
         train_s,
         total_s: started.elapsed().as_secs_f64(),
     })
@@ -453,6 +486,11 @@ pub fn choice_sentence(a: &Adapted) -> String {
     let score = |name| score_of(&a.compared, name).unwrap_or(f64::NAN);
     let (previous, trained) = (score(PREVIOUS_DQN), score(ADAPTED_DQN));
     match (a.chosen(), a.previous.is_some()) {
+        (Chosen::PreviousUntrusted, _) => format!(
+            "**`dqn.onnx` is the previous model**: the improved plant predicts the held-out data with {rmse:.3} °C RMS error, more than the {limit:.2} °C up to which its comparison may replace a model (`--trusted-holdout-rmse-c`), so adapt keeps the previous one whatever the scores (previous {previous:.3}, newly trained {trained:.3}; lower is better). The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`); identify from a better recording (`smagrip excite` proposes one) before trusting either ranking.",
+            rmse = a.model_holdout_rmse_c(),
+            limit = a.trusted_holdout_rmse_c
+        ),
         (Chosen::Previous, _) => format!(
             "**`dqn.onnx` is the previous model**: on the improved plant it scores {previous:.3} against the newly trained model's {trained:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), so adapt keeps it. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`)."
         ),
@@ -480,7 +518,7 @@ pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<()
     let card_text =
         |card: &ModelCard| serde_json::to_string_pretty(card).unwrap_or_default() + "\n";
     match (a.chosen(), &a.previous) {
-        (Chosen::Previous, Some(previous)) => {
+        (Chosen::Previous | Chosen::PreviousUntrusted, Some(previous)) => {
             write(&dir.join("dqn.onnx"), previous.bytes())?;
             write(
                 &dir.join("dqn.card.json"),

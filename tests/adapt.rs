@@ -61,7 +61,7 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     // improved plant, so adapt keeps the shipped one as dqn.onnx, says so, and
     // writes the trained one beside it.
     assert!(
-        report.contains("`dqn.onnx` is the previous model"),
+        report.contains("`dqn.onnx` is the previous model**: on the improved plant it scores"),
         "{report}"
     );
     let shipped = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/dqn.onnx")).unwrap();
@@ -92,4 +92,46 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
         let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(r["controller"], "dqn");
     }
+
+    // A model that predicts the recording worse than the trust limit decides
+    // nothing: the previous model stays, whatever the scores, and the report
+    // says why. (Here the limit is set below any real identification's error.)
+    let untrusted = dir.path().join("untrusted");
+    let o = smagrip(&[
+        "adapt",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        untrusted.to_str().unwrap(),
+        "--episodes",
+        "12",
+        "--trusted-holdout-rmse-c",
+        "0.001",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = std::fs::read_to_string(untrusted.join("report.md")).unwrap();
+    assert!(
+        report.contains("the improved plant predicts the held-out data with")
+            && report.contains("more than the 0.00 °C up to which"),
+        "{report}"
+    );
+    assert_eq!(std::fs::read(untrusted.join("dqn.onnx")).unwrap(), shipped);
+    assert!(untrusted.join("dqn-trained.onnx").exists());
+
+    // A limit that is not a positive temperature is refused, naming the flag.
+    let o = smagrip(&[
+        "adapt",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        dir.path().join("refused").to_str().unwrap(),
+        "--trusted-holdout-rmse-c",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--trusted-holdout-rmse-c"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

@@ -33,6 +33,11 @@ pub struct AdaptArgs {
     /// The DQN compared as "before" (`--model`, default the embedded one), PID/MPC tuning.
     #[command(flatten)]
     pub controller: ControllerArg,
+    /// Keep the previous DQN, whatever the comparison says, when the improved plant's held-out
+    /// RMSE is above this (°C): a model that misses the recording by more than the figures being
+    /// compared cannot rank the controllers on them.
+    #[arg(long, value_name = "C", default_value_t = smagrip::adapt::DEFAULT_TRUSTED_HOLDOUT_RMSE_C)]
+    pub trusted_holdout_rmse_c: f64,
 }
 
 pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
@@ -41,11 +46,17 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let train = args.training.resolve(smagrip::adapt::default_training)?;
     let old = args.controller.model.load()?;
     let settings = args.controller.settings()?;
+    anyhow::ensure!(
+        args.trusted_holdout_rmse_c.is_finite() && args.trusted_holdout_rmse_c > 0.0,
+        "--trusted-holdout-rmse-c must be a positive number of °C, not {}",
+        args.trusted_holdout_rmse_c
+    );
     let opts = AdaptOptions {
         sysid: SysidOptions::default(),
         train,
         eval_seed: 1,
         controllers: settings,
+        trusted_holdout_rmse_c: args.trusted_holdout_rmse_c,
     };
 
     // Progress: a bar on a terminal, a line every 10 % of training otherwise.
