@@ -6,6 +6,21 @@
 mod common_cli;
 
 use common_cli::smagrip;
+use std::path::Path;
+use std::process::Output;
+
+/// `smagrip adapt --recording REC --out OUT` with `extra` flags.
+fn adapt(rec: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "adapt",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    smagrip(&args)
+}
 
 #[test]
 fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
@@ -24,15 +39,7 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.path().join("adapted");
-    let o = smagrip(&[
-        "adapt",
-        "--recording",
-        rec.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--episodes",
-        "12",
-    ]);
+    let o = adapt(&rec, &out, &["--episodes", "12"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     // Progress is shown while it runs, stage by stage.
@@ -97,17 +104,11 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     // nothing: the previous model stays, whatever the scores, and the report
     // says why. (Here the limit is set below any real identification's error.)
     let untrusted = dir.path().join("untrusted");
-    let o = smagrip(&[
-        "adapt",
-        "--recording",
-        rec.to_str().unwrap(),
-        "--out",
-        untrusted.to_str().unwrap(),
-        "--episodes",
-        "12",
-        "--trusted-holdout-rmse-c",
-        "0.001",
-    ]);
+    let o = adapt(
+        &rec,
+        &untrusted,
+        &["--episodes", "12", "--trusted-holdout-rmse-c", "0.001"],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report = std::fs::read_to_string(untrusted.join("report.md")).unwrap();
     assert!(
@@ -119,15 +120,11 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     assert!(untrusted.join("dqn-trained.onnx").exists());
 
     // A limit that is not a positive temperature is refused, naming the flag.
-    let o = smagrip(&[
-        "adapt",
-        "--recording",
-        rec.to_str().unwrap(),
-        "--out",
-        dir.path().join("refused").to_str().unwrap(),
-        "--trusted-holdout-rmse-c",
-        "0",
-    ]);
+    let o = adapt(
+        &rec,
+        &dir.path().join("refused"),
+        &["--trusted-holdout-rmse-c", "0"],
+    );
     assert!(!o.status.success());
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("--trusted-holdout-rmse-c"),
