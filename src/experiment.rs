@@ -5,8 +5,9 @@
 //! excitation would tell them apart. This module makes that excitation a
 //! file a lab runs: `smagrip excite` writes it (each candidate's steps come
 //! from its row in [`crate::sysid::candidates`]), `smagrip run --schedule`
-//! plays it on the simulated plant or through the daemon's loop, recording
-//! the canonical CSV that `sysid` then reads. The control core plays it
+//! plays it on the simulated plant and the daemon on a spring of the gripper
+//! (`PUT /api/v1/springs/{name}/experiment`), recording the canonical CSV
+//! that `sysid` then reads. The control core plays it
 //! tick by tick ([`Player`]), so the steps are timed on engine time whatever
 //! the pacing, and the supervisor keeps its say over every open-loop hold.
 //!
@@ -39,7 +40,7 @@ pub const MAX_DURATION_S: f64 = 24.0 * 3600.0;
 pub const MAX_STEPS: usize = 2000;
 
 /// One step of an experiment: exactly one of a setpoint, a duty or the fan.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Step {
     /// Closed loop: regulate to this temperature with the run's controller.
@@ -120,18 +121,50 @@ pub enum ExperimentError {
     },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
+    /// Step `index` (from 1) is wrong in `field`.
     #[error("step {index}: {message}")]
-    Step { index: usize, message: String },
+    Step {
+        index: usize,
+        field: &'static str,
+        message: String,
+    },
     #[error("{0}")]
     Invalid(String),
 }
 
+impl ExperimentError {
+    /// The field at fault as the API names it in a JSON body shaped like the
+    /// file (`step[0].setpoint_c`: the array index counts from 0).
+    pub fn field(&self) -> String {
+        match self {
+            ExperimentError::Step { index, field, .. } => {
+                format!("step[{}].{field}", index.saturating_sub(1))
+            }
+            _ => "step".to_owned(),
+        }
+    }
+}
+
 /// A schedule of steps, played in order from the start of the run.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
+    /// The steps, in the order they are played (`[[step]]` in the file).
     #[serde(rename = "step", default)]
     pub steps: Vec<Step>,
+}
+
+/// Where a running experiment is (published with every tick's sample).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct ExperimentProgress {
+    /// The step being played, counted from 1.
+    pub step: usize,
+    /// Steps in the experiment.
+    pub steps: usize,
+    /// Seconds since the experiment started.
+    pub elapsed_s: f64,
+    /// Its whole length, s.
+    pub duration_s: f64,
 }
 
 impl Experiment {
@@ -146,6 +179,12 @@ impl Experiment {
 
     pub fn duration_s(&self) -> f64 {
         self.steps.iter().map(|s| s.duration_s).sum()
+    }
+
+    /// The first closed-loop setpoint, wherever it is (a run that starts
+    /// with an open-loop hold is recorded under it).
+    pub fn first_setpoint_c(&self) -> Option<f64> {
+        self.steps.iter().find_map(|s| s.setpoint_c)
     }
 
     /// Setpoints inside `min_c..=max_c` (the supervisor's envelope), durations
@@ -164,27 +203,36 @@ impl Experiment {
         }
         for (i, s) in self.steps.iter().enumerate() {
             let index = i + 1;
-            let bad = |message: String| ExperimentError::Step { index, message };
+            let bad = |field: &'static str, message: String| ExperimentError::Step {
+                index,
+                field,
+                message,
+            };
             let kinds = usize::from(s.setpoint_c.is_some())
                 + usize::from(s.duty_pct.is_some())
                 + usize::from(s.fan);
             if kinds != 1 {
                 return Err(bad(
+                    "setpoint_c",
                     "give exactly one of setpoint_c, duty_pct or fan = true".into(),
                 ));
             }
             if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
-                return Err(bad(format!(
-                    "duration_s must be a positive number of seconds, got {}",
-                    s.duration_s
-                )));
+                return Err(bad(
+                    "duration_s",
+                    format!(
+                        "duration_s must be a positive number of seconds, got {}",
+                        s.duration_s
+                    ),
+                ));
             }
             if let Some(sp) = s.setpoint_c
                 && !(sp.is_finite() && (min_c..=max_c).contains(&sp))
             {
-                return Err(bad(format!(
-                    "setpoint_c {sp} °C is outside the safety envelope {min_c}–{max_c} °C"
-                )));
+                return Err(bad(
+                    "setpoint_c",
+                    format!("setpoint_c {sp} °C is outside the allowed {min_c}–{max_c} °C"),
+                ));
             }
             if let Some(d) = s.duty_pct {
                 let level = d / 10.0;
@@ -192,9 +240,12 @@ impl Experiment {
                     && (0.0..=100.0).contains(&d)
                     && (level - level.round()).abs() < 1e-9)
                 {
-                    return Err(bad(format!(
-                        "duty_pct must be one of 0, 10, …, 100 (the heater's PWM levels), got {d}"
-                    )));
+                    return Err(bad(
+                        "duty_pct",
+                        format!(
+                            "duty_pct must be one of 0, 10, …, 100 (the heater's PWM levels), got {d}"
+                        ),
+                    ));
                 }
             }
         }
@@ -254,17 +305,31 @@ impl Experiment {
 #[derive(Debug, Clone)]
 pub struct Player {
     experiment: Experiment,
+    duration_s: f64,
     start_t_s: Option<f64>,
     /// The current step and when it ends (elapsed seconds).
     current: Option<(usize, f64)>,
+    elapsed_s: f64,
 }
 
 impl Player {
     pub fn new(experiment: Experiment) -> Player {
         Player {
+            duration_s: experiment.duration_s(),
             experiment,
             start_t_s: None,
             current: None,
+            elapsed_s: 0.0,
+        }
+    }
+
+    /// Where it is: the step of the latest tick (the first before any).
+    pub fn progress(&self) -> ExperimentProgress {
+        ExperimentProgress {
+            step: self.current.map_or(1, |(i, _)| i + 1),
+            steps: self.experiment.steps.len(),
+            elapsed_s: self.elapsed_s,
+            duration_s: self.duration_s,
         }
     }
 
@@ -272,6 +337,7 @@ impl Player {
     /// time only moves forward); `None`: the experiment is over.
     pub fn at(&mut self, t_s: f64) -> Option<Directive> {
         let elapsed_s = t_s - *self.start_t_s.get_or_insert(t_s);
+        self.elapsed_s = elapsed_s;
         let (index, end_s) = match self.current {
             Some((i, end_s)) if elapsed_s < end_s - 1e-9 => (i, end_s),
             Some((i, _)) => self.experiment.step_at(elapsed_s, i + 1)?,
@@ -313,6 +379,15 @@ mod tests {
         assert_eq!(q.at(12.5), Some(Directive::Hold(Action::FAN_ON)));
         assert_eq!(q.at(13.0), None);
         assert_eq!(sample().step_at(11.0, 0), Some((1, 12.0)));
+        let mut r = Player::new(sample());
+        assert_eq!(r.progress().step, 1);
+        r.at(5.0);
+        r.at(15.5);
+        let p = r.progress();
+        assert_eq!(
+            (p.step, p.steps, p.elapsed_s, p.duration_s),
+            (2, 3, 10.5, 13.0)
+        );
     }
 
     #[test]
@@ -331,6 +406,15 @@ mod tests {
             two.contains("step 1") && two.contains("exactly one"),
             "{two}"
         );
+        let e: Experiment = toml::from_str(
+            "[[step]]\nfan = true\nduration_s = 5\n[[step]]\nsetpoint_c = 95\nduration_s = 5\n",
+        )
+        .unwrap();
+        assert_eq!(
+            e.validate(25.0, 80.0).unwrap_err().field(),
+            "step[1].setpoint_c"
+        );
+        assert_eq!(e.first_setpoint_c(), Some(95.0));
         let duty =
             err("[[step]]\nfan = true\nduration_s = 5\n[[step]]\nduty_pct = 55\nduration_s = 5\n");
         assert!(
@@ -338,7 +422,7 @@ mod tests {
             "{duty}"
         );
         let hot = err("[[step]]\nsetpoint_c = 95\nduration_s = 5\n");
-        assert!(hot.contains("envelope"), "{hot}");
+        assert!(hot.contains("25–80 °C"), "{hot}");
         let zero = err("[[step]]\nsetpoint_c = 40\nduration_s = 0\n");
         assert!(zero.contains("duration_s"), "{zero}");
         assert!(err("").contains("no [[step]]"));

@@ -768,3 +768,182 @@ async fn samples_reach_the_database_within_seconds_of_being_taken() {
     assert!(stored >= 3, "only {stored} samples stored after 5 s");
     s.daemon.stop().await;
 }
+
+/// `smagrip excite`'s experiment, played on a spring through the API: bad steps are refused
+/// naming the field and start nothing; a good one runs as one recorded run (open-loop rows with
+/// an empty setpoint, filed under its first setpoint even though it starts open loop), the
+/// spring's status shows the step, grasp jobs wait for it, and the spring is idle after it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 10.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let path = "/api/v1/springs/default/experiment";
+
+    for (body, field) in [
+        (json!({"step": []}), "step"),
+        (
+            json!({"step": [{"setpoint_c": 90, "duration_s": 5}]}),
+            "step[0].setpoint_c",
+        ),
+        (
+            json!({"step": [{"setpoint_c": 40, "duration_s": 5}, {"duty_pct": 35, "duration_s": 5}]}),
+            "step[1].duty_pct",
+        ),
+        (
+            json!({"step": [{"setpoint_c": 40, "duration_s": -1}]}),
+            "step[0].duration_s",
+        ),
+        (
+            json!({"step": [{"setpoint_c": 40, "fan": true, "duration_s": 5}]}),
+            "step[0].setpoint_c",
+        ),
+        // Nothing to file the run under.
+        (json!({"step": [{"fan": true, "duration_s": 5}]}), "step"),
+    ] {
+        let (code, answer) = s
+            .send_json(reqwest::Method::PUT, path, Some(body.clone()))
+            .await;
+        assert_eq!(code, 422, "{body}: {answer}");
+        assert_eq!(answer["error"]["field"], field, "{body}: {answer}");
+    }
+    let (code, answer) = s
+        .send_json(
+            reqwest::Method::PUT,
+            path,
+            Some(json!({"step": [{"setpiont_c": 40, "duration_s": 5}]})),
+        )
+        .await;
+    assert_eq!(code, 422, "{answer}");
+    let (code, _) = s
+        .send_json(
+            reqwest::Method::PUT,
+            "/api/v1/springs/nope/experiment",
+            Some(json!({"step": [{"setpoint_c": 40, "duration_s": 5}]})),
+        )
+        .await;
+    assert_eq!(code, 404);
+    assert_eq!(
+        s.get_json("/api/v1/runs").await,
+        json!([]),
+        "a refused experiment starts nothing"
+    );
+    assert_eq!(s.get_json("/api/v1/status").await["state"], "idle");
+
+    // Open loop first: 4 s at 30 %, then 30 s at 40 °C, 5 s heater off, 4 s fan.
+    let experiment = json!({"step": [
+        {"duty_pct": 30, "duration_s": 4, "purpose": "open-loop start"},
+        {"setpoint_c": 40, "duration_s": 30},
+        {"duty_pct": 0, "duration_s": 5},
+        {"fan": true, "duration_s": 4},
+    ]});
+    let (code, answer) = s
+        .send_json(reqwest::Method::PUT, path, Some(experiment))
+        .await;
+    assert_eq!(code, 202, "{answer}");
+    assert_eq!(
+        answer,
+        json!({"spring": "default", "steps": 4, "duration_s": 43.0})
+    );
+
+    let playing = s
+        .wait_status("the experiment's closed-loop step", |v| {
+            v["springs"][0]["experiment"]["step"] == 2
+        })
+        .await;
+    let spring = &playing["springs"][0];
+    assert_eq!(spring["experiment"]["steps"], 4, "{spring}");
+    assert_eq!(spring["experiment"]["duration_s"], 43.0, "{spring}");
+    assert_eq!(
+        spring["setpoint_c"], 40.0,
+        "the setpoint in force: {spring}"
+    );
+    assert_eq!(playing["state"], "regulating");
+    let (code, answer) = s
+        .post_json(
+            "/api/v1/grasp-jobs",
+            Some(json!({"object": {"name": "plug_socket"}, "start_c": 40, "hold_s": 10})),
+        )
+        .await;
+    assert_eq!(code, 409, "a grasp job waits for the experiment: {answer}");
+    assert!(
+        answer["error"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("experiment")),
+        "{answer}"
+    );
+
+    let idle = s
+        .wait_status("the experiment's end", |v| {
+            v["springs"][0]["experiment"].is_null() && v["state"] == "idle"
+        })
+        .await;
+    assert!(idle["springs"][0]["setpoint_c"].is_null(), "{idle}");
+    let mut runs = Value::Null;
+    for _ in 0..200 {
+        runs = s.get_json("/api/v1/runs").await;
+        if runs[0]["status"] == "ended" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+    }
+    assert_eq!(runs.as_array().map(Vec::len), Some(1), "one run: {runs}");
+    assert_eq!(runs[0]["status"], "ended", "{runs}");
+    assert_eq!(runs[0]["first_setpoint_c"], 40.0, "{runs}");
+    let id = runs[0]["id"].as_i64().unwrap();
+    let text = s
+        .get_text(&format!("/api/v1/runs/{id}/recording.csv"))
+        .await;
+    let rec = smagrip::recording::Recording::read(text.as_bytes()).unwrap();
+    // 43 s at the 0.5 s period (a tick late on a loaded machine skips a period of engine
+    // time, so a few rows may be missing), each step's rows as it asked.
+    assert!(
+        (80..=86).contains(&rec.rows.len()),
+        "{} rows",
+        rec.rows.len()
+    );
+    let step = |from_s: f64, to_s: f64| -> Vec<&smagrip::recording::RecordingRow> {
+        let rows: Vec<_> = rec
+            .rows
+            .iter()
+            .filter(|r| r.t_s >= from_s - 1e-9 && r.t_s < to_s - 1e-9)
+            .collect();
+        assert!(!rows.is_empty(), "no rows in {from_s}–{to_s} s");
+        rows
+    };
+    assert_eq!(rec.rows[0].t_s, 0.0);
+    assert!(
+        step(0.0, 4.0)
+            .iter()
+            .all(|r| (r.setpoint_c, r.duty_pct, r.fan) == (None, 30.0, false)),
+        "open loop at 30 %"
+    );
+    let closed = step(4.0, 34.0);
+    assert!(closed.iter().all(|r| r.setpoint_c == Some(40.0)));
+    assert!(
+        step(34.0, 39.0)
+            .iter()
+            .all(|r| (r.setpoint_c, r.duty_pct, r.fan) == (None, 0.0, false)),
+        "heater off"
+    );
+    assert!(
+        step(39.0, 43.0)
+            .iter()
+            .all(|r| (r.setpoint_c, r.duty_pct, r.fan) == (None, 0.0, true)),
+        "fan"
+    );
+    // The spring heated under the controller in the closed-loop step.
+    let (before, after) = (rec.rows[0].temp_c, closed[closed.len() - 1].temp_c);
+    assert!(after > before + 5.0, "{before} → {after}");
+
+    // Once it is over, grasp jobs are welcome again.
+    let (code, answer) = s
+        .post_json(
+            "/api/v1/grasp-jobs",
+            Some(json!({"object": {"name": "plug_socket"}, "start_c": 40, "hold_s": 10})),
+        )
+        .await;
+    assert_eq!(code, 202, "{answer}");
+    s.daemon.stop().await;
+}

@@ -183,6 +183,93 @@ async fn with_two_springs_the_client_names_them_and_the_sweep_saves_each() {
     s.daemon.stop().await;
 }
 
+/// The lab's identification loop through the daemon: `smagrip excite`'s experiment (here the
+/// sensor-lag one, as `excite --effects sensor_lag` writes it) played on the spring by
+/// `examples/run_experiment.py`, whose saved CSV is the run's whole recording, and which
+/// `sysid` reads (the daemon's plant is the nominal one, so it names nothing).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_experiment_runs_on_the_daemon_and_its_recording_feeds_sysid() {
+    if skipped() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 100.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let experiment =
+        smagrip::sysid::candidates::experiment_for(&[smagrip::plant::EffectKind::SensorLag]);
+    let file = dir.path().join("experiment.toml");
+    std::fs::write(&file, experiment.to_toml_string().unwrap()).unwrap();
+    let csv = dir.path().join("experiment.csv");
+    let o = python(
+        &s,
+        &[
+            "examples/run_experiment.py",
+            file.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ],
+    )
+    .await;
+    let printed = stdout(&o);
+    assert!(
+        printed.contains("next: smagrip sysid --recording"),
+        "{printed}"
+    );
+    let runs = s.get_json("/api/v1/runs").await;
+    assert_eq!(runs[0]["status"], "ended", "{runs}");
+    let saved = std::fs::read_to_string(&csv).unwrap();
+    let id = runs[0]["id"].as_i64().unwrap();
+    assert_eq!(
+        saved,
+        s.get_text(&format!("/api/v1/runs/{id}/recording.csv"))
+            .await,
+        "the saved file is the run's recording"
+    );
+    let rec = smagrip::recording::Recording::read(saved.as_bytes()).unwrap();
+    // One row per tick over the experiment's 420 s (a tick late on a loaded machine skips a
+    // period of engine time, so a few may be missing), every step in its place.
+    let period_s = 0.5;
+    let expected = (experiment.duration_s() / period_s).round() as usize;
+    assert!(
+        rec.rows.len() <= expected && rec.rows.len() >= expected * 95 / 100,
+        "{} rows of {expected}: {printed}",
+        rec.rows.len()
+    );
+    let last = rec.rows.last().unwrap().t_s;
+    assert!(
+        last >= experiment.duration_s() - 2.0 * period_s,
+        "last row at {last} s"
+    );
+    for r in &rec.rows {
+        let (warm_up, cycle_s) = (120.0, (r.t_s - 120.0).rem_euclid(50.0));
+        let (setpoint, duty) = match () {
+            _ if r.t_s < warm_up => (Some(40.0), None),
+            _ if cycle_s < 25.0 => (None, Some(60.0)),
+            _ => (None, Some(0.0)),
+        };
+        assert_eq!(r.setpoint_c, setpoint, "row at {} s", r.t_s);
+        if let Some(d) = duty {
+            assert_eq!((r.duty_pct, r.fan), (d, false), "row at {} s", r.t_s);
+        }
+    }
+    let analysis = smagrip::sysid::analyse(
+        &rec,
+        None,
+        &smagrip::plant::PlantParams::nominal(),
+        &smagrip::sysid::SysidOptions::default(),
+    )
+    .unwrap();
+    assert!(
+        analysis.report.findings.is_empty(),
+        "the nominal plant has no missing physics: {:?}",
+        analysis.report.findings
+    );
+    s.wait_status("idle after the experiment", |v| v["state"] == "idle")
+        .await;
+    s.daemon.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn set_and_wait_and_the_telemetry_logger_and_errors() {
     if skipped() {

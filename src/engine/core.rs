@@ -57,6 +57,9 @@ pub struct Tick {
     pub run: Option<u64>,
     /// The canonical recording row, while a setpoint is set (a run is in progress).
     pub row: Option<RecordingRow>,
+    /// The setpoint a run is recorded under: this tick's, or during an
+    /// experiment's open-loop hold its first setpoint step.
+    pub run_setpoint_c: Option<f64>,
     pub new_faults: Vec<Fault>,
 }
 
@@ -381,8 +384,15 @@ impl ControlCore {
                 true_temp_c: truth.map(|t| t.true_temp_c),
             }
         });
+        let experiment = self.program.as_ref().map(Player::progress);
+        let run_setpoint_c = self.setpoint_c.or_else(|| {
+            self.program
+                .as_ref()
+                .and_then(|p| p.experiment().first_setpoint_c())
+        });
         Tick {
             run: self.in_run().then_some(self.run_seq),
+            run_setpoint_c,
             sample: TelemetrySample {
                 t_s,
                 setpoint_c: self.setpoint_c,
@@ -396,6 +406,7 @@ impl ControlCore {
                 tick_lateness_s: 0.0,
                 faults: self.supervisor.faults().to_vec(),
                 spring: self.supervisor.spring().to_owned(),
+                experiment,
                 run: self.in_run().then_some(self.run_seq),
             },
             row,

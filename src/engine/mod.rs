@@ -46,6 +46,7 @@ pub use sim_backend::SimBackend;
 pub use telemetry::{EngineEvent, EngineState, TelemetrySample};
 
 use crate::control::Controller;
+use crate::experiment::{Experiment, ExperimentError};
 use crate::recording::RecordingRow;
 use crate::safety::Fault;
 use std::sync::Arc;
@@ -130,6 +131,12 @@ pub enum EngineCommand {
     ClearFaults {
         reply: oneshot::Sender<Result<Vec<Fault>, ClearRefused>>,
     },
+    /// Play an identification experiment on one spring (by index).
+    StartExperiment {
+        spring: usize,
+        experiment: Box<Experiment>,
+        reply: oneshot::Sender<Result<(), ExperimentError>>,
+    },
     Shutdown,
 }
 
@@ -146,6 +153,9 @@ pub enum EngineError {
     Setpoint(#[from] SetpointRejected),
     #[error(transparent)]
     ClearRefused(#[from] ClearRefused),
+    /// The experiment is outside the spring's safety envelope (the message names the step).
+    #[error("{message}")]
+    ExperimentRefused { field: String, message: String },
 }
 
 /// Loop timing counters, shared lock-free with whoever exports them.
@@ -282,6 +292,33 @@ impl EngineHandle {
     /// Switch the controller of a one-spring engine (of its first spring).
     pub async fn set_controller(&self, controller: Box<dyn Controller>) -> Result<(), EngineError> {
         self.set_controllers(vec![(0, controller)]).await
+    }
+
+    /// Play `experiment` on spring `index` from its next tick: it replaces the
+    /// spring's setpoint and ends when its last step does (or on a new
+    /// setpoint, or a fault). Refused when a step leaves the spring's safety
+    /// envelope.
+    pub async fn start_experiment(
+        &self,
+        index: usize,
+        experiment: Experiment,
+    ) -> Result<(), EngineError> {
+        self.check_spring(index)?;
+        self.request(|reply| EngineCommand::StartExperiment {
+            spring: index,
+            experiment: Box::new(experiment),
+            reply,
+        })
+        .await?
+        .map_err(|e| EngineError::ExperimentRefused {
+            field: e.field(),
+            message: e.to_string(),
+        })?;
+        // The experiment owns the setpoint now; it is idle when the experiment ends.
+        if let Some(c) = self.commanded.get(index) {
+            c.store(f64::NAN.to_bits(), Ordering::Relaxed);
+        }
+        Ok(())
     }
 
     /// Clear latched faults; returns what was cleared.
@@ -486,6 +523,22 @@ fn apply(
             }
             let _ = reply.send(result);
         }
+        EngineCommand::StartExperiment {
+            spring,
+            experiment,
+            reply,
+        } => {
+            let result = match core.spring_mut(spring) {
+                Some(c) => c.start_experiment(*experiment),
+                None => Err(ExperimentError::Invalid(format!("no spring {spring}"))),
+            };
+            if result.is_ok()
+                && let Some(c) = core.springs().get(spring)
+            {
+                tracing::info!(t_s, spring = c.name(), "experiment started");
+            }
+            let _ = reply.send(result);
+        }
         EngineCommand::Shutdown => return std::ops::ControlFlow::Break(()),
     }
     std::ops::ControlFlow::Continue(())
@@ -613,7 +666,7 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
             all.extend(ticks.iter().map(|t| t.sample.clone()));
         });
         for (spring, tick) in ticks.into_iter().enumerate() {
-            let (controller, setpoint) = (tick.sample.controller, tick.sample.setpoint_c);
+            let (controller, setpoint) = (tick.sample.controller, tick.run_setpoint_c);
             publish(EngineEvent::Sample(tick.sample));
             if rows.is_none() {
                 continue;

@@ -2,6 +2,7 @@
 
 use crate::actions::Action;
 use crate::control::ControllerKind;
+use crate::experiment::ExperimentProgress;
 use crate::safety::Fault;
 use serde::Serialize;
 
@@ -45,6 +46,9 @@ pub struct TelemetrySample {
     pub faults: Vec<Fault>,
     /// The spring this sample is of (`[[springs]]` name; `default` with one spring).
     pub spring: String,
+    /// The identification experiment this spring is playing (`PUT
+    /// /springs/{name}/experiment`, `smagrip run --schedule`): its step and time; `null` otherwise.
+    pub experiment: Option<ExperimentProgress>,
     /// The engine's number of the run this tick belongs to (internal: the
     /// recorder maps it to the database's run id).
     #[serde(skip)]

@@ -432,6 +432,7 @@ mod tests {
             tick_lateness_s: 0.0,
             faults: Vec::new(),
             spring: "default".into(),
+            experiment: None,
             run: Some(1),
         }
     }

@@ -7,6 +7,7 @@ use super::store::{self, RunInfo};
 use super::telemetry::HistoryQuery;
 use crate::control::ControllerKind;
 use crate::engine::{EngineState, Springs, TelemetrySample};
+use crate::experiment::{Experiment, ExperimentProgress};
 use crate::recording::{ExtraColumns, RecordingWriter};
 use crate::safety::Fault;
 use axum::Json;
@@ -91,6 +92,9 @@ pub struct SpringStatus {
     pub faults: Vec<Fault>,
     /// Engine time of its latest sample.
     pub engine_time_s: Option<f64>,
+    /// The identification experiment it is playing (`PUT /springs/{name}/experiment`): the
+    /// step and the time; `null` when none is.
+    pub experiment: Option<ExperimentProgress>,
 }
 
 fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -> SpringStatus {
@@ -106,7 +110,11 @@ fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -
             })
             .into(),
         temp_c: latest.map(|l| l.temp_c).filter(|t| t.is_finite()),
-        setpoint_c: s.engine.commanded_setpoint(index),
+        // An experiment moves the setpoint itself: the loop's is the one in force.
+        setpoint_c: match latest {
+            Some(l) if l.experiment.is_some() => l.setpoint_c,
+            _ => s.engine.commanded_setpoint(index),
+        },
         action: latest.map(|l| l.action.index() as u8),
         duty_pct: latest.map(|l| l.duty_pct),
         fan: latest.map(|l| l.fan),
@@ -116,6 +124,7 @@ fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -
         channel: info.channel,
         faults: latest.map(|l| l.faults.clone()).unwrap_or_default(),
         engine_time_s: latest.map(|l| l.t_s),
+        experiment: latest.and_then(|l| l.experiment),
     }
 }
 
@@ -356,6 +365,82 @@ pub async fn put_controller(
     switch_controller(&s, Springs::All, req.kind).await
 }
 
+/// The name of a spring playing an experiment, if one is.
+fn playing_experiment(s: &AppState) -> Option<String> {
+    s.engine
+        .latest()
+        .into_iter()
+        .find(|l| l.experiment.is_some())
+        .map(|l| l.spring)
+}
+
+/// `PUT /api/v1/springs/{name}/experiment`: what was started.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ExperimentResponse {
+    /// The spring playing it.
+    pub spring: String,
+    /// Its steps.
+    pub steps: usize,
+    /// Its whole length, engine seconds.
+    pub duration_s: f64,
+}
+
+/// Play an identification experiment on one spring.
+///
+/// The body is the experiment file `smagrip excite` writes, as JSON: `{"step": [{"setpoint_c":
+/// 40, "duration_s": 120, "purpose": "warm-up"}, {"duty_pct": 60, "duration_s": 25}, {"fan":
+/// true, "duration_s": 8}]}` — each step exactly one of a setpoint (closed loop, the spring's
+/// controller), a heater duty (a multiple of 10 %, fan off) or the fan (heater off). The loop
+/// plays it tick by tick on engine time from its next tick, as one run recorded like any other
+/// (`GET /runs`, its `recording.csv` is what `smagrip sysid` reads; open-loop rows have an empty
+/// `setpoint_c`); the supervisor keeps every limit over the open-loop holds. The spring's status
+/// shows the step (`experiment`). A new setpoint for the spring, `DELETE …/setpoint` or a fault
+/// ends it; grasp jobs are refused while it plays. 422 naming the field (`step[2].duty_pct`) for
+/// a bad step, a setpoint outside `setpoint_min_c`–`setpoint_max_c`, or no setpoint step at all
+/// (a run is recorded under its first setpoint); 409 while a grasp job runs or the spring is in
+/// fault; 404 for an unknown spring.
+#[utoipa::path(put, path = "/api/v1/springs/{name}/experiment", tag = "springs", request_body = Experiment,
+    params(("name" = String, Path, description = "the spring's name")),
+    responses((status = 202, body = ExperimentResponse, description = "accepted; the loop starts it at its next tick"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoints, or the spring is in fault"), (status = 422, body = ErrorBody, description = "a step is invalid (named in `field`)")))]
+pub async fn put_spring_experiment(
+    State(s): Shared,
+    ApiPath(name): ApiPath<String>,
+    ApiJson(experiment): ApiJson<Experiment>,
+) -> Result<Response, ApiError> {
+    let i = spring_index(&s, &name)?;
+    experiment
+        .validate(s.config.setpoint_min_c, s.config.setpoint_max_c)
+        .map_err(|e| ApiError::unprocessable("invalid_experiment", &e.field(), e.to_string()))?;
+    if experiment.first_setpoint_c().is_none() {
+        return Err(ApiError::unprocessable(
+            "invalid_experiment",
+            "step",
+            "the experiment has no setpoint_c step: the daemon records a run under its first setpoint, so give at least one (a warm-up)",
+        ));
+    }
+    if let Some(job) = s.jobs.running() {
+        return Err(ApiError::conflict(format!(
+            "grasp job {job} is running and owns the setpoints; cancel it first"
+        )));
+    }
+    if s.engine
+        .latest()
+        .get(i)
+        .is_some_and(|l| l.state == EngineState::Fault)
+    {
+        return Err(ApiError::conflict(format!(
+            "spring {name:?} has latched faults; clear them (POST /api/v1/faults/clear) first"
+        )));
+    }
+    let response = ExperimentResponse {
+        spring: name,
+        steps: experiment.steps.len(),
+        duration_s: experiment.duration_s(),
+    };
+    s.engine.start_experiment(i, experiment).await?;
+    Ok((StatusCode::ACCEPTED, Json(response)).into_response())
+}
+
 /// Switch one spring's controller, live and bumpless.
 ///
 /// As `PUT /controller`, for this spring alone (built with its plant file and model). 404 for an
@@ -435,15 +520,21 @@ pub async fn clear_faults(State(s): Shared) -> Result<Json<ClearedResponse>, Api
 /// Heat to `start_c`, wait until five consecutive samples are within ±0.5 °C, hold `hold_s`
 /// (engine seconds), verdict; not held → `+step_c` and again, up to `max_c`. Jobs run one at a
 /// time, in order. 202 with the job as queued; wait for it with `GET /grasp-jobs/{id}?wait_s=`
-/// or the WebSocket's `job` events. 429 when `max_queued_jobs` are waiting.
+/// or the WebSocket's `job` events. 429 when `max_queued_jobs` are waiting; 409 while a spring
+/// plays an identification experiment.
 #[utoipa::path(post, path = "/api/v1/grasp-jobs", tag = "grasp", request_body = GraspJobSpec,
-    responses((status = 202, body = GraspJob, description = "queued: the job with its id"), (status = 422, body = ErrorBody, description = "a field is missing, unknown, of the wrong type or out of range (named in `field`)"), (status = 429, body = ErrorBody, description = "max_queued_jobs jobs are already waiting")))]
+    responses((status = 202, body = GraspJob, description = "queued: the job with its id"), (status = 409, body = ErrorBody, description = "a spring is playing an identification experiment"), (status = 422, body = ErrorBody, description = "a field is missing, unknown, of the wrong type or out of range (named in `field`)"), (status = 429, body = ErrorBody, description = "max_queued_jobs jobs are already waiting")))]
 pub async fn create_job(
     State(s): Shared,
     ApiJson(spec): ApiJson<GraspJobSpec>,
 ) -> Result<Response, ApiError> {
     let object = validate(&spec, s.config.setpoint_min_c, s.config.setpoint_max_c)
         .map_err(|(field, message)| ApiError::unprocessable("invalid_field", &field, message))?;
+    if let Some(name) = playing_experiment(&s) {
+        return Err(ApiError::conflict(format!(
+            "spring {name:?} is playing an identification experiment; wait for it to end or stop it with DELETE /api/v1/springs/{name}/setpoint"
+        )));
+    }
     let job = s.jobs.submit(spec, object).await.map_err(job_error)?;
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }

@@ -92,6 +92,9 @@ impl From<crate::engine::EngineError> for ApiError {
             EngineError::ClearRefused(_) => ApiError::conflict(e.to_string()),
             EngineError::Stopped => ApiError::unavailable(e.to_string()),
             EngineError::NoSuchSpring(_) => ApiError::not_found(e.to_string()),
+            EngineError::ExperimentRefused { field, message } => {
+                ApiError::unprocessable("invalid_experiment", &field, message)
+            }
         }
     }
 }

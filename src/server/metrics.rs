@@ -434,6 +434,7 @@ mod tests {
             tick_lateness_s: 0.0,
             faults: Vec::new(),
             spring: "left".into(),
+            experiment: None,
             run: None,
         }
     }

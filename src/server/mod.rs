@@ -547,6 +547,10 @@ pub fn router(state: Arc<AppState>) -> Router {
             "/springs/{name}/controller",
             put(api::put_spring_controller),
         )
+        .route(
+            "/springs/{name}/experiment",
+            put(api::put_spring_experiment),
+        )
         .route("/faults/clear", post(api::clear_faults))
         .route("/grasp-jobs", post(api::create_job).get(api::list_jobs))
         .route("/grasp-jobs/{id}", delete(api::cancel_job))

@@ -25,6 +25,7 @@ use utoipa::{Modify, OpenApi};
         api::put_spring_setpoint,
         api::delete_spring_setpoint,
         api::put_spring_controller,
+        api::put_spring_experiment,
         api::clear_faults,
         api::create_job,
         api::list_jobs,

@@ -230,6 +230,62 @@ class Client:
         p.write_text(self.grasp_job_recording(job_id, spring), encoding="utf-8")
         return p
 
+    # ---- identification experiments ---------------------------------------------
+
+    def start_experiment(
+        self, experiment: Union[str, "os.PathLike[str]", dict[str, Any]], spring: str = "default"
+    ) -> dict[str, Any]:
+        """Play an identification experiment on one spring, from the loop's next tick: the file
+        ``smagrip excite`` writes (its path) or the same as a dict (``{"step": [{"setpoint_c":
+        40, "duration_s": 120}, {"duty_pct": 60, "duration_s": 25}, ...]}``). Returns
+        ``{"spring", "steps", "duration_s"}``. A bad step is a ``SmagripError`` naming it
+        (``step[2].duty_pct``); a new setpoint, ``idle()`` or a fault ends the experiment."""
+        if not isinstance(experiment, dict):
+            experiment = _read_toml(Path(experiment))
+        return self._json("PUT", f"/api/v1/springs/{quote(spring, safe='')}/experiment", experiment)
+
+    def run_experiment(
+        self,
+        experiment: Union[str, "os.PathLike[str]", dict[str, Any]],
+        spring: str = "default",
+        timeout_s: Optional[float] = None,
+    ) -> Run:
+        """``start_experiment``, then block (on the telemetry stream) until the spring has played
+        it to the end and return its run, ended: ``run_recording(run.id)`` is the CSV that
+        ``smagrip sysid --recording`` reads. ``SmagripError`` if the spring faults or something
+        else ends the experiment early; ``TimeoutError`` after ``timeout_s`` wall seconds
+        (default: the experiment's length at the daemon's speed, plus a minute)."""
+        started = self.start_experiment(experiment, spring)
+        # Every tick after the acceptance plays the experiment until its end (the loop takes
+        # commands between ticks), so the first later sample without one is its end.
+        since_t_s = self.status().engine_time_s or 0.0
+        if timeout_s is None:
+            timeout_s = started["duration_s"] / max(self.status().speed, 1e-9) + 60.0
+        deadline = time.monotonic() + timeout_s
+        with self.stream() as events:
+            for event in events.iter(deadline=deadline):
+                if event.get("type") != "sample" or event.get("spring", "default") != spring:
+                    continue
+                if event["t_s"] <= since_t_s:
+                    continue
+                if event.get("state") == "fault":
+                    raise SmagripError(409, "fault", f"spring {spring} faulted during the experiment: {event.get('faults')}")
+                if event.get("experiment") is not None:
+                    continue
+                if event.get("setpoint_c") is not None:
+                    raise SmagripError(
+                        409, "conflict", f"a setpoint from elsewhere ended the experiment on spring {spring}"
+                    )
+                break
+            else:
+                raise TimeoutError(f"the experiment on spring {spring} did not end within {timeout_s:.0f} s")
+        # The recorder closes the run just after the loop leaves it.
+        while True:
+            run = self.runs(limit=1, spring=spring)[0]
+            if run.status != "active" or time.monotonic() > deadline:
+                return run
+            time.sleep(0.05)
+
     # ---- runs and telemetry -----------------------------------------------------
 
     def runs(
@@ -286,3 +342,13 @@ class Stream:
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         return self.iter()
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    """An experiment file (``tomllib``: Python 3.11+; older Pythons pass the dict instead)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError as e:  # pragma: no cover - Python < 3.11
+        raise RuntimeError("reading a TOML experiment needs Python 3.11+ (tomllib); pass it as a dict") from e
+    with open(path, "rb") as f:
+        return tomllib.load(f)

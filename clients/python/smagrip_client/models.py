@@ -26,6 +26,8 @@ class Spring:
     plant: str
     channel: int
     faults: list[dict[str, Any]]
+    # The identification experiment it plays: {"step", "steps", "elapsed_s", "duration_s"}.
+    experiment: Optional[dict[str, Any]]
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -41,6 +43,7 @@ class Spring:
             plant=j["plant"],
             channel=j.get("channel", 0),
             faults=list(j.get("faults") or []),
+            experiment=j.get("experiment"),
             raw=j,
         )
 
