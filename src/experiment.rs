@@ -121,7 +121,7 @@ pub enum ExperimentError {
     },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
-    /// Step `index` (from 1) is wrong in `field`.
+    /// Step `index` (from 1) is wrong in `field` (empty: the step as a whole).
     #[error("step {index}: {message}")]
     Step {
         index: usize,
@@ -138,7 +138,12 @@ impl ExperimentError {
     pub fn field(&self) -> String {
         match self {
             ExperimentError::Step { index, field, .. } => {
-                format!("step[{}].{field}", index.saturating_sub(1))
+                let at = format!("step[{}]", index.saturating_sub(1));
+                if field.is_empty() {
+                    at
+                } else {
+                    format!("{at}.{field}")
+                }
             }
             _ => "step".to_owned(),
         }
@@ -213,7 +218,7 @@ impl Experiment {
                 + usize::from(s.fan);
             if kinds != 1 {
                 return Err(bad(
-                    "setpoint_c",
+                    "",
                     "give exactly one of setpoint_c, duty_pct or fan = true".into(),
                 ));
             }

@@ -797,7 +797,7 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
         ),
         (
             json!({"step": [{"setpoint_c": 40, "fan": true, "duration_s": 5}]}),
-            "step[0].setpoint_c",
+            "step[0]",
         ),
         // Nothing to file the run under.
         (json!({"step": [{"fan": true, "duration_s": 5}]}), "step"),
@@ -824,6 +824,14 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
         )
         .await;
     assert_eq!(code, 404);
+    // Two engine seconds later: a run a refused experiment had started would be there by now.
+    let t0 = s.get_json("/api/v1/status").await["engine_time_s"]
+        .as_f64()
+        .unwrap();
+    s.wait_status("two engine seconds", |v| {
+        v["engine_time_s"].as_f64().is_some_and(|t| t > t0 + 2.0)
+    })
+    .await;
     assert_eq!(
         s.get_json("/api/v1/runs").await,
         json!([]),
@@ -873,6 +881,14 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
             .is_some_and(|m| m.contains("experiment")),
         "{answer}"
     );
+    let (code, answer) = s
+        .send_json(
+            reqwest::Method::PUT,
+            path,
+            Some(json!({"step": [{"setpoint_c": 45, "duration_s": 5}]})),
+        )
+        .await;
+    assert_eq!(code, 409, "one experiment at a time: {answer}");
 
     let idle = s
         .wait_status("the experiment's end", |v| {
@@ -936,6 +952,64 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
     // The spring heated under the controller in the closed-loop step.
     let (before, after) = (rec.rows[0].temp_c, closed[closed.len() - 1].temp_c);
     assert!(after > before + 5.0, "{before} → {after}");
+
+    // A setpoint from elsewhere ends an experiment, and its run with it: the regulation that
+    // follows is a run of its own, never part of the experiment's recording.
+    let (code, answer) = s
+        .send_json(
+            reqwest::Method::PUT,
+            path,
+            Some(json!({"step": [{"setpoint_c": 40, "duration_s": 600}]})),
+        )
+        .await;
+    assert_eq!(code, 202, "{answer}");
+    s.wait_status("the second experiment", |v| {
+        v["springs"][0]["experiment"]["elapsed_s"]
+            .as_f64()
+            .is_some_and(|t| t >= 3.0)
+    })
+    .await;
+    let (code, _) = put(&s, "/api/v1/springs/default/setpoint", r#"{"temp_c": 45}"#).await;
+    assert_eq!(code, 200);
+    let status = s
+        .wait_status("regulating at 45 °C", |v| {
+            v["springs"][0]["experiment"].is_null() && v["springs"][0]["setpoint_c"] == 45.0
+        })
+        .await;
+    assert_eq!(status["state"], "regulating");
+    let mut runs = Value::Null;
+    for _ in 0..200 {
+        runs = s.get_json("/api/v1/runs").await;
+        if runs[1]["status"] == "ended" && runs[0]["first_setpoint_c"] == 45.0 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+    }
+    assert_eq!(runs.as_array().map(Vec::len), Some(3), "{runs}");
+    assert_eq!(
+        runs[0]["status"], "active",
+        "the setpoint's own run: {runs}"
+    );
+    assert_eq!(runs[0]["first_setpoint_c"], 45.0, "{runs}");
+    assert_eq!(
+        runs[1]["status"], "ended",
+        "the cut-short experiment's: {runs}"
+    );
+    let cut = runs[1]["id"].as_i64().unwrap();
+    let text = s
+        .get_text(&format!("/api/v1/runs/{cut}/recording.csv"))
+        .await;
+    let cut = smagrip::recording::Recording::read(text.as_bytes()).unwrap();
+    assert!(cut.rows.len() >= 6, "{} rows", cut.rows.len());
+    assert!(
+        cut.rows.iter().all(|r| r.setpoint_c == Some(40.0)),
+        "only the experiment's rows"
+    );
+    let (code, _) = s
+        .send_json(reqwest::Method::DELETE, "/api/v1/setpoint", None)
+        .await;
+    assert_eq!(code, 200);
+    s.wait_status("idle", |v| v["state"] == "idle").await;
 
     // Once it is over, grasp jobs are welcome again.
     let (code, answer) = s

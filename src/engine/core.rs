@@ -168,9 +168,14 @@ impl ControlCore {
     /// Set or clear (`None` → idle) the setpoint.
     pub fn set_setpoint(&mut self, setpoint_c: Option<f64>) -> Result<(), SetpointRejected> {
         self.check_setpoint(setpoint_c)?;
-        // A setpoint from outside (the API, a job) ends an experiment being played.
+        // A setpoint from outside (the API, a job) ends an experiment being
+        // played, and with it the experiment's run: what follows is a run of
+        // its own, never appended to the experiment's recording.
         if self.program.take().is_some() {
             tracing::info!("experiment stopped by a new setpoint");
+            self.open_loop = None;
+            self.setpoint_c = None;
+            self.fresh_start = true;
         }
         if self.open_loop.take().is_some() {
             self.fresh_start = true;

@@ -50,7 +50,7 @@ use crate::experiment::{Experiment, ExperimentError};
 use crate::recording::RecordingRow;
 use crate::safety::Fault;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::{Instant, MissedTickBehavior};
@@ -135,9 +135,32 @@ pub enum EngineCommand {
     StartExperiment {
         spring: usize,
         experiment: Box<Experiment>,
-        reply: oneshot::Sender<Result<(), ExperimentError>>,
+        reply: oneshot::Sender<Result<(), ExperimentRefused>>,
     },
     Shutdown,
+}
+
+/// Why the loop did not start an experiment.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentRefused {
+    /// A step leaves the spring's safety envelope.
+    #[error(transparent)]
+    Invalid(#[from] ExperimentError),
+    #[error("spring {0:?} has latched faults; clear them first")]
+    Faulted(String),
+    #[error(
+        "spring {0:?} is already playing an experiment; wait for its end or stop it (a new setpoint, or idle)"
+    )]
+    Playing(String),
+}
+
+/// What the loop keeps every handle told about one spring, in the loop's order.
+#[derive(Debug)]
+struct SpringShared {
+    /// The setpoint most recently accepted (f64 bits; NaN = idle or an experiment's).
+    commanded: AtomicU64,
+    /// An experiment was accepted and has not ended.
+    playing: AtomicBool,
 }
 
 /// The engine stopped or its queue is full.
@@ -156,6 +179,9 @@ pub enum EngineError {
     /// The experiment is outside the spring's safety envelope (the message names the step).
     #[error("{message}")]
     ExperimentRefused { field: String, message: String },
+    /// The spring cannot start an experiment now (in fault, or playing one).
+    #[error("{0}")]
+    ExperimentConflict(String),
 }
 
 /// Loop timing counters, shared lock-free with whoever exports them.
@@ -202,8 +228,8 @@ pub struct EngineHandle {
     /// The latest tick: one sample per spring, in spring order (empty before the first).
     latest: watch::Receiver<Vec<TelemetrySample>>,
     stats: Arc<EngineStats>,
-    /// Each spring's setpoint most recently accepted (f64 bits; NaN = idle), shared by all handles.
-    commanded: Arc<[AtomicU64]>,
+    /// Each spring's accepted setpoint and experiment, written by the loop as it applies them.
+    shared: Arc<[SpringShared]>,
     /// The springs' names, in order.
     springs: Arc<[String]>,
 }
@@ -260,12 +286,6 @@ impl EngineHandle {
             reply,
         })
         .await??;
-        let bits = setpoint_c.unwrap_or(f64::NAN).to_bits();
-        for (i, c) in self.commanded.iter().enumerate() {
-            if springs == Springs::All || springs == Springs::One(i) {
-                c.store(bits, Ordering::Relaxed);
-            }
-        }
         Ok(())
     }
 
@@ -273,8 +293,17 @@ impl EngineHandle {
     /// idle). It takes effect at the next tick, so it can run one period ahead
     /// of [`Self::latest`].
     pub fn commanded_setpoint(&self, index: usize) -> Option<f64> {
-        let v = f64::from_bits(self.commanded.get(index)?.load(Ordering::Relaxed));
+        let v = f64::from_bits(self.shared.get(index)?.commanded.load(Ordering::Relaxed));
         (!v.is_nan()).then_some(v)
+    }
+
+    /// The first spring playing an experiment: accepted (the loop has taken
+    /// it, so this holds from the moment `start_experiment` returns) and not
+    /// yet ended.
+    pub fn playing_experiment(&self) -> Option<usize> {
+        self.shared
+            .iter()
+            .position(|s| s.playing.load(Ordering::Relaxed))
     }
 
     /// Switch controllers live (bumpless): one for each listed spring index.
@@ -297,7 +326,7 @@ impl EngineHandle {
     /// Play `experiment` on spring `index` from its next tick: it replaces the
     /// spring's setpoint and ends when its last step does (or on a new
     /// setpoint, or a fault). Refused when a step leaves the spring's safety
-    /// envelope.
+    /// envelope, while the spring is in fault, or while it plays one already.
     pub async fn start_experiment(
         &self,
         index: usize,
@@ -310,15 +339,13 @@ impl EngineHandle {
             reply,
         })
         .await?
-        .map_err(|e| EngineError::ExperimentRefused {
-            field: e.field(),
-            message: e.to_string(),
-        })?;
-        // The experiment owns the setpoint now; it is idle when the experiment ends.
-        if let Some(c) = self.commanded.get(index) {
-            c.store(f64::NAN.to_bits(), Ordering::Relaxed);
-        }
-        Ok(())
+        .map_err(|e| match e {
+            ExperimentRefused::Invalid(e) => EngineError::ExperimentRefused {
+                field: e.field(),
+                message: e.to_string(),
+            },
+            other => EngineError::ExperimentConflict(other.to_string()),
+        })
     }
 
     /// Clear latched faults; returns what was cleared.
@@ -403,13 +430,17 @@ impl Engine {
             events: events.clone(),
             latest: latest_rx,
             stats: stats.clone(),
-            commanded: core
+            shared: core
                 .springs()
                 .iter()
-                .map(|c| AtomicU64::new(c.setpoint_c().unwrap_or(f64::NAN).to_bits()))
+                .map(|c| SpringShared {
+                    commanded: AtomicU64::new(c.setpoint_c().unwrap_or(f64::NAN).to_bits()),
+                    playing: AtomicBool::new(c.experiment_running()),
+                })
                 .collect(),
             springs: core.springs().iter().map(|c| c.name().to_owned()).collect(),
         };
+        let shared = handle.shared.clone();
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()
             .build()?;
@@ -421,6 +452,7 @@ impl Engine {
                     raise_priority(cfg.realtime_priority);
                 }
                 let io = LoopIo {
+                    shared,
                     commands: cmd_rx,
                     events,
                     latest: latest_tx,
@@ -475,6 +507,7 @@ fn raise_priority(priority: i32) {
 /// Carry out one command; `Break` means stop the loop.
 fn apply(
     core: &mut Gripper,
+    shared: &[SpringShared],
     command: EngineCommand,
     t_s: f64,
     publish: &mut impl FnMut(EngineEvent),
@@ -489,6 +522,12 @@ fn apply(
             if result.is_ok() {
                 for (i, c) in core.springs().iter().enumerate() {
                     if springs == Springs::All || springs == Springs::One(i) {
+                        // A setpoint ends any experiment the spring was playing.
+                        if let Some(sh) = shared.get(i) {
+                            let bits = setpoint_c.unwrap_or(f64::NAN).to_bits();
+                            sh.commanded.store(bits, Ordering::Relaxed);
+                            sh.playing.store(false, Ordering::Relaxed);
+                        }
                         publish(EngineEvent::SetpointChanged {
                             t_s,
                             spring: c.name().to_owned(),
@@ -529,12 +568,21 @@ fn apply(
             reply,
         } => {
             let result = match core.spring_mut(spring) {
-                Some(c) => c.start_experiment(*experiment),
-                None => Err(ExperimentError::Invalid(format!("no spring {spring}"))),
+                Some(c) if c.supervisor().is_latched() => {
+                    Err(ExperimentRefused::Faulted(c.name().to_owned()))
+                }
+                Some(c) if c.experiment_running() => {
+                    Err(ExperimentRefused::Playing(c.name().to_owned()))
+                }
+                Some(c) => c.start_experiment(*experiment).map_err(Into::into),
+                None => Err(ExperimentError::Invalid(format!("no spring {spring}")).into()),
             };
             if result.is_ok()
-                && let Some(c) = core.springs().get(spring)
+                && let (Some(c), Some(sh)) = (core.springs().get(spring), shared.get(spring))
             {
+                // The experiment owns the setpoint now; the spring is idle after it.
+                sh.commanded.store(f64::NAN.to_bits(), Ordering::Relaxed);
+                sh.playing.store(true, Ordering::Relaxed);
                 tracing::info!(t_s, spring = c.name(), "experiment started");
             }
             let _ = reply.send(result);
@@ -546,6 +594,7 @@ fn apply(
 
 /// The loop's channel ends and counters.
 struct LoopIo {
+    shared: Arc<[SpringShared]>,
     commands: mpsc::Receiver<EngineCommand>,
     events: broadcast::Sender<EngineEvent>,
     latest: watch::Sender<Vec<TelemetrySample>>,
@@ -556,6 +605,7 @@ struct LoopIo {
 
 async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
     let LoopIo {
+        shared,
         mut commands,
         events,
         latest,
@@ -599,7 +649,7 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
                             // Announced at the next tick: between ticks the loop
                             // touches no lock another thread may hold.
                             Some(c) => {
-                                if apply(&mut core, c, last_t_s, &mut |e| deferred.push(e)).is_break() {
+                                if apply(&mut core, &shared, c, last_t_s, &mut |e| deferred.push(e)).is_break() {
                                     break 'ticks;
                                 }
                             }
@@ -628,7 +678,7 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
         loop {
             match commands.try_recv() {
                 Ok(c) => {
-                    if apply(&mut core, c, t_s, &mut |e| deferred.push(e)).is_break() {
+                    if apply(&mut core, &shared, c, t_s, &mut |e| deferred.push(e)).is_break() {
                         break 'ticks;
                     }
                 }
@@ -645,6 +695,10 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
         let mut ticks = core.tick(t_s);
         // The whole gripper's compute: every spring, one after the other.
         let latency = started.elapsed();
+        // An experiment ends on its own (its last step, a fault).
+        for (c, sh) in core.springs().iter().zip(shared.iter()) {
+            sh.playing.store(c.experiment_running(), Ordering::Relaxed);
+        }
         last_t_s = t_s;
         let overrun = stats.record_tick(latency, lateness, wall_period);
         if let Some(o) = &observer {

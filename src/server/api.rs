@@ -367,11 +367,8 @@ pub async fn put_controller(
 
 /// The name of a spring playing an experiment, if one is.
 fn playing_experiment(s: &AppState) -> Option<String> {
-    s.engine
-        .latest()
-        .into_iter()
-        .find(|l| l.experiment.is_some())
-        .map(|l| l.spring)
+    let i = s.engine.playing_experiment()?;
+    s.engine.springs().get(i).cloned()
 }
 
 /// `PUT /api/v1/springs/{name}/experiment`: what was started.
@@ -395,13 +392,14 @@ pub struct ExperimentResponse {
 /// (`GET /runs`, its `recording.csv` is what `smagrip sysid` reads; open-loop rows have an empty
 /// `setpoint_c`); the supervisor keeps every limit over the open-loop holds. The spring's status
 /// shows the step (`experiment`). A new setpoint for the spring, `DELETE …/setpoint` or a fault
-/// ends it; grasp jobs are refused while it plays. 422 naming the field (`step[2].duty_pct`) for
-/// a bad step, a setpoint outside `setpoint_min_c`–`setpoint_max_c`, or no setpoint step at all
-/// (a run is recorded under its first setpoint); 409 while a grasp job runs or the spring is in
-/// fault; 404 for an unknown spring.
+/// ends it, and its run with it (what follows is a run of its own); grasp jobs are refused while
+/// it plays. 422 naming the field (`step[2].duty_pct`) for a bad step, a setpoint outside
+/// `setpoint_min_c`–`setpoint_max_c`, or no setpoint step at all (a run is recorded under its
+/// first setpoint); 409 while a grasp job runs or waits, while the spring is in fault or already
+/// plays an experiment; 404 for an unknown spring.
 #[utoipa::path(put, path = "/api/v1/springs/{name}/experiment", tag = "springs", request_body = Experiment,
     params(("name" = String, Path, description = "the spring's name")),
-    responses((status = 202, body = ExperimentResponse, description = "accepted; the loop starts it at its next tick"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoints, or the spring is in fault"), (status = 422, body = ErrorBody, description = "a step is invalid (named in `field`)")))]
+    responses((status = 202, body = ExperimentResponse, description = "accepted; the loop starts it at its next tick"), (status = 404, body = ErrorBody, description = "no such spring"), (status = 409, body = ErrorBody, description = "a grasp job owns the setpoints, or the spring is in fault or already plays an experiment"), (status = 422, body = ErrorBody, description = "a step is invalid (named in `field`)")))]
 pub async fn put_spring_experiment(
     State(s): Shared,
     ApiPath(name): ApiPath<String>,
@@ -418,18 +416,9 @@ pub async fn put_spring_experiment(
             "the experiment has no setpoint_c step: the daemon records a run under its first setpoint, so give at least one (a warm-up)",
         ));
     }
-    if let Some(job) = s.jobs.running() {
+    if let Some(job) = s.jobs.pending() {
         return Err(ApiError::conflict(format!(
-            "grasp job {job} is running and owns the setpoints; cancel it first"
-        )));
-    }
-    if s.engine
-        .latest()
-        .get(i)
-        .is_some_and(|l| l.state == EngineState::Fault)
-    {
-        return Err(ApiError::conflict(format!(
-            "spring {name:?} has latched faults; clear them (POST /api/v1/faults/clear) first"
+            "grasp job {job} is running or queued and owns the setpoints; wait for it or cancel it"
         )));
     }
     let response = ExperimentResponse {

@@ -95,6 +95,7 @@ impl From<crate::engine::EngineError> for ApiError {
             EngineError::ExperimentRefused { field, message } => {
                 ApiError::unprocessable("invalid_experiment", &field, message)
             }
+            EngineError::ExperimentConflict(message) => ApiError::conflict(message),
         }
     }
 }

@@ -412,6 +412,17 @@ impl Jobs {
         }
     }
 
+    /// A job that is running or waiting to run, if any (the oldest).
+    pub fn pending(&self) -> Option<i64> {
+        let inner = lock(&self.inner);
+        inner
+            .jobs
+            .values()
+            .filter(|j| matches!(j.state, JobState::Running | JobState::Queued))
+            .map(|j| j.id)
+            .min()
+    }
+
     pub fn running(&self) -> Option<i64> {
         let inner = lock(&self.inner);
         inner

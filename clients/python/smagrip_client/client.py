@@ -251,10 +251,11 @@ class Client:
         timeout_s: Optional[float] = None,
     ) -> Run:
         """``start_experiment``, then block (on the telemetry stream) until the spring has played
-        it to the end and return its run, ended: ``run_recording(run.id)`` is the CSV that
-        ``smagrip sysid --recording`` reads. ``SmagripError`` if the spring faults or something
-        else ends the experiment early; ``TimeoutError`` after ``timeout_s`` wall seconds
-        (default: the experiment's length at the daemon's speed, plus a minute)."""
+        it to the end and return its run, ended (the spring's newest run: nothing else should
+        start one on that spring meanwhile): ``run_recording(run.id)`` is the CSV that ``smagrip
+        sysid --recording`` reads. ``SmagripError`` if the spring faults or a setpoint or idle
+        from elsewhere ends the experiment early; ``TimeoutError`` after ``timeout_s`` wall
+        seconds (default: the experiment's length at the daemon's speed, plus a minute)."""
         started = self.start_experiment(experiment, spring)
         # Every tick after the acceptance plays the experiment until its end (the loop takes
         # commands between ticks), so the first later sample without one is its end.
@@ -262,6 +263,7 @@ class Client:
         if timeout_s is None:
             timeout_s = started["duration_s"] / max(self.status().speed, 1e-9) + 60.0
         deadline = time.monotonic() + timeout_s
+        start_t_s: Optional[float] = None  # engine time of the experiment's first tick
         with self.stream() as events:
             for event in events.iter(deadline=deadline):
                 if event.get("type") != "sample" or event.get("spring", "default") != spring:
@@ -270,21 +272,29 @@ class Client:
                     continue
                 if event.get("state") == "fault":
                     raise SmagripError(409, "fault", f"spring {spring} faulted during the experiment: {event.get('faults')}")
-                if event.get("experiment") is not None:
+                progress = event.get("experiment")
+                if progress is not None:
+                    start_t_s = event["t_s"] - progress["elapsed_s"]
                     continue
-                if event.get("setpoint_c") is not None:
+                # Its end: played to the last step, or cut short (a setpoint, idle, from elsewhere).
+                if start_t_s is not None and event["t_s"] - start_t_s < started["duration_s"] - 1e-6:
                     raise SmagripError(
-                        409, "conflict", f"a setpoint from elsewhere ended the experiment on spring {spring}"
+                        409,
+                        "conflict",
+                        f"the experiment on spring {spring} was ended after {event['t_s'] - start_t_s:.1f} of "
+                        f"{started['duration_s']:.1f} s (a setpoint or idle from elsewhere)",
                     )
                 break
             else:
                 raise TimeoutError(f"the experiment on spring {spring} did not end within {timeout_s:.0f} s")
-        # The recorder closes the run just after the loop leaves it.
-        while True:
-            run = self.runs(limit=1, spring=spring)[0]
-            if run.status != "active" or time.monotonic() > deadline:
-                return run
+        # Its run is the spring's newest (the spring is idle after it); the recorder closes it
+        # just after the loop leaves it.
+        while time.monotonic() < deadline:
+            runs = self.runs(limit=1, spring=spring)
+            if runs and runs[0].status != "active":
+                return runs[0]
             time.sleep(0.05)
+        raise TimeoutError(f"the run of the experiment on spring {spring} was not closed within {timeout_s:.0f} s")
 
     # ---- runs and telemetry -----------------------------------------------------
 
