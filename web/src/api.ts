@@ -14,6 +14,14 @@ export interface Fault {
   spring: string;
 }
 
+/** Where an identification experiment is (`PUT /api/v1/springs/{name}/experiment`). */
+export interface ExperimentProgress {
+  step: number;
+  steps: number;
+  elapsed_s: number;
+  duration_s: number;
+}
+
 export interface Sample {
   type?: 'sample';
   t_s: number;
@@ -27,6 +35,8 @@ export interface Sample {
   faults: Fault[];
   /** The spring this sample is of (`default` with one spring). */
   spring: string;
+  /** The experiment it plays, if any. */
+  experiment?: ExperimentProgress | null;
 }
 
 /** One spring now (`GET /api/v1/springs`). */
@@ -42,6 +52,7 @@ export interface SpringStatus {
   plant: string;
   channel: number;
   faults: Fault[];
+  experiment?: ExperimentProgress | null;
 }
 
 export interface Status {

@@ -9,6 +9,7 @@ import {
   api,
   ApiError,
   type ControllerKind,
+  type ExperimentProgress,
   type Fault,
   getToken,
   type GraspJob,
@@ -45,6 +46,13 @@ function h(tag: string, attrs: Record<string, string> = {}, ...children: (Node |
 
 const fmt = (v: number | null | undefined, digits: number, unit: string) =>
   typeof v === 'number' && Number.isFinite(v) ? `${v.toFixed(digits)} ${unit}` : '–';
+
+/** "experiment 3/13": the step an identification experiment is playing. */
+const experimentLabel = (e: ExperimentProgress) => `experiment ${e.step}/${e.steps}`;
+
+/** A setpoint, `idle`, or `open loop` during an experiment's duty or fan hold. */
+const setpointText = (v: { setpoint_c: number | null; experiment?: ExperimentProgress | null }) =>
+  v.setpoint_c != null ? fmt(v.setpoint_c, 1, '°C') : v.experiment ? 'open loop' : 'idle';
 
 /** What the page knows, exposed as `window.__smagrip` for the browser test. */
 interface DebugView {
@@ -239,13 +247,13 @@ class Dashboard {
     }
     const st = this.status;
     this.setSprings(st.springs);
-    this.showState(st.state);
+    this.showState(st.state, st.springs);
     $('st-plant').textContent = `${st.backend} · ${st.plant}${st.backend === 'sim' && st.speed !== 1 ? ` · ${st.speed}×` : ''}`;
     this.showController(st.controller);
     this.renderFaults(st.faults);
     if (!this.last) {
       $('st-temp').textContent = fmt(st.temp_c, 2, '°C');
-      $('st-setpoint').textContent = st.setpoint_c == null ? 'idle' : fmt(st.setpoint_c, 1, '°C');
+      $('st-setpoint').textContent = setpointText({ setpoint_c: st.setpoint_c, experiment: st.springs.find((x) => x.experiment)?.experiment });
     }
   }
 
@@ -296,16 +304,17 @@ class Dashboard {
     );
   }
 
-  private renderSpring(name: string, v: { state: string; temp_c: number | null; setpoint_c: number | null; duty_pct: number | null; fan: boolean | null }): void {
+  private renderSpring(name: string, v: { state: string; temp_c: number | null; setpoint_c: number | null; duty_pct: number | null; fan: boolean | null; experiment?: ExperimentProgress | null }): void {
     const row = $('springs').querySelector<HTMLElement>(`tr[data-spring="${CSS.escape(name)}"]`);
     if (!row) return;
     const badge = row.querySelector<HTMLElement>('.state');
     if (badge) {
-      badge.textContent = v.state;
-      badge.dataset.state = v.state;
+      const [state, label] = v.state === 'regulating' && v.experiment ? ['experiment', experimentLabel(v.experiment)] : [v.state, v.state];
+      badge.textContent = label;
+      badge.dataset.state = state;
     }
     row.querySelector('.temp')?.replaceChildren(fmt(v.temp_c, 2, '°C'));
-    row.querySelector('.setpoint')?.replaceChildren(v.setpoint_c == null ? 'idle' : fmt(v.setpoint_c, 1, '°C'));
+    row.querySelector('.setpoint')?.replaceChildren(setpointText(v));
     row.querySelector('.actuation')?.replaceChildren(v.duty_pct == null ? '–' : `${v.duty_pct.toFixed(0)} % · fan ${v.fan ? 'on' : 'off'}`);
   }
 
@@ -315,19 +324,22 @@ class Dashboard {
     const all = several ? this.springs.map((n) => this.latest.get(n)).filter((x): x is Sample => !!x) : [s];
     const each = (f: (x: Sample) => string) => all.map((x) => (several ? `${x.spring} ${f(x)}` : f(x))).join(' · ');
     $('st-temp').textContent = each((x) => fmt(x.temp_c, 2, '°C'));
-    $('st-setpoint').textContent = each((x) => (x.setpoint_c == null ? 'idle' : fmt(x.setpoint_c, 1, '°C')));
+    $('st-setpoint').textContent = each(setpointText);
     $('st-actuation').textContent = each((x) => `${x.duty_pct.toFixed(0)} % · fan ${x.fan ? 'on' : 'off'}`);
     $('st-time').textContent = fmt(s.t_s, 1, 's');
     const worst = all.some((x) => x.state === 'fault') ? 'fault' : all.some((x) => x.state === 'regulating') ? 'regulating' : 'idle';
     const state = this.status?.state === 'grasping' && worst === 'regulating' ? 'grasping' : worst;
-    this.showState(state);
+    this.showState(state, all);
   }
 
-  /** The loop's state, in the state panel and in the header (red for a fault). */
-  private showState(state: string): void {
+  /** The loop's state, in the state panel and in the header (red for a fault); while a spring
+   * plays an identification experiment, its step. */
+  private showState(state: string, springs: { experiment?: ExperimentProgress | null }[] = []): void {
+    const playing = springs.find((x) => x.experiment)?.experiment;
+    const [shown, label] = state === 'regulating' && playing ? ['experiment', experimentLabel(playing)] : [state, state];
     for (const id of ['st-state', 'hdr-state']) {
-      $(id).textContent = id === 'hdr-state' && state === 'fault' ? 'FAULT' : state;
-      $(id).dataset.state = state;
+      $(id).textContent = id === 'hdr-state' && shown === 'fault' ? 'FAULT' : label;
+      $(id).dataset.state = shown;
     }
     document.body.dataset.fault = String(state === 'fault');
   }

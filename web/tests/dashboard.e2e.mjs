@@ -124,6 +124,26 @@ async function mainScenario(page, fail) {
   await referee('job', { id: Number(jobId) });
   fail();
 
+  // 3b. An identification experiment (PUT …/experiment, as examples/run_experiment.py sends it):
+  // the state panel names its step, and an open-loop hold shows as such, not as idle.
+  const put = await page.evaluate(async () => {
+    const r = await fetch('/api/v1/springs/default/experiment', {
+      method: 'PUT',
+      headers: { 'content-type': 'application/json' },
+      body: JSON.stringify({ step: [{ setpoint_c: 45, duration_s: 40 }, { duty_pct: 0, duration_s: 40 }] }),
+    });
+    return r.status;
+  });
+  if (put !== 202) throw new Error(`PUT experiment answered ${put}`);
+  await waitFor(page, "the experiment's first step in the state panel", () => document.getElementById('st-state').textContent === 'experiment 1/2');
+  await waitFor(
+    page,
+    'its open-loop step',
+    () => document.getElementById('st-state').textContent === 'experiment 2/2' && document.getElementById('st-setpoint').textContent === 'open loop',
+  );
+  await waitFor(page, 'its end', () => !document.getElementById('st-state').textContent.startsWith('experiment'));
+  fail();
+
   // 4. Recent runs, with a CSV that is the canonical recording.
   await page.evaluate(() => new Promise((r) => setTimeout(r, 1500)));
   const href = await waitFor(page, 'a run with a CSV link', () => document.querySelector('#runs a[download]')?.getAttribute('href'), undefined, 30_000);
