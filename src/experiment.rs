@@ -311,6 +311,7 @@ impl Experiment {
 pub struct Player {
     experiment: Experiment,
     duration_s: f64,
+    first_setpoint_c: Option<f64>,
     start_t_s: Option<f64>,
     /// The current step and when it ends (elapsed seconds).
     current: Option<(usize, f64)>,
@@ -321,6 +322,7 @@ impl Player {
     pub fn new(experiment: Experiment) -> Player {
         Player {
             duration_s: experiment.duration_s(),
+            first_setpoint_c: experiment.first_setpoint_c(),
             experiment,
             start_t_s: None,
             current: None,
@@ -350,6 +352,11 @@ impl Player {
         };
         self.current = Some((index, end_s));
         Some(self.experiment.steps[index].directive())
+    }
+
+    /// [`Experiment::first_setpoint_c`], found once (the loop asks every tick).
+    pub fn first_setpoint_c(&self) -> Option<f64> {
+        self.first_setpoint_c
     }
 
     pub fn experiment(&self) -> &Experiment {

@@ -390,11 +390,9 @@ impl ControlCore {
             }
         });
         let experiment = self.program.as_ref().map(Player::progress);
-        let run_setpoint_c = self.setpoint_c.or_else(|| {
-            self.program
-                .as_ref()
-                .and_then(|p| p.experiment().first_setpoint_c())
-        });
+        let run_setpoint_c = self
+            .setpoint_c
+            .or_else(|| self.program.as_ref().and_then(Player::first_setpoint_c));
         Tick {
             run: self.in_run().then_some(self.run_seq),
             run_setpoint_c,
