@@ -597,6 +597,7 @@ async fn metrics_pass_promtool() {
         "smagrip_overshoot_events_total",
         "smagrip_control_tick_duration_seconds_bucket",
         "smagrip_control_tick_overruns_total",
+        "smagrip_control_ticks_skipped_total",
         "smagrip_inference_duration_seconds_bucket",
         "smagrip_faults_total",
         "smagrip_grasp_jobs_total",

@@ -184,6 +184,68 @@ async fn a_subscriber_that_never_reads_only_loses_samples() {
     );
 }
 
+/// Stalls the loop thread once, for `stall`, on its `at`-th tick (as a starved
+/// control thread would be).
+struct StallOnce {
+    at: u64,
+    stall: std::time::Duration,
+    seen: std::sync::atomic::AtomicU64,
+}
+
+impl smagrip::engine::TickObserver for StallOnce {
+    fn tick(
+        &self,
+        _latency: std::time::Duration,
+        _lateness: std::time::Duration,
+        _overrun: bool,
+        _skipped: u64,
+    ) {
+        if self.seen.fetch_add(1, Ordering::Relaxed) + 1 == self.at {
+            std::thread::sleep(self.stall);
+        }
+    }
+}
+
+#[tokio::test]
+async fn a_stalled_loop_skips_periods_and_counts_each_one() {
+    // 100x: 5 ms a period, so a 40 ms stall misses at least 6 of them (the late
+    // tick itself still runs, then the pacer goes on with the next period due).
+    let engine = Engine::spawn_observed(
+        core(ControllerKind::Pid, 2).into(),
+        EngineConfig {
+            pacing: Pacing::RealTime { speed: 100.0 },
+            stop_after_s: Some(100.0),
+            event_capacity: 4096,
+            ..EngineConfig::default()
+        },
+        None,
+        Some(std::sync::Arc::new(StallOnce {
+            at: 20,
+            stall: std::time::Duration::from_millis(40),
+            seen: Default::default(),
+        })),
+    )
+    .unwrap();
+    let mut events = engine.handle.subscribe();
+    let stats = engine.handle.stats().clone();
+    engine.join().await.unwrap();
+    let mut times = Vec::new();
+    while let Ok(event) = events.try_recv() {
+        if let EngineEvent::Sample(s) = event {
+            times.push(s.t_s);
+        }
+    }
+    let missing: u64 = times
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) / 0.5).round() as u64 - 1)
+        .sum();
+    let skipped = stats.skipped_ticks.load(Ordering::Relaxed);
+    assert!(skipped >= 6, "{skipped} periods skipped by a 40 ms stall");
+    // Every period without a sample is counted, and nothing else is.
+    assert_eq!(missing, skipped, "gaps in the samples vs periods counted");
+    assert!(stats.overruns.load(Ordering::Relaxed) >= 1);
+}
+
 #[tokio::test]
 async fn idle_engine_cools_with_the_fan_then_rests() {
     // Start hot, as after a grasp.

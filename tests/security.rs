@@ -619,7 +619,9 @@ async fn a_full_tmpfs_is_loud_and_nothing_kept_is_lost_when_space_returns() {
         queue_dropped, 0.0,
         "the loop dropped rows: the recorder fell behind"
     );
-    // The run's rows are contiguous: one row per period, no gap where the disk was full.
+    // The run's rows are contiguous: one row per period the loop ticked, no gap where the
+    // disk was full. A period the loop itself skipped (it was over a period late on a
+    // loaded machine, 5 ms a period at 100x) has no row, and is counted as skipped.
     let runs = s.get_json("/api/v1/runs").await;
     let id = runs[0]["id"].as_i64().unwrap();
     let csv = s
@@ -637,8 +639,15 @@ async fn a_full_tmpfs_is_loud_and_nothing_kept_is_lost_when_space_returns() {
         .filter_map(|l| l.split(',').next()?.parse().ok())
         .collect();
     assert!(times.len() > 100, "{} rows", times.len());
-    let gaps = times.windows(2).filter(|w| w[1] - w[0] > 0.75).count();
-    assert_eq!(gaps, 0, "rows missing from the recording");
+    let missing: f64 = times
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) / 0.5).round() - 1.0)
+        .sum();
+    let skipped = s.metric("smagrip_control_ticks_skipped_total").await;
+    assert!(
+        missing <= skipped,
+        "{missing} rows missing from the recording, {skipped} periods skipped by the loop"
+    );
     s.daemon.stop().await;
     drop(disk);
 }

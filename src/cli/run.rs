@@ -161,6 +161,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             rows = written,
             ticks = stats.ticks.load(std::sync::atomic::Ordering::Relaxed),
             overruns = stats.overruns.load(std::sync::atomic::Ordering::Relaxed),
+            skipped = stats
+                .skipped_ticks
+                .load(std::sync::atomic::Ordering::Relaxed),
             "run recorded to {}",
             args.record.display()
         );

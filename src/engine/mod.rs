@@ -26,8 +26,10 @@
 //! the recorder, so offline runs never lose rows.
 //!
 //! Tick timing is measured every tick: compute latency, lateness against the
-//! schedule, and overruns (a tick that started or finished more than one
-//! period late), in [`EngineStats`].
+//! schedule, overruns (a tick that started or finished more than one
+//! period late), and skipped periods (a tick so late that the pacer went on
+//! with the next one: no sample, no recording row for that period), in
+//! [`EngineStats`].
 
 pub mod backend;
 pub mod core;
@@ -189,6 +191,9 @@ pub enum EngineError {
 pub struct EngineStats {
     pub ticks: AtomicU64,
     pub overruns: AtomicU64,
+    /// Periods without a tick: the loop was over a period late and the pacer
+    /// skipped to the next one. Each is a gap in the recording.
+    pub skipped_ticks: AtomicU64,
     pub last_latency_ns: AtomicU64,
     pub max_latency_ns: AtomicU64,
     pub max_lateness_ns: AtomicU64,
@@ -217,7 +222,8 @@ impl EngineStats {
 /// Sees every tick's timing on the loop thread: must be cheap and lock-free
 /// (a Prometheus histogram observation is).
 pub trait TickObserver: Send + Sync {
-    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool);
+    /// `skipped`: periods missed since the previous tick (0 on time).
+    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool, skipped: u64);
 }
 
 /// Talk to a running engine.
@@ -699,10 +705,20 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
         for (c, sh) in core.springs().iter().zip(shared.iter()) {
             sh.playing.store(c.experiment_running(), Ordering::Relaxed);
         }
+        // The pacer skips a period it is over one period late for; the engine
+        // time then jumps by more than one period.
+        let skipped = if k == 0 {
+            0
+        } else {
+            (((t_s - last_t_s) / period_s).round() as u64).saturating_sub(1)
+        };
         last_t_s = t_s;
         let overrun = stats.record_tick(latency, lateness, wall_period);
+        if skipped > 0 {
+            stats.skipped_ticks.fetch_add(skipped, Ordering::Relaxed);
+        }
         if let Some(o) = &observer {
-            o.tick(latency, lateness, overrun);
+            o.tick(latency, lateness, overrun, skipped);
         }
         if overrun {
             tracing::warn!(t_s, ?lateness, ?latency, budget = ?wall_period, "control tick overran its period");

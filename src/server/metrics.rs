@@ -35,6 +35,7 @@ pub struct Metrics {
     pub tick_duration: Histogram,
     pub tick_lateness: Histogram,
     pub tick_overruns: IntCounter,
+    pub ticks_skipped: IntCounter,
     pub inference_duration: Histogram,
     pub faults: IntCounterVec,
     pub fault_latched: IntGaugeVec,
@@ -126,6 +127,10 @@ impl Metrics {
                 .expect("valid metric"),
             ),
             tick_overruns: c("smagrip_control_tick_overruns_total", "Ticks that started or finished more than one period late."),
+            ticks_skipped: c(
+                "smagrip_control_ticks_skipped_total",
+                "Periods with no tick: the loop was over a period late and went on with the next one (no sample, no recording row).",
+            ),
             inference_duration: reg(
                 &r,
                 Histogram::with_opts(

@@ -242,11 +242,14 @@ pub enum ServeError {
 struct TickMetrics(metrics::Metrics);
 
 impl TickObserver for TickMetrics {
-    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool) {
+    fn tick(&self, latency: Duration, lateness: Duration, overrun: bool, skipped: u64) {
         self.0.tick_duration.observe(latency.as_secs_f64());
         self.0.tick_lateness.observe(lateness.as_secs_f64());
         if overrun {
             self.0.tick_overruns.inc();
+        }
+        if skipped > 0 {
+            self.0.ticks_skipped.inc_by(skipped);
         }
     }
 }
