@@ -770,6 +770,128 @@ async fn samples_reach_the_database_within_seconds_of_being_taken() {
     s.daemon.stop().await;
 }
 
+/// An open-loop hold that overheats the spring is stopped by the supervisor, not by the
+/// experiment: the fault latches the safe state and ends the experiment and its run, and no
+/// experiment starts while the fault holds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_experiment_that_overheats_ends_in_the_safe_state_and_none_starts_in_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), 10.0);
+    cfg.safety.max_temp_c = 50.0;
+    cfg.setpoint_max_c = 45.0;
+    let s = start(cfg).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let path = "/api/v1/springs/default/experiment";
+    // Full heat for ten minutes: the nominal spring would settle near 140 °C.
+    let experiment = json!({"step": [
+        {"setpoint_c": 30, "duration_s": 2},
+        {"duty_pct": 100, "duration_s": 600},
+    ]});
+    let (code, answer) = s
+        .send_json(reqwest::Method::PUT, path, Some(experiment.clone()))
+        .await;
+    assert_eq!(code, 202, "{answer}");
+    let faulted = s
+        .wait_status("the over-temperature fault", |v| {
+            v["springs"][0]["faults"]
+                .as_array()
+                .is_some_and(|f| !f.is_empty())
+        })
+        .await;
+    let spring = &faulted["springs"][0];
+    assert_eq!(spring["faults"][0]["kind"], "over_temperature", "{spring}");
+    assert!(
+        spring["experiment"].is_null(),
+        "the fault ended it: {spring}"
+    );
+    assert_eq!(spring["duty_pct"], 0.0, "heater off: {spring}");
+    assert_eq!(spring["fan"], true, "fan on: {spring}");
+
+    let (code, answer) = s
+        .send_json(reqwest::Method::PUT, path, Some(experiment))
+        .await;
+    assert_eq!(code, 409, "{answer}");
+    assert!(
+        answer["error"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("fault")),
+        "{answer}"
+    );
+    // The experiment's run ended with the fault, and the refused one started none.
+    let mut runs = Value::Null;
+    for _ in 0..200 {
+        runs = s.get_json("/api/v1/runs").await;
+        if runs[0]["status"] == "ended" {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+    }
+    assert_eq!(runs.as_array().map(Vec::len), Some(1), "{runs}");
+    assert_eq!(runs[0]["status"], "ended", "{runs}");
+    s.daemon.stop().await;
+}
+
+/// A grasp job and an experiment sent at the same moment: one of them owns the setpoints,
+/// never both (each request checks for the other and hands the setpoints over under one lock).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_grasp_job_and_an_experiment_sent_together_are_never_both_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(dir.path(), 10.0)).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
+    let experiment = json!({"step": [{"setpoint_c": 35, "duration_s": 600}]});
+    let job = json!({"object": {"name": "plug_socket"}, "start_c": 35, "hold_s": 600});
+    let (mut jobs_won, mut experiments_won) = (0, 0);
+    for round in 0..20 {
+        let ((put_code, put_answer), (post_code, post_answer)) = tokio::join!(
+            s.send_json(
+                reqwest::Method::PUT,
+                "/api/v1/springs/default/experiment",
+                Some(experiment.clone())
+            ),
+            s.post_json("/api/v1/grasp-jobs", Some(job.clone())),
+        );
+        let codes = (put_code, post_code);
+        assert!(
+            codes == (202, 409) || codes == (409, 202),
+            "round {round}: experiment {put_code} {put_answer}, job {post_code} {post_answer}"
+        );
+        if post_code == 202 {
+            jobs_won += 1;
+            let id = post_answer["id"].as_i64().unwrap();
+            let (code, answer) = s
+                .send_json(
+                    reqwest::Method::DELETE,
+                    &format!("/api/v1/grasp-jobs/{id}"),
+                    None,
+                )
+                .await;
+            assert_eq!(code, 200, "{answer}");
+            let done = s
+                .get_json(&format!("/api/v1/grasp-jobs/{id}?wait_s=10"))
+                .await;
+            assert_eq!(done["state"], "cancelled", "{done}");
+        } else {
+            experiments_won += 1;
+            let (code, answer) = s
+                .send_json(
+                    reqwest::Method::DELETE,
+                    "/api/v1/springs/default/setpoint",
+                    None,
+                )
+                .await;
+            assert_eq!(code, 200, "{answer}");
+            s.wait_status("the experiment's end", |v| {
+                v["springs"][0]["experiment"].is_null()
+            })
+            .await;
+        }
+    }
+    eprintln!("jobs won {jobs_won}, experiments won {experiments_won}");
+    s.daemon.stop().await;
+}
+
 /// `smagrip excite`'s experiment, played on a spring through the API: bad steps are refused
 /// naming the field and start nothing; a good one runs as one recorded run (open-loop rows with
 /// an empty setpoint, filed under its first setpoint even though it starts open loop), the

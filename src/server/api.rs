@@ -416,6 +416,8 @@ pub async fn put_spring_experiment(
             "the experiment has no setpoint_c step: the daemon records a run under its first setpoint, so give at least one (a warm-up)",
         ));
     }
+    // Until the loop has started it: a job submitted meanwhile waits, then sees it.
+    let _owner = s.setpoint_owner.lock().await;
     if let Some(job) = s.jobs.pending() {
         return Err(ApiError::conflict(format!(
             "grasp job {job} is running or queued and owns the setpoints; wait for it or cancel it"
@@ -519,6 +521,8 @@ pub async fn create_job(
 ) -> Result<Response, ApiError> {
     let object = validate(&spec, s.config.setpoint_min_c, s.config.setpoint_max_c)
         .map_err(|(field, message)| ApiError::unprocessable("invalid_field", &field, message))?;
+    // Until the job is in the queue: an experiment sent meanwhile waits, then sees it.
+    let _owner = s.setpoint_owner.lock().await;
     if let Some(name) = playing_experiment(&s) {
         return Err(ApiError::conflict(format!(
             "spring {name:?} is playing an identification experiment; wait for it to end or stop it with DELETE /api/v1/springs/{name}/setpoint"

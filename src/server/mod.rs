@@ -83,6 +83,11 @@ pub struct AppState {
     pub stopping: tokio::sync::watch::Receiver<bool>,
     /// WebSocket clients admitted (at most `max_websocket_clients`).
     pub ws_clients: std::sync::atomic::AtomicUsize,
+    /// Held by a request from its check of who owns the setpoints until it has
+    /// handed them over (a grasp job stored in the queue, an experiment started
+    /// by the loop), so that a job and an experiment sent at the same moment
+    /// cannot both be accepted.
+    pub setpoint_owner: tokio::sync::Mutex<()>,
 }
 
 /// One spring as the API knows it.
@@ -423,6 +428,7 @@ impl Daemon {
         let state = Arc::new(AppState {
             stopping: shutdown.signal(),
             ws_clients: std::sync::atomic::AtomicUsize::new(0),
+            setpoint_owner: tokio::sync::Mutex::new(()),
             history: telemetry::History::new(config.telemetry_history_s),
             engine: engine.handle.clone(),
             factory,
