@@ -102,8 +102,10 @@ panel("timeseries", "Tick lateness", [t(q("smagrip_control_tick_lateness_seconds
 panel("timeseries", "DQN inference time", [t(q("smagrip_inference_duration_seconds", 0.5), "p50 {{instance}}"),
                                             t(q("smagrip_inference_duration_seconds", 0.99), "p99 {{instance}}")],
       12, y, 6, 8, "s", options=legend, defaults=ts_line)
-panel("timeseries", "Overruns (per 5 min)", [t(f"increase(smagrip_control_tick_overruns_total{{{SEL}}}[5m])", "{{instance}}")],
-      18, y, 6, 8, "short", desc="Ticks more than one control period late (alert SmagripControlLoopOverruns: > 5 per 5 min).",
+panel("timeseries", "Overruns and skipped periods (per 5 min)",
+      [t(f"increase(smagrip_control_tick_overruns_total{{{SEL}}}[5m])", "{{instance}} overruns"),
+       t(f"increase(smagrip_control_ticks_skipped_total{{{SEL}}}[5m])", "{{instance}} skipped periods")],
+      18, y, 6, 8, "short", desc="Ticks more than one control period late (alert SmagripControlLoopOverruns: > 5 per 5 min), and periods with no tick at all (no sample, no recording row).",
       options=legend, defaults={"custom": {"drawStyle": "bars", "fillOpacity": 80, "showPoints": "never"}})
 y += 8
 
