@@ -377,7 +377,6 @@ impl DqnModel {
             features: self.card.observation.builder(self.card.state_scaling),
             input: Vec::with_capacity(self.card.observation.dim()),
             trim: SetpointTrim::new(trim),
-            cap: ExpCap::from_env(),
         })
     }
 }
@@ -451,115 +450,6 @@ pub struct DqnController {
     /// Reused input buffer (no allocation per decision).
     input: Vec<f32>,
     trim: SetpointTrim,
-    cap: ExpCap,
-}
-
-/// EXPERIMENT (not for main): cap the heater duty near the setpoint.
-struct ExpCap {
-    margin_pct: f64,
-    tau_s: f64,
-    band_c: f64,
-    mean_pct: Option<f64>,
-    setpoint_c: Option<f64>,
-    reached: bool,
-    lead_s: f64,
-    lead_filter_s: f64,
-    lead_always: bool,
-    lead_max_c: f64,
-    lead_deadzone: f64,
-    lead_approach_only: bool,
-    lead_sp: Option<f64>,
-    approaching: bool,
-    rate_f: f64,
-}
-
-impl ExpCap {
-    fn from_env() -> ExpCap {
-        let get = |k: &str, d: f64| {
-            std::env::var(k)
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(d)
-        };
-        ExpCap {
-            margin_pct: get("SMAGRIP_EXP_CAP_MARGIN", 0.0),
-            tau_s: get("SMAGRIP_EXP_CAP_TAU", 20.0),
-            band_c: get("SMAGRIP_EXP_CAP_BAND", 0.5),
-            mean_pct: None,
-            setpoint_c: None,
-            reached: false,
-            lead_s: get("SMAGRIP_EXP_LEAD_S", 0.0),
-            lead_filter_s: get("SMAGRIP_EXP_LEAD_FILTER_S", 1.0),
-            lead_always: get("SMAGRIP_EXP_LEAD_ALWAYS", 0.0) > 0.0,
-            lead_max_c: get("SMAGRIP_EXP_LEAD_MAX_C", 10.0),
-            lead_deadzone: get("SMAGRIP_EXP_LEAD_DZ", 0.0),
-            lead_approach_only: get("SMAGRIP_EXP_LEAD_APPROACH", 0.0) > 0.0,
-            lead_sp: None,
-            approaching: false,
-            rate_f: 0.0,
-        }
-    }
-    /// The error against a reading advanced by `lead_s` of its (filtered) rise.
-    fn lead(&mut self, obs: &Observation, error_c: f64) -> f64 {
-        if self.lead_s <= 0.0 {
-            return error_c;
-        }
-        let rate = -obs.error_rate_c_per_s;
-        self.rate_f += (rate - self.rate_f) * (obs.dt_s / self.lead_filter_s).min(1.0);
-        if self.lead_sp != Some(obs.setpoint_c) {
-            self.lead_sp = Some(obs.setpoint_c);
-            self.approaching = obs.error_c > self.band_c;
-        }
-        let clear_c = std::env::var("SMAGRIP_EXP_LEAD_CLEAR_C")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0.0);
-        if obs.error_c <= clear_c {
-            self.approaching = false;
-        }
-        if self.lead_approach_only && !self.approaching {
-            return error_c;
-        }
-        if !self.lead_always && error_c <= 0.0 {
-            return error_c;
-        }
-        error_c - (self.lead_s * (self.rate_f - self.lead_deadzone).max(0.0)).min(self.lead_max_c)
-    }
-    fn reset(&mut self) {
-        self.rate_f = 0.0;
-        self.lead_sp = None;
-        self.approaching = false;
-        self.mean_pct = None;
-        self.setpoint_c = None;
-        self.reached = false;
-    }
-    fn apply(&mut self, obs: &Observation, error_c: f64, a: Action) -> Action {
-        if self.margin_pct <= 0.0 {
-            return a;
-        }
-        if self.setpoint_c != Some(obs.setpoint_c) {
-            self.setpoint_c = Some(obs.setpoint_c);
-            self.reached = false;
-        }
-        if let Some(prev) = obs.last_action {
-            let d = prev.duty_pct();
-            let m = self.mean_pct.get_or_insert(d);
-            *m += (d - *m) * (obs.dt_s / self.tau_s).min(1.0);
-        }
-        if error_c.abs() < self.band_c {
-            self.reached = true;
-        }
-        let Some(mean) = self.mean_pct else { return a };
-        if !self.reached || a.is_fan() || error_c.abs() >= self.band_c {
-            return a;
-        }
-        let cap = ((mean + self.margin_pct) / 10.0).ceil() * 10.0;
-        if a.duty_pct() > cap {
-            Action::heat_nearest(cap)
-        } else {
-            a
-        }
-    }
 }
 
 impl DqnController {
@@ -578,15 +468,12 @@ impl Controller for DqnController {
         // Only the error moves: the setpoint input (and the observation's
         // reset of its integral on a setpoint change) stays the operator's.
         let aimed = Observation {
-            error_c: self.cap.lead(obs, obs.error_c + trim_c),
+            error_c: obs.error_c + trim_c,
             ..*obs
         };
         self.features.features_into(&aimed, &mut self.input);
         match self.session.q_values(&self.input) {
-            Ok(q) => {
-                let a = Action::from_index(greedy(&q)).unwrap_or(Action::OFF);
-                self.cap.apply(obs, aimed.error_c, a)
-            }
+            Ok(q) => Action::from_index(greedy(&q)).unwrap_or(Action::OFF),
             Err(e) => {
                 // The supervisor still guards the plant; heater off is the conservative answer.
                 tracing::error!("DQN inference failed, heater off this tick: {e}");
@@ -598,13 +485,11 @@ impl Controller for DqnController {
     fn reset(&mut self) {
         self.features.reset();
         self.trim.reset();
-        self.cap.reset();
     }
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {
         self.features.seed(previous);
         self.trim.reset();
-        self.cap.reset();
     }
 }
 
