@@ -20,17 +20,28 @@ ALL = ("sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,"
        "ambient_drift,radiation,power_dependence")
 
 
-def main(argv):
+def pooled_plants():
+    """The 18 plants of the pool, as (name, `smagrip eval` arguments)."""
+    plants = [("nominal", [])]
+    plants += [(f"all eight s{s}", ["--synth-effects", ALL, "--synth-seed", str(s)])
+               for s in range(1, 10)]
+    plants += [(f"lag+delay s{s}", ["--synth-effects", "sensor_lag,actuation_delay",
+                                    "--synth-seed", str(s)]) for s in range(1, 9)]
+    return plants
+
+
+def binary_and_args(argv):
+    """`[--bin PATH] [EVAL ARGS...]` → the binary and the eval arguments (default: the DQN)."""
     binary = "target/release/smagrip"
     if argv[:1] == ["--bin"]:
         binary, argv = argv[1], argv[2:]
-    args = argv or ["--controller", "dqn"]
-    plants = [[]]
-    plants += [["--synth-effects", ALL, "--synth-seed", str(s)] for s in range(1, 10)]
-    plants += [["--synth-effects", "sensor_lag,actuation_delay", "--synth-seed", str(s)]
-               for s in range(1, 9)]
+    return binary, argv or ["--controller", "dqn"]
+
+
+def main(argv):
+    binary, args = binary_and_args(argv)
     overshoot, error = [], []
-    for plant in plants:
+    for _, plant in pooled_plants():
         out = subprocess.run([binary, "eval", "--json", *args, *plant],
                              capture_output=True, text=True, check=True).stdout
         for test in json.loads(out)["setpoints"]:

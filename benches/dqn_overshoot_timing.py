@@ -11,23 +11,18 @@ reading when the controller stops heating); a later one is the ripple of the lim
 """
 import csv
 import glob
+import os
 import subprocess
 import sys
 import tempfile
 
-ALL = ("sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,"
-       "ambient_drift,radiation,power_dependence")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from dqn_overshoot import binary_and_args, pooled_plants  # noqa: E402  (the same 144 tests)
 
 
 def main(argv):
-    binary = "target/release/smagrip"
-    if argv[:1] == ["--bin"]:
-        binary, argv = argv[1], argv[2:]
-    args = argv or ["--controller", "dqn"]
-    plants = [("nominal", [])]
-    plants += [(f"all eight s{s}", ["--synth-effects", ALL, "--synth-seed", str(s)]) for s in range(1, 10)]
-    plants += [(f"lag+delay s{s}", ["--synth-effects", "sensor_lag,actuation_delay", "--synth-seed", str(s)])
-               for s in range(1, 9)]
+    binary, args = binary_and_args(argv)
+    plants = pooled_plants()
     tests = []
     for name, plant in plants:
         with tempfile.TemporaryDirectory() as d:
