@@ -819,14 +819,9 @@ async fn an_experiment_that_overheats_ends_in_the_safe_state_and_none_starts_in_
         "{answer}"
     );
     // The experiment's run ended with the fault, and the refused one started none.
-    let mut runs = Value::Null;
-    for _ in 0..200 {
-        runs = s.get_json("/api/v1/runs").await;
-        if runs[0]["status"] == "ended" {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-    }
+    let runs = s
+        .wait_runs("the run's end", |r| r[0]["status"] == "ended")
+        .await;
     assert_eq!(runs.as_array().map(Vec::len), Some(1), "{runs}");
     assert_eq!(runs[0]["status"], "ended", "{runs}");
     s.daemon.stop().await;
@@ -1019,14 +1014,9 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
         })
         .await;
     assert!(idle["springs"][0]["setpoint_c"].is_null(), "{idle}");
-    let mut runs = Value::Null;
-    for _ in 0..200 {
-        runs = s.get_json("/api/v1/runs").await;
-        if runs[0]["status"] == "ended" {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-    }
+    let runs = s
+        .wait_runs("the run's end", |r| r[0]["status"] == "ended")
+        .await;
     assert_eq!(runs.as_array().map(Vec::len), Some(1), "one run: {runs}");
     assert_eq!(runs[0]["status"], "ended", "{runs}");
     assert_eq!(runs[0]["first_setpoint_c"], 40.0, "{runs}");
@@ -1100,14 +1090,11 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
         })
         .await;
     assert_eq!(status["state"], "regulating");
-    let mut runs = Value::Null;
-    for _ in 0..200 {
-        runs = s.get_json("/api/v1/runs").await;
-        if runs[1]["status"] == "ended" && runs[0]["first_setpoint_c"] == 45.0 {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-    }
+    let runs = s
+        .wait_runs("the experiment's end and the 45 °C run", |r| {
+            r[1]["status"] == "ended" && r[0]["first_setpoint_c"] == 45.0
+        })
+        .await;
     assert_eq!(runs.as_array().map(Vec::len), Some(3), "{runs}");
     assert_eq!(
         runs[0]["status"], "active",

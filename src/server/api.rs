@@ -128,9 +128,8 @@ fn spring_status(s: &AppState, index: usize, latest: Option<&TelemetrySample>) -
     }
 }
 
-/// Every spring's status, in order.
-fn springs_now(s: &AppState) -> Vec<SpringStatus> {
-    let latest = s.engine.latest();
+/// Every spring's status, in order, from one snapshot of the latest tick.
+fn springs_now(s: &AppState, latest: &[TelemetrySample]) -> Vec<SpringStatus> {
     (0..s.springs.len())
         .map(|i| spring_status(s, i, latest.get(i)))
         .collect()
@@ -151,7 +150,11 @@ fn common<T: PartialEq + Clone>(mut values: impl Iterator<Item = T>) -> Option<T
 /// temperature and duty, the shared setpoint and controller or `null`, every fault).
 #[utoipa::path(get, path = "/api/v1/status", tag = "control", responses((status = 200, body = Status, description = "the state now")))]
 pub async fn status(State(s): Shared) -> Json<Status> {
-    let springs = springs_now(&s);
+    // One snapshot for the whole answer: a second read of the loop's latest tick
+    // could see a newer one (or the first, when the snapshot was taken before it),
+    // and report an engine time beside springs that have no sample yet.
+    let latest = s.engine.latest();
+    let springs = springs_now(&s, &latest);
     let job = s.jobs.running();
     let any = |state: &str| springs.iter().any(|sp| sp.state == state);
     let state = if any("fault") {
@@ -193,7 +196,7 @@ pub async fn status(State(s): Shared) -> Json<Status> {
         plant: plants.join(", "),
         faults: springs.iter().flat_map(|sp| sp.faults.clone()).collect(),
         uptime_s: s.started.elapsed().as_secs_f64(),
-        engine_time_s: s.engine.latest_t_s(),
+        engine_time_s: latest.first().map(|l| l.t_s),
         speed: s.config.speed,
         grasp_job: job,
         springs,
@@ -226,7 +229,7 @@ fn check_spring_query(s: &AppState, name: &str) -> Result<usize, ApiError> {
 /// faults. One spring named `default` unless the configuration has `[[springs]]`.
 #[utoipa::path(get, path = "/api/v1/springs", tag = "springs", responses((status = 200, body = Vec<SpringStatus>, description = "every spring, in order")))]
 pub async fn list_springs(State(s): Shared) -> Json<Vec<SpringStatus>> {
-    Json(springs_now(&s))
+    Json(springs_now(&s, &s.engine.latest()))
 }
 
 /// One spring now.

@@ -224,6 +224,28 @@ impl TestServer {
             self.get_json("/api/v1/status").await
         );
     }
+
+    /// Wait (bounded) until the run list (`GET /api/v1/runs`, newest first)
+    /// satisfies `pred`; returns it. The recorder stores a run's end a moment
+    /// after the loop has ended it.
+    #[allow(dead_code)]
+    pub async fn wait_runs(
+        &self,
+        what: &str,
+        pred: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        for _ in 0..200 {
+            let runs = self.get_json("/api/v1/runs").await;
+            if pred(&runs) {
+                return runs;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+        }
+        panic!(
+            "timed out waiting for {what}: {}",
+            self.get_json("/api/v1/runs").await
+        );
+    }
 }
 
 /// What [`TestServer::assert_is_the_jobs_recording`] found.
