@@ -202,11 +202,19 @@ pub struct EngineStats {
 }
 
 impl EngineStats {
-    /// Count one tick; returns whether it overran its budget.
+    /// Count one tick and the periods skipped before it; returns whether it
+    /// overran its budget.
     #[must_use]
-    fn record_tick(&self, latency: Duration, lateness: Duration, budget: Duration) -> bool {
+    fn record_tick(
+        &self,
+        latency: Duration,
+        lateness: Duration,
+        budget: Duration,
+        skipped: u64,
+    ) -> bool {
         let lat = latency.as_nanos() as u64;
         self.ticks.fetch_add(1, Ordering::Relaxed);
+        self.skipped_ticks.fetch_add(skipped, Ordering::Relaxed);
         self.last_latency_ns.store(lat, Ordering::Relaxed);
         self.max_latency_ns.fetch_max(lat, Ordering::Relaxed);
         self.max_lateness_ns
@@ -713,10 +721,7 @@ async fn run_loop(mut core: Gripper, cfg: EngineConfig, io: LoopIo) -> Gripper {
             (((t_s - last_t_s) / period_s).round() as u64).saturating_sub(1)
         };
         last_t_s = t_s;
-        let overrun = stats.record_tick(latency, lateness, wall_period);
-        if skipped > 0 {
-            stats.skipped_ticks.fetch_add(skipped, Ordering::Relaxed);
-        }
+        let overrun = stats.record_tick(latency, lateness, wall_period, skipped);
         if let Some(o) = &observer {
             o.tick(latency, lateness, overrun, skipped);
         }

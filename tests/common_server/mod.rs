@@ -212,17 +212,7 @@ impl TestServer {
         what: &str,
         pred: impl Fn(&serde_json::Value) -> bool,
     ) -> serde_json::Value {
-        for _ in 0..400 {
-            let s = self.get_json("/api/v1/status").await;
-            if pred(&s) {
-                return s;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-        }
-        panic!(
-            "timed out waiting for {what}: {}",
-            self.get_json("/api/v1/status").await
-        );
+        self.wait_json("/api/v1/status", what, 400, pred).await
     }
 
     /// Wait (bounded) until the run list (`GET /api/v1/runs`, newest first)
@@ -234,16 +224,27 @@ impl TestServer {
         what: &str,
         pred: impl Fn(&serde_json::Value) -> bool,
     ) -> serde_json::Value {
-        for _ in 0..200 {
-            let runs = self.get_json("/api/v1/runs").await;
-            if pred(&runs) {
-                return runs;
+        self.wait_json("/api/v1/runs", what, 200, pred).await
+    }
+
+    /// Poll `GET path` every 25 ms, at most `tries` times, until `pred` holds.
+    async fn wait_json(
+        &self,
+        path: &str,
+        what: &str,
+        tries: usize,
+        pred: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        for _ in 0..tries {
+            let v = self.get_json(path).await;
+            if pred(&v) {
+                return v;
             }
             tokio::time::sleep(std::time::Duration::from_millis(25)).await;
         }
         panic!(
             "timed out waiting for {what}: {}",
-            self.get_json("/api/v1/runs").await
+            self.get_json(path).await
         );
     }
 }
