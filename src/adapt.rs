@@ -2,9 +2,9 @@
 //! trained for it, in one procedure — the path from "sysid found the physics"
 //! to "the gripper is controlled better".
 //!
-//! 1. **Identify**: [`crate::sysid::analyse`] calibrates the model to the
-//!    recording and names the missing physics; its improved plant is the
-//!    model of this gripper.
+//! 1. **Identify**: [`crate::sysid::analyse_with_progress`] calibrates the
+//!    model to the recording (and any experiments on the same gripper) and
+//!    names the missing physics; its improved plant is the model of this gripper.
 //! 2. **Train**: the DQN (the shipped model's configuration: history
 //!    observation, Double DQN, n-step) on that plant, randomised over what the
 //!    identification left uncertain — h, heat capacity and ambient by the fit's
@@ -38,8 +38,8 @@ use crate::dqn::onnx;
 use crate::dqn::train::{EpisodeLog, TrainConfig, TrainError, TrainOutcome, train};
 use crate::eval::{EvalReport, Protocol, evaluate};
 use crate::plant::PlantParams;
-use crate::recording::{Recording, RecordingRow};
-use crate::sysid::{Analysis, SysidError, SysidOptions, analyse, report};
+use crate::recording::RecordingRow;
+use crate::sysid::{Analysis, Recordings, SysidError, SysidOptions, analyse_with_progress, report};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -278,8 +278,7 @@ pub fn randomization_for(analysis: &Analysis) -> Randomization {
 
 /// Run the whole procedure. `old` is the model in use before (compared, not changed).
 pub fn adapt(
-    recording: &Recording,
-    holdout: Option<&Recording>,
+    recordings: &Recordings<'_>,
     base: &PlantParams,
     old: Option<&DqnModel>,
     opts: &AdaptOptions,
@@ -287,7 +286,7 @@ pub fn adapt(
 ) -> Result<Adapted, AdaptError> {
     let started = std::time::Instant::now();
     progress(Stage::Identifying);
-    let analysis = analyse(recording, holdout, base, &opts.sysid)?;
+    let analysis = analyse_with_progress(recordings, base, &opts.sysid, &mut |_| {})?;
     let plant = analysis.improved.plant.clone();
     progress(Stage::Identified {
         effects: plant

@@ -103,13 +103,45 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     // A model that predicts the recording worse than the trust limit decides
     // nothing: the previous model stays, whatever the scores, and the report
     // says why. (Here the limit is set below any real identification's error.)
+    // It is also given an experiment on the same plant, identified with the recording.
+    let experiment = dir.path().join("experiment.csv");
+    let o = smagrip(&[
+        "synth",
+        "--effects",
+        "sensor_lag,actuation_delay",
+        "--seed",
+        "11",
+        "--session",
+        "1",
+        "--minutes",
+        "4",
+        "--out",
+        experiment.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let untrusted = dir.path().join("untrusted");
     let o = adapt(
         &rec,
         &untrusted,
-        &["--episodes", "12", "--trusted-holdout-rmse-c", "0.001"],
+        &[
+            "--episodes",
+            "12",
+            "--trusted-holdout-rmse-c",
+            "0.001",
+            "--experiment",
+            experiment.to_str().unwrap(),
+        ],
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sysid: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(untrusted.join("sysid/report.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        sysid["fitted"][1]["recording"], "experiment 1",
+        "{}",
+        sysid["fitted"]
+    );
     let report = std::fs::read_to_string(untrusted.join("report.md")).unwrap();
     assert!(
         report.contains("the improved plant predicts the held-out data with")

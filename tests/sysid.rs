@@ -16,7 +16,7 @@ mod common_cli;
 use common_cli::smagrip;
 use smagrip::plant::{EffectKind, PlantParams};
 use smagrip::synth::{SynthConfig, TruthSpec, generate};
-use smagrip::sysid::{Analysis, SysidOptions, analyse};
+use smagrip::sysid::{Analysis, Recordings, SysidOptions, analyse};
 use std::collections::BTreeMap;
 
 fn analyse_synth(effects: &[EffectKind], seed: u64) -> (Analysis, TruthSpec) {
@@ -309,6 +309,65 @@ fn the_proposed_experiment_identifies_what_the_session_could_not() {
     assert_halves_holdout_error(&after);
 }
 
+/// …and fitted together with the session (`sysid --experiment`), the
+/// experiment turns the session's wrong answer into the right one: radiation,
+/// nothing else, ε within ±0.2 of the generator's. Both halves of the design
+/// are needed: fitted without the experiment, or with the experiment fitted
+/// but only the session's tail held out, the power dependence is named again
+/// (both terms replay the session's tail equally well; only the experiment's
+/// heater-off stretches split them).
+#[test]
+fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_could_not() {
+    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
+    let (experiment, _) = generate(&SynthConfig {
+        session: 1,
+        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
+            EffectKind::Radiation,
+        ])),
+        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+    });
+    let experiments = [experiment];
+    let a = smagrip::sysid::analyse_with_progress(
+        &Recordings {
+            session: &session,
+            holdout: None,
+            experiments: &experiments,
+        },
+        &PlantParams::nominal(),
+        &SysidOptions::default(),
+        &mut |_| {},
+    )
+    .expect("analysis runs");
+    assert_eq!(named(&a), vec![EffectKind::Radiation]);
+    check_recovery(&a, &truth, EffectKind::Radiation);
+    assert_halves_holdout_error(&a);
+    let fitted: Vec<&str> = a
+        .report
+        .fitted
+        .iter()
+        .map(|f| f.recording.as_str())
+        .collect();
+    assert_eq!(fitted, ["session", "experiment 1"]);
+    let n = experiments[0].rows.len();
+    assert_eq!(
+        a.report.fitted[1].samples + a.report.fitted[1].holdout_samples,
+        n
+    );
+    assert_eq!(
+        a.report.holdout_samples,
+        1440 + a.report.fitted[1].holdout_samples
+    );
+    for f in &a.report.fitted {
+        assert!(
+            f.improved_holdout_rmse_c < 1.5 * a.report.noise_c,
+            "{}: held out {:.3} °C, noise {:.3} °C",
+            f.recording,
+            f.improved_holdout_rmse_c,
+            a.report.noise_c
+        );
+    }
+}
+
 #[test]
 fn no_hidden_effect_no_findings() {
     for seed in 1..=3 {
@@ -501,6 +560,80 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     let refused = smagrip(&["sysid", "--recording", &path("short.csv")]);
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 200"));
+
+    // A session and an experiment on the same plant: fitted together, each one's
+    // rows accounted for as fitted or held out, both in report.md.
+    let session = path("real.csv");
+    let both_dir = path("both");
+    let both = smagrip(&[
+        "sysid",
+        "--json",
+        "--recording",
+        &session,
+        "--experiment",
+        &path("short.csv"),
+        "--out",
+        &both_dir,
+    ]);
+    assert!(
+        both.status.success(),
+        "{}",
+        String::from_utf8_lossy(&both.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&both.stdout).expect("JSON on stdout");
+    let fitted = json["fitted"].as_array().expect("fitted recordings");
+    assert_eq!(fitted.len(), 2);
+    assert_eq!(fitted[1]["recording"], "experiment 1");
+    let short_rows = std::fs::read_to_string(path("short.csv"))
+        .expect("short.csv")
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+        .count() as u64;
+    assert_eq!(
+        fitted[1]["samples"]
+            .as_u64()
+            .zip(fitted[1]["holdout_samples"].as_u64())
+            .map(|(a, b)| a + b),
+        Some(short_rows)
+    );
+    assert_eq!(
+        json["holdout_samples"].as_u64(),
+        fitted[0]["holdout_samples"]
+            .as_u64()
+            .zip(fitted[1]["holdout_samples"].as_u64())
+            .map(|(a, b)| a + b)
+    );
+    let md =
+        std::fs::read_to_string(std::path::Path::new(&both_dir).join("report.md")).expect("report");
+    assert!(md.contains("| experiment 1 |"), "{md}");
+    // An experiment too short to fit, and one that is not there: clear errors naming it.
+    std::fs::write(
+        path("tiny.csv"),
+        "t_s,setpoint_c,action,duty_pct,fan,temp_c\n0.0,,0,0,0,25.0\n",
+    )
+    .expect("write");
+    let tiny = smagrip(&[
+        "sysid",
+        "--recording",
+        &session,
+        "--experiment",
+        &path("tiny.csv"),
+    ]);
+    assert!(!tiny.status.success());
+    let err = String::from_utf8_lossy(&tiny.stderr);
+    assert!(
+        err.contains("experiment recording 1 has 1 usable samples"),
+        "{err}"
+    );
+    let missing = smagrip(&[
+        "sysid",
+        "--recording",
+        &session,
+        "--experiment",
+        &path("nope.csv"),
+    ]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.csv"));
 }
 
 #[test]

@@ -16,6 +16,10 @@ pub struct AdaptArgs {
     /// A second recording to score the identification on; default: the last 30 % is held out.
     #[arg(long, value_name = "CSV")]
     pub holdout: Option<PathBuf>,
+    /// A recording of an experiment on the same gripper (`smagrip excite`), identified together
+    /// with the recording (as `sysid --experiment`); repeat for several.
+    #[arg(long, value_name = "CSV")]
+    pub experiment: Vec<PathBuf>,
     /// Write dqn.onnx, dqn.card.json, improved-plant.toml, report.md, sysid/ and figures here.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -43,6 +47,7 @@ pub struct AdaptArgs {
 pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
     let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
+    let experiments = super::read_experiments(&args.experiment)?;
     let train = args.training.resolve(smagrip::adapt::default_training)?;
     let old = args.controller.model.load()?;
     let settings = args.controller.settings()?;
@@ -74,45 +79,41 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let started = std::time::Instant::now();
-    let mut adapted = adapt(
-        &recording,
-        holdout.as_ref(),
-        &base,
-        Some(&old),
-        &opts,
-        |stage| match stage {
-            Stage::Identifying => eprintln!("[1/3] identifying the plant (sysid) …"),
-            Stage::Identified { effects } => eprintln!(
-                "[1/3] identified in {:.1} s: {}",
-                started.elapsed().as_secs_f64(),
-                if effects.is_empty() {
-                    "no missing physics".to_owned()
-                } else {
-                    effects.join(", ")
-                }
-            ),
-            Stage::Training { log, episodes } => {
-                if log.episode == 0 {
-                    eprintln!(
-                        "[2/3] training the DQN on the improved plant ({episodes} episodes) …"
-                    );
-                }
-                bar.set_message(format!("return {:>8.1}", log.episode_return));
-                bar.inc(1);
-                let done = log.episode + 1;
-                if !tty && (done * 10 / episodes.max(1) != log.episode * 10 / episodes.max(1)) {
-                    eprintln!(
-                        "[2/3] {done}/{episodes} episodes ({:.0} s)",
-                        started.elapsed().as_secs_f64()
-                    );
-                }
+    let recordings = smagrip::sysid::Recordings {
+        session: &recording,
+        holdout: holdout.as_ref(),
+        experiments: &experiments,
+    };
+    let mut adapted = adapt(&recordings, &base, Some(&old), &opts, |stage| match stage {
+        Stage::Identifying => eprintln!("[1/3] identifying the plant (sysid) …"),
+        Stage::Identified { effects } => eprintln!(
+            "[1/3] identified in {:.1} s: {}",
+            started.elapsed().as_secs_f64(),
+            if effects.is_empty() {
+                "no missing physics".to_owned()
+            } else {
+                effects.join(", ")
             }
-            Stage::Evaluating { controller } => {
-                bar.finish_and_clear();
-                eprintln!("[3/3] evaluating {controller} on the improved plant …");
+        ),
+        Stage::Training { log, episodes } => {
+            if log.episode == 0 {
+                eprintln!("[2/3] training the DQN on the improved plant ({episodes} episodes) …");
             }
-        },
-    )?;
+            bar.set_message(format!("return {:>8.1}", log.episode_return));
+            bar.inc(1);
+            let done = log.episode + 1;
+            if !tty && (done * 10 / episodes.max(1) != log.episode * 10 / episodes.max(1)) {
+                eprintln!(
+                    "[2/3] {done}/{episodes} episodes ({:.0} s)",
+                    started.elapsed().as_secs_f64()
+                );
+            }
+        }
+        Stage::Evaluating { controller } => {
+            bar.finish_and_clear();
+            eprintln!("[3/3] evaluating {controller} on the improved plant …");
+        }
+    })?;
     adapted.analysis.report.spring = args.spring.clone();
     let name = args.recording.display().to_string();
     write_all(&mut adapted, &args.out, &name)?;

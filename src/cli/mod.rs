@@ -205,6 +205,17 @@ pub fn read_recordings(
     Ok((read(recording)?, holdout.map(read).transpose()?))
 }
 
+/// The `--experiment` recordings of `sysid` and `adapt`, in the order given.
+pub fn read_experiments(paths: &[PathBuf]) -> anyhow::Result<Vec<smagrip::recording::Recording>> {
+    paths
+        .iter()
+        .map(|p| {
+            smagrip::recording::Recording::read_path(p)
+                .with_context(|| format!("reading {}", p.display()))
+        })
+        .collect()
+}
+
 /// `--config FILE --episodes N --seed S`, shared by every subcommand that trains.
 #[derive(Args, Debug, Clone)]
 pub struct TrainingArg {

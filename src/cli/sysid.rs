@@ -3,7 +3,7 @@
 use super::PlantArg;
 use clap::Args;
 use smagrip::plant::EffectKind;
-use smagrip::sysid::{SysidOptions, analyse_with_progress, report};
+use smagrip::sysid::{Recordings, SysidOptions, analyse_with_progress, report};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -15,6 +15,11 @@ pub struct SysidArgs {
     /// A second recording of the same gripper to score on; default: hold out the last 30 %.
     #[arg(long, value_name = "CSV")]
     pub holdout: Option<PathBuf>,
+    /// A recording of an experiment on the same gripper (`smagrip excite`, played with `smagrip
+    /// run --schedule` or the daemon), fitted together with the session; repeat for several.
+    /// Its last 30 % is held out with the session's.
+    #[arg(long, value_name = "CSV")]
+    pub experiment: Vec<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArg,
     /// Write improved-plant.toml, report.md, figures and report.json here.
@@ -35,6 +40,7 @@ pub struct SysidArgs {
 pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
     let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
+    let experiments = super::read_experiments(&args.experiment)?;
     let mut opts = SysidOptions::default();
     if let Some(list) = &args.candidates {
         opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
@@ -50,24 +56,23 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     }
     let started = std::time::Instant::now();
     let mut last_round = String::new();
-    let mut analysis = analyse_with_progress(
-        &recording,
-        holdout.as_ref(),
-        &base,
-        &opts,
-        &mut |what: &str| {
-            let elapsed = started.elapsed().as_secs_f64();
-            if tty {
-                spinner.set_message(format!("{elapsed:5.1} s  {what}"));
-            } else {
-                let round = what.split(':').next().unwrap_or("").to_owned();
-                if round != last_round {
-                    eprintln!("sysid {elapsed:5.1} s: {what}");
-                    last_round = round;
-                }
+    let recordings = Recordings {
+        session: &recording,
+        holdout: holdout.as_ref(),
+        experiments: &experiments,
+    };
+    let mut analysis = analyse_with_progress(&recordings, &base, &opts, &mut |what: &str| {
+        let elapsed = started.elapsed().as_secs_f64();
+        if tty {
+            spinner.set_message(format!("{elapsed:5.1} s  {what}"));
+        } else {
+            let round = what.split(':').next().unwrap_or("").to_owned();
+            if round != last_round {
+                eprintln!("sysid {elapsed:5.1} s: {what}");
+                last_round = round;
             }
-        },
-    )?;
+        }
+    })?;
     spinner.finish_and_clear();
     analysis.report.spring = args.spring.clone();
     if let Some(dir) = &args.out {
@@ -108,6 +113,21 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
                 v.effect,
                 v.detail,
                 v.experiment.unwrap_or("-")
+            );
+        }
+    }
+    if r.fitted.len() > 1 {
+        println!("recordings (RMSE nominal → improved, fitted / held out):");
+        for f in &r.fitted {
+            println!(
+                "  - {}: {:.3} → {:.3} °C over {} samples / {:.3} → {:.3} °C over {}",
+                f.recording,
+                f.nominal_rmse_c,
+                f.improved_rmse_c,
+                f.samples,
+                f.nominal_holdout_rmse_c,
+                f.improved_holdout_rmse_c,
+                f.holdout_samples
             );
         }
     }

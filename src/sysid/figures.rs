@@ -13,7 +13,8 @@ const STRIDE: usize = 2;
 pub fn trajectories(path: &Path, a: &Analysis) -> Result<(), PlotError> {
     let e = err(path);
     let trace = &a.holdout_trace;
-    let range = a.holdout_range.clone();
+    // The session's held-out part (experiments' tails are in holdout.csv).
+    let range = a.holdout_ranges.first().cloned().unwrap_or(0..0);
     let t: Vec<f64> = trace.t_s[range.clone()].to_vec();
     let measured = &trace.measured_c[range.clone()];
     let nominal = &a.nominal.holdout_sim[range.clone()];

@@ -13,41 +13,69 @@ use crate::recording::Recording;
 /// The data: what is fitted and what is held out.
 #[derive(Debug, Clone)]
 pub(crate) struct Data {
-    /// The fitted part (replayed from its start).
+    /// The fitted part (each segment replayed from its start).
     pub fit: Trace,
-    /// The held-out trace and the sample range of it that is scored.
+    /// The held-out trace and the sample ranges of it that are scored.
     pub holdout: Trace,
-    pub holdout_range: std::ops::Range<usize>,
+    /// The first range is the session's (or the held-out recording's); one
+    /// more per experiment.
+    pub holdout_ranges: Vec<std::ops::Range<usize>>,
     /// `true` when the held-out part continues the fitted trace in time.
     pub split: bool,
 }
 
 impl Data {
-    pub fn new(recording: &Recording, holdout: Option<&Recording>, fraction: f64) -> Data {
-        let full = Trace::from_rows(&recording.rows);
-        match holdout {
+    /// Fitted: the session (all of it when a held-out recording is given,
+    /// else all but its last `fraction`), then every experiment but its last
+    /// `fraction`, each a segment of its own. Held out: the second recording
+    /// or the session's tail, and every experiment's tail — each replayed on
+    /// from its recording's start, so an experiment that tells two effects
+    /// apart is also where the held-out gate sees the difference.
+    pub fn new(
+        recording: &Recording,
+        holdout: Option<&Recording>,
+        experiments: &[Recording],
+        fraction: f64,
+    ) -> Data {
+        let cut_of = |n: usize| ((1.0 - fraction) * n as f64).round() as usize;
+        let (mut fit, mut held, first, split) = match holdout {
             Some(h) => {
                 let h = Trace::from_rows(&h.rows);
                 let n = h.len();
-                Data {
-                    fit: full,
-                    holdout: h,
-                    holdout_range: 0..n,
-                    split: false,
-                }
+                (Trace::from_rows(&recording.rows), h, 0..n, false)
             }
             None => {
-                let n = full.len();
-                let cut = ((1.0 - fraction) * n as f64).round() as usize;
-                let fit = Trace::from_rows(&recording.rows[..cut]);
-                Data {
-                    fit,
-                    holdout: full,
-                    holdout_range: cut..n,
-                    split: true,
-                }
+                let n = recording.rows.len();
+                let cut = cut_of(n);
+                (
+                    Trace::from_rows(&recording.rows[..cut]),
+                    Trace::from_rows(&recording.rows),
+                    cut..n,
+                    true,
+                )
             }
+        };
+        let mut ranges = Vec::with_capacity(1 + experiments.len());
+        ranges.push(first);
+        for e in experiments {
+            let n = e.rows.len();
+            let cut = cut_of(n);
+            fit = fit.then(&Trace::from_rows(&e.rows[..cut]));
+            let offset = held.len();
+            held = held.then(&Trace::from_rows(&e.rows));
+            ranges.push(offset + cut..offset + n);
         }
+        Data {
+            fit,
+            holdout: held,
+            holdout_ranges: ranges,
+            split,
+        }
+    }
+
+    /// Held-out samples scored.
+    pub fn holdout_samples(&self) -> usize {
+        self.holdout_ranges.iter().map(|r| r.len()).sum()
     }
 }
 
@@ -143,11 +171,17 @@ impl Fitter<'_> {
             replay_into(&plant, &self.data.holdout, &mut sim);
             sim
         };
-        let range = self.data.holdout_range.clone();
-        let holdout_res = residuals(
-            &self.data.holdout.measured_c[range.clone()],
-            &holdout_sim[range],
-        );
+        let holdout_res: Vec<f64> = self
+            .data
+            .holdout_ranges
+            .iter()
+            .flat_map(|range| {
+                residuals(
+                    &self.data.holdout.measured_c[range.clone()],
+                    &holdout_sim[range.clone()],
+                )
+            })
+            .collect();
         let n = fit.residuals.len() as f64;
         let n_eff = (n / inflation).max(10.0);
         let k = space.len() as f64;

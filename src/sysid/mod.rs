@@ -8,7 +8,9 @@
 //!    off and on, ambient) by least squares on the *open-loop replay* of the
 //!    recorded actuations ([`replay`], [`lm`]), and reports its RMSE on the
 //!    recording and on held-out data (a second recording, or the last 30 % of
-//!    this one);
+//!    this one); recordings of the experiments [`crate::experiment`] proposes
+//!    are fitted together with it, each replayed from its own start, so an
+//!    effect the session could not tell apart can be named from both;
 //! 2. **locates** the mismatch: the calibrated model's residuals by regime
 //!    ([`regimes`]) and a description in words of where they concentrate;
 //! 3. **names** it: every candidate term of [`crate::plant::effects`] is fitted
@@ -95,6 +97,36 @@ pub enum SysidError {
     TooShort(usize),
     #[error("the recording never heats (duty is 0 throughout): nothing identifies heater power")]
     NoExcitation,
+    #[error("experiment recording {index} has {usable} usable samples; at least 20 are needed")]
+    ExperimentTooShort { index: usize, usable: usize },
+}
+
+/// What one analysis is given.
+#[derive(Debug, Clone, Copy)]
+pub struct Recordings<'a> {
+    /// The session: fitted, and its last part held out unless `holdout` is given.
+    pub session: &'a Recording,
+    /// A second recording of the same gripper to score on.
+    pub holdout: Option<&'a Recording>,
+    /// Recordings of experiments on the same gripper (`smagrip excite`): fitted
+    /// together with the session, each replayed from its own start, and each
+    /// one's last part held out with the session's.
+    pub experiments: &'a [Recording],
+}
+
+/// How well a model replays one of the fitted recordings.
+#[derive(Debug, Clone, Serialize)]
+pub struct FittedRecording {
+    /// `session` or `experiment N` (1-based, in the order given).
+    pub recording: String,
+    /// Samples fitted, and their RMSE under the calibrated nominal and the improved model.
+    pub samples: usize,
+    pub nominal_rmse_c: f64,
+    pub improved_rmse_c: f64,
+    /// Samples held out (a separate held-out recording counts as the session's), and their RMSE.
+    pub holdout_samples: usize,
+    pub nominal_holdout_rmse_c: f64,
+    pub improved_holdout_rmse_c: f64,
 }
 
 /// A named missing mechanism.
@@ -135,7 +167,10 @@ pub struct Improved {
 /// Everything `sysid` found: the JSON of `--json` and the content of the report.
 #[derive(Debug, Clone, Serialize)]
 pub struct SysidReport {
+    /// Samples of the session recording.
     pub samples: usize,
+    /// The fitted recordings one by one (the session's fitted part, then each experiment).
+    pub fitted: Vec<FittedRecording>,
     pub holdout_samples: usize,
     /// `split` (last part of the recording) or `recording` (a second file).
     pub holdout: &'static str,
@@ -162,9 +197,10 @@ pub struct Analysis {
     pub report: SysidReport,
     pub nominal: ModelFit,
     pub improved: ModelFit,
-    /// The held-out trace and the scored range (for figures).
+    /// The held-out trace and the scored ranges (the session's first, then
+    /// one per experiment).
     pub holdout_trace: Trace,
-    pub holdout_range: std::ops::Range<usize>,
+    pub holdout_ranges: Vec<std::ops::Range<usize>>,
     pub fit_trace: Trace,
     /// Each kept step: the effects added together, and the fitted data's
     /// residuals before and after (for the per-effect figures).
@@ -239,18 +275,23 @@ pub fn analyse(
     base: &PlantParams,
     opts: &SysidOptions,
 ) -> Result<Analysis, SysidError> {
-    analyse_with_progress(recording, holdout, base, opts, &mut |_| {})
+    let recordings = Recordings {
+        session: recording,
+        holdout,
+        experiments: &[],
+    };
+    analyse_with_progress(&recordings, base, opts, &mut |_| {})
 }
 
 /// The same, telling `progress` which round and which candidate it is fitting.
 pub fn analyse_with_progress(
-    recording: &Recording,
-    holdout: Option<&Recording>,
+    recordings: &Recordings<'_>,
     base: &PlantParams,
     opts: &SysidOptions,
     progress: select::Progress<'_>,
 ) -> Result<Analysis, SysidError> {
     let started = Instant::now();
+    let recording = recordings.session;
     let usable = recording
         .rows
         .iter()
@@ -262,7 +303,21 @@ pub fn analyse_with_progress(
     if recording.rows.iter().all(|r| r.duty_pct <= 0.0) {
         return Err(SysidError::NoExcitation);
     }
-    let data = Data::new(recording, holdout, opts.holdout_fraction);
+    for (i, e) in recordings.experiments.iter().enumerate() {
+        let usable = e.rows.iter().filter(|r| r.temp_c.is_finite()).count();
+        if usable < 20 {
+            return Err(SysidError::ExperimentTooShort {
+                index: i + 1,
+                usable,
+            });
+        }
+    }
+    let data = Data::new(
+        recording,
+        recordings.holdout,
+        recordings.experiments,
+        opts.holdout_fraction,
+    );
     let mut fit_base = base.clone();
     fit_base.effects = Default::default();
     fit_base.integrator.max_substep_s = opts.fit_substep_s.clamp(1e-3, 1.0);
@@ -399,9 +454,39 @@ pub fn analyse_with_progress(
                 .join(", ")
         }
     );
+    let fitted = data
+        .fit
+        .segment_ranges()
+        .into_iter()
+        .enumerate()
+        .zip(&data.holdout_ranges)
+        .map(|((i, range), held)| {
+            let held_rmse = |m: &ModelFit| {
+                let r: Vec<f64> = held
+                    .clone()
+                    .map(|k| data.holdout.measured_c[k] - m.holdout_sim[k])
+                    .collect();
+                fit::rms(&r)
+            };
+            FittedRecording {
+                recording: if i == 0 {
+                    "session".to_owned()
+                } else {
+                    format!("experiment {i}")
+                },
+                samples: range.len(),
+                nominal_rmse_c: fit::rms(&nominal.residuals[range.clone()]),
+                improved_rmse_c: fit::rms(&current.residuals[range]),
+                holdout_samples: held.len(),
+                nominal_holdout_rmse_c: held_rmse(&nominal),
+                improved_holdout_rmse_c: held_rmse(&current),
+            }
+        })
+        .collect();
     let report = SysidReport {
         samples: recording.rows.len(),
-        holdout_samples: data.holdout_range.len(),
+        fitted,
+        holdout_samples: data.holdout_samples(),
         holdout: if data.split { "split" } else { "recording" },
         noise_c,
         nominal: nominal_summary(&nominal),
@@ -426,7 +511,7 @@ pub fn analyse_with_progress(
         nominal,
         improved: improved_fit,
         holdout_trace: data.holdout.clone(),
-        holdout_range: data.holdout_range.clone(),
+        holdout_ranges: data.holdout_ranges.clone(),
         fit_trace: data.fit.clone(),
         steps,
     })

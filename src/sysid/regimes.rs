@@ -45,11 +45,14 @@ pub struct RegimeStat {
 
 /// Smoothed measured slope, °C/s (central difference over ±2 samples).
 pub fn measured_slope(trace: &Trace) -> Vec<f64> {
-    let n = trace.len();
-    (0..n)
-        .map(|k| {
-            let a = k.saturating_sub(2);
-            let b = (k + 2).min(n.saturating_sub(1));
+    // Within each recording: a slope across the seam of two would be meaningless.
+    trace
+        .segment_ranges()
+        .into_iter()
+        .flat_map(|range| range.clone().map(move |k| (k, range.clone())))
+        .map(|(k, range)| {
+            let a = k.saturating_sub(2).max(range.start);
+            let b = (k + 2).min(range.end.saturating_sub(1));
             let dt = trace.t_s[b] - trace.t_s[a];
             let (ya, yb) = (trace.measured_c[a], trace.measured_c[b]);
             if dt > 0.0 && ya.is_finite() && yb.is_finite() {
@@ -349,7 +352,10 @@ mod tests {
                 .collect(),
             duty_pct: (0..n).map(|k| if k < n / 2 { 80.0 } else { 0.0 }).collect(),
             fan: (0..n).map(|k| k >= n / 2).collect(),
-            start_c: 30.0,
+            segments: vec![crate::sysid::replay::Segment {
+                start: 0,
+                start_c: 30.0,
+            }],
         }
     }
 

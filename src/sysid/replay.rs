@@ -13,14 +13,29 @@
 use crate::plant::{Plant, PlantParams};
 use crate::recording::RecordingRow;
 
-/// The rows of one recording prepared for repeated replays.
+/// The rows of one or more recordings prepared for repeated replays.
+///
+/// Several recordings (a session and the experiments `smagrip excite`
+/// proposed for it) are one trace of consecutive **segments**: each is
+/// replayed from its own first reading with a fresh plant, and its times are
+/// shifted to follow the previous segment's, so the time axis of the regime
+/// breakdown and the figures stays monotonic.
 #[derive(Debug, Clone)]
 pub struct Trace {
     pub t_s: Vec<f64>,
     pub measured_c: Vec<f64>,
     pub duty_pct: Vec<f64>,
     pub fan: Vec<bool>,
-    /// Temperature the replay starts from.
+    /// Where each recording starts, in order; the first starts at sample 0.
+    pub segments: Vec<Segment>,
+}
+
+/// One recording within a [`Trace`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// Index of its first sample.
+    pub start: usize,
+    /// Temperature its replay starts from.
     pub start_c: f64,
 }
 
@@ -38,8 +53,52 @@ impl Trace {
             measured_c: rows.iter().map(|r| r.temp_c).collect(),
             duty_pct: rows.iter().map(|r| r.duty_pct).collect(),
             fan: rows.iter().map(|r| r.fan).collect(),
-            start_c,
+            segments: vec![Segment { start: 0, start_c }],
         }
+    }
+
+    /// `self` followed by `next` as a further segment, its times shifted to
+    /// start one median sample interval after `self` ends.
+    pub fn then(mut self, next: &Trace) -> Trace {
+        if next.is_empty() {
+            return self;
+        }
+        let offset = self.len();
+        let gap_s = self.median_interval_s();
+        let shift = match (self.t_s.last(), next.t_s.first()) {
+            (Some(end), Some(first)) => end + gap_s - first,
+            _ => 0.0,
+        };
+        self.t_s.extend(next.t_s.iter().map(|t| t + shift));
+        self.measured_c.extend_from_slice(&next.measured_c);
+        self.duty_pct.extend_from_slice(&next.duty_pct);
+        self.fan.extend_from_slice(&next.fan);
+        self.segments.extend(next.segments.iter().map(|s| Segment {
+            start: s.start + offset,
+            start_c: s.start_c,
+        }));
+        self
+    }
+
+    fn median_interval_s(&self) -> f64 {
+        let mut d: Vec<f64> = self.t_s.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.is_empty() {
+            return 0.5;
+        }
+        d.sort_by(f64::total_cmp);
+        d[d.len() / 2]
+    }
+
+    /// The sample ranges of the segments, in order.
+    pub fn segment_ranges(&self) -> Vec<std::ops::Range<usize>> {
+        self.segments
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let end = self.segments.get(i + 1).map_or(self.len(), |n| n.start);
+                s.start..end
+            })
+            .collect()
     }
 
     pub fn len(&self) -> usize {
@@ -67,22 +126,25 @@ pub fn replay(params: &PlantParams, trace: &Trace) -> Vec<f64> {
 }
 
 /// [`replay`] into a reused buffer (the fitter calls it thousands of times).
+/// Each segment starts a fresh plant at its first reading.
 pub fn replay_into(params: &PlantParams, trace: &Trace, out: &mut Vec<f64>) {
     out.clear();
-    let mut plant = Plant::new(params.clone(), 0);
-    plant.set_temperature(trace.start_c);
-    let t0 = trace.t_s.first().copied().unwrap_or(0.0);
-    for k in 0..trace.len() {
-        out.push(plant.sensed_temp_c());
-        let Some(&next_t) = trace.t_s.get(k + 1) else {
-            break;
-        };
-        let dt = next_t - t0 - plant.t_s();
-        let actuation = crate::actions::Actuation {
-            duty_pct: trace.duty_pct[k],
-            fan: trace.fan[k],
-        };
-        plant.step(actuation, dt.max(0.0));
+    for (segment, range) in trace.segments.iter().zip(trace.segment_ranges()) {
+        let mut plant = Plant::new(params.clone(), 0);
+        plant.set_temperature(segment.start_c);
+        let t0 = trace.t_s.get(range.start).copied().unwrap_or(0.0);
+        for k in range.clone() {
+            out.push(plant.sensed_temp_c());
+            if k + 1 >= range.end {
+                break;
+            }
+            let dt = trace.t_s[k + 1] - t0 - plant.t_s();
+            let actuation = crate::actions::Actuation {
+                duty_pct: trace.duty_pct[k],
+                fan: trace.fan[k],
+            };
+            plant.step(actuation, dt.max(0.0));
+        }
     }
 }
 
@@ -92,14 +154,13 @@ mod tests {
     use crate::actions::Action;
     use crate::plant::PlantParams;
 
-    #[test]
-    fn replaying_a_noise_free_simulation_reproduces_it() {
-        let mut p = PlantParams::nominal();
-        p.sensor.noise_std_c = 0.0;
+    /// A noise-free simulation from `start_c`, the action changing every `hold` samples.
+    fn simulate(p: &PlantParams, start_c: f64, hold: usize) -> Vec<RecordingRow> {
         let mut plant = Plant::new(p.clone(), 0);
+        plant.set_temperature(start_c);
         let mut rows = Vec::new();
         for k in 0..400 {
-            let action = Action::from_index((k / 40) % 12).unwrap_or(Action::OFF);
+            let action = Action::from_index((k / hold) % 12).unwrap_or(Action::OFF);
             let a = action.actuation();
             rows.push(RecordingRow {
                 t_s: k as f64 * 0.5,
@@ -113,7 +174,19 @@ mod tests {
             });
             plant.step(a, 0.5);
         }
-        let trace = Trace::from_rows(&rows);
+        rows
+    }
+
+    fn noise_free() -> PlantParams {
+        let mut p = PlantParams::nominal();
+        p.sensor.noise_std_c = 0.0;
+        p
+    }
+
+    #[test]
+    fn replaying_a_noise_free_simulation_reproduces_it() {
+        let p = noise_free();
+        let trace = Trace::from_rows(&simulate(&p, 25.0, 40));
         let sim = replay(&p, &trace);
         let worst = sim
             .iter()
@@ -121,5 +194,36 @@ mod tests {
             .map(|(s, m)| (s - m).abs())
             .fold(0.0, f64::max);
         assert!(worst < 1e-9, "{worst}");
+    }
+
+    #[test]
+    fn each_segment_replays_from_its_own_start_as_if_alone() {
+        let p = noise_free();
+        let first = Trace::from_rows(&simulate(&p, 25.0, 40));
+        let second = Trace::from_rows(&simulate(&p, 41.0, 25));
+        let both = first.clone().then(&second);
+        assert_eq!(both.segments.len(), 2);
+        assert_eq!(both.segment_ranges(), vec![0..400, 400..800]);
+        assert!(
+            both.t_s.windows(2).all(|w| w[1] > w[0]),
+            "times stay monotonic"
+        );
+        let sim = replay(&p, &both);
+        let alone: Vec<f64> = [replay(&p, &first), replay(&p, &second)].concat();
+        assert_eq!(sim.len(), alone.len());
+        let worst = sim
+            .iter()
+            .zip(&alone)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-9, "{worst}");
+        // …and it reproduces the measured second recording, started at 41 °C.
+        assert!((sim[400] - 41.0).abs() < 1e-9);
+        let worst_measured = sim[400..]
+            .iter()
+            .zip(&second.measured_c)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst_measured < 1e-9, "{worst_measured}");
     }
 }

@@ -48,7 +48,9 @@ pub fn plant_file_text(a: &Analysis) -> String {
     let _ = writeln!(
         out,
         "# Calibrated on {} samples; held-out RMSE {:.3} °C (calibrated nominal model: {:.3} °C).",
-        r.samples, r.improved.holdout_rmse_c, r.nominal.holdout_rmse_c
+        r.fitted.iter().map(|f| f.samples).sum::<usize>(),
+        r.improved.holdout_rmse_c,
+        r.nominal.holdout_rmse_c
     );
     if r.findings.is_empty() {
         let _ = writeln!(
@@ -105,25 +107,43 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
             "Spring **{spring}** of the gripper (its recording alone: each spring is identified on its own).\n"
         );
     }
-    let holdout = if r.holdout == "split" {
-        "the last 30 % of the recording (the model runs on from the fitted part)"
-    } else {
-        "a separate recording"
+    let holdout = match (r.holdout == "split", r.fitted.len() > 1) {
+        (true, false) => "the last 30 % of the recording (the model runs on from the fitted part)",
+        (true, true) => {
+            "the last 30 % of the session and of each experiment (the model runs on from the fitted part)"
+        }
+        (false, false) => "a separate recording",
+        (false, true) => "a separate recording and the last 30 % of each experiment",
     };
     let _ = writeln!(
         out,
         "{} samples fitted by open-loop replay of the recorded actuations; held out: {} ({} samples). Measurement noise estimated at {:.3} °C. Analysis took {:.1} s.\n",
-        r.samples
-            - if r.holdout == "split" {
-                r.holdout_samples
-            } else {
-                0
-            },
+        r.fitted.iter().map(|f| f.samples).sum::<usize>(),
         holdout,
         r.holdout_samples,
         r.noise_c,
         r.elapsed_s
     );
+    if r.fitted.len() > 1 {
+        let _ = writeln!(
+            out,
+            "Fitted together, each replayed from its own first reading (each experiment's last 30 % is held out with the session's):\n\n| recording | samples fitted | RMSE nominal → improved (°C) | samples held out | held-out RMSE nominal → improved (°C) |\n|---|---|---|---|---|"
+        );
+        for f in &r.fitted {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {:.3} → {:.3} | {} | {:.3} → {:.3} |",
+                f.recording,
+                f.samples,
+                f.nominal_rmse_c,
+                f.improved_rmse_c,
+                f.holdout_samples,
+                f.nominal_holdout_rmse_c,
+                f.improved_holdout_rmse_c
+            );
+        }
+        let _ = writeln!(out);
+    }
     let _ = writeln!(out, "## Findings\n");
     if r.findings.is_empty() {
         let _ = writeln!(
@@ -278,7 +298,7 @@ fn step_figure(k: usize, step: &super::Step) -> String {
 pub fn holdout_csv(a: &Analysis) -> String {
     let mut out = String::from("t_s,measured_c,nominal_c,improved_c\n");
     let trace = &a.holdout_trace;
-    for i in a.holdout_range.clone() {
+    for i in a.holdout_ranges.iter().flat_map(|r| r.clone()) {
         let _ = writeln!(
             out,
             "{:.3},{:.4},{:.4},{:.4}",
