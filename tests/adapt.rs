@@ -22,22 +22,30 @@ fn adapt(rec: &Path, out: &Path, extra: &[&str]) -> Output {
     smagrip(&args)
 }
 
-#[test]
-fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
-    let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("gripper.csv");
+/// A recording of the lag + delay plant of seed 11: session `session`, `minutes` long.
+fn synth_lag_and_delay(session: u32, minutes: u32, out: &Path) {
+    let (session, minutes) = (session.to_string(), minutes.to_string());
     let o = smagrip(&[
         "synth",
         "--effects",
         "sensor_lag,actuation_delay",
         "--seed",
         "11",
+        "--session",
+        &session,
         "--minutes",
-        "20",
+        &minutes,
         "--out",
-        rec.to_str().unwrap(),
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("gripper.csv");
+    synth_lag_and_delay(0, 20, &rec);
     let out = dir.path().join("adapted");
     let o = adapt(&rec, &out, &["--episodes", "12"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -105,20 +113,7 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
     // says why. (Here the limit is set below any real identification's error.)
     // It is also given an experiment on the same plant, identified with the recording.
     let experiment = dir.path().join("experiment.csv");
-    let o = smagrip(&[
-        "synth",
-        "--effects",
-        "sensor_lag,actuation_delay",
-        "--seed",
-        "11",
-        "--session",
-        "1",
-        "--minutes",
-        "4",
-        "--out",
-        experiment.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    synth_lag_and_delay(1, 4, &experiment);
     let untrusted = dir.path().join("untrusted");
     let o = adapt(
         &rec,

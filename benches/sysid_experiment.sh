@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# docs/sysid.md, "The session and the experiment fitted together": for each case, a 40-minute
+# `smagrip synth` session, `sysid` on it, the experiment `excite` proposes from that report, the
+# experiment played on the same concealed plant (`synth --session 1 --schedule`), and `sysid` on the
+# session with `--experiment`. One tab-separated line per case:
+#   hidden, seed, session alone: held-out RMSE nominal → improved, named;
+#   proposed experiment (or -); together: held-out RMSE, named, per-recording held-out RMSE, seconds
+#
+#   bash benches/sysid_experiment.sh [SMAGRIP_BINARY] [WORK_DIR] > experiment.tsv
+#   CASES="radiation:3 all:6" bash benches/sysid_experiment.sh    # a subset
+#
+# Default cases: radiation at seed 3 and all eight effects at seeds 1–6. About 3 minutes on 2 cores
+# (release build); recordings are kept in WORK_DIR.
+set -euo pipefail
+BIN=${1:-target/release/smagrip}
+WORK=${2:-target/sysid-experiment}
+mkdir -p "$WORK"
+ALL=sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
+summary='
+import json, sys
+j = json.load(open(sys.argv[1]))
+named = ",".join(sorted(f["effect"] for f in j["findings"])) or "-"
+per = " ".join("%s=%.3f" % (f["recording"].replace(" ", ""), f["improved_holdout_rmse_c"]) for f in j["fitted"])
+print("%.3f→%.3f\t%s\t%s\t%.1f" % (j["nominal"]["holdout_rmse_c"], j["improved"]["holdout_rmse_c"], named, per, j["elapsed_s"]))
+'
+for case in ${CASES:-radiation:3 all:1 all:2 all:3 all:4 all:5 all:6}; do
+  hidden=${case%%:*}
+  seed=${case##*:}
+  effects=$hidden
+  [ "$hidden" = all ] && effects=$ALL
+  base="$WORK/$hidden-$seed"
+  [ -f "$base.csv" ] || "$BIN" synth --effects "$effects" --seed "$seed" --minutes 40 --out "$base.csv" >/dev/null 2>&1
+  "$BIN" sysid --recording "$base.csv" --out "$base.report" --json >"$base.json" 2>/dev/null
+  alone=$(python3 -c "$summary" "$base.json" | cut -f1,2)
+  if "$BIN" excite --report "$base.report/report.json" --out "$base.experiment.toml" >"$base.excite.txt" 2>&1; then
+    proposed=$(sed -e 's/^[^:]*: //' "$base.excite.txt" | tail -1)
+    "$BIN" synth --effects "$effects" --seed "$seed" --session 1 --schedule "$base.experiment.toml" \
+      --out "$base.experiment.csv" >/dev/null 2>&1
+    "$BIN" sysid --recording "$base.csv" --experiment "$base.experiment.csv" --json >"$base.both.json" 2>/dev/null
+    together=$(python3 -c "$summary" "$base.both.json")
+  else
+    proposed=-
+    together=-
+  fi
+  printf '%s\t%s\t%s\t%s\t%s\n' "$hidden" "$seed" "$alone" "$proposed" "$together"
+done
