@@ -9,9 +9,12 @@
 //! action of the cheapest plan is applied (receding horizon). A plan is a
 //! first action for one period followed by a tail action held to the end of
 //! the horizon: 12 × 12 plans. Their cost is the predicted *reading*'s
-//! squared error over the horizon, a steep extra price on rising above the
-//! setpoint by more than a margin, and a price per action change (the
-//! MOSFET, the fans and the switching figure the paper reports).
+//! squared error over the horizon — against a first-order reference from the
+//! present reading to the setpoint, not the setpoint itself, so that no plan
+//! is paid for an approach faster than the model's lag and delay can be
+//! trusted with — a steep extra price on rising above the setpoint by more
+//! than a margin, and a price per action change (the MOSFET, the fans and the
+//! switching figure the paper reports).
 //!
 //! Because the observer's unmodelled-heat state absorbs model error, the
 //! prediction is unbiased at steady state and the plan that minimises it holds
@@ -40,6 +43,12 @@ pub struct MpcConfig {
     pub overshoot_weight: f64,
     /// Predicted temperatures more than this above the setpoint cost `overshoot_weight` extra, °C.
     pub overshoot_margin_c: f64,
+    /// Time constant of the reference the plans are charged against, s: from
+    /// the present reading to the setpoint along `exp(−t / reference_time_s)`
+    /// (predictive functional control). A plan is not paid for getting to the
+    /// setpoint faster than that, so the approach stops leaning on the model's
+    /// lag and delay being exact. 0: charged against the setpoint itself.
+    pub reference_time_s: f64,
     /// Integral trim of the target: time constant (0 turns it off).
     pub integral_time_s: f64,
     /// The trim integrates only while the filtered reading is this close to the setpoint.
@@ -58,6 +67,7 @@ impl Default for MpcConfig {
             switch_cost: 0.5,
             overshoot_weight: 50.0,
             overshoot_margin_c: 0.15,
+            reference_time_s: 7.0,
             integral_time_s: TrimConfig::default().integral_time_s,
             integral_band_c: TrimConfig::default().integral_band_c,
             integral_limit_c: TrimConfig::default().integral_limit_c,
@@ -74,6 +84,7 @@ impl MpcConfig {
             ("mpc.switch_cost", self.switch_cost, 0.0, 1e6),
             ("mpc.overshoot_weight", self.overshoot_weight, 0.0, 1e6),
             ("mpc.overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
+            ("mpc.reference_time_s", self.reference_time_s, 0.0, 600.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(format!("{field} = {v} (allowed {lo}–{hi})"));
@@ -99,6 +110,8 @@ pub struct Mpc {
     last: Option<Action>,
     /// Integral trim added to the setpoint the plans aim at.
     trim: SetpointTrim,
+    /// The observer's reading when the plans were made: where the reference starts.
+    from_c: f64,
 }
 
 impl Mpc {
@@ -116,6 +129,7 @@ impl Mpc {
             observer: PlantObserver::new(model, cfg.observer),
             last: None,
             trim: SetpointTrim::new(cfg.trim()),
+            from_c: 0.0,
         }
     }
 
@@ -155,16 +169,22 @@ impl Mpc {
         (-losses_w / full.joule_w).clamp(0.0, 1.0)
     }
 
-    /// One period's cost of the predicted reading `y`: error against the
-    /// trimmed target, overshoot above it by more than the margin. The trim is
+    /// One period's cost of the predicted reading `y`, `ahead_s` into the
+    /// plan: error against the reference from the present reading to the
+    /// trimmed target, overshoot above the target by more than the margin. The trim is
     /// what the model's prediction is off by at steady state (it moves only
     /// while the real reading sits below or above the setpoint), so the whole
     /// cost moves with it: an overshoot threshold left at the setpoint would,
     /// once the trim exceeds the margin, price every plan that reaches the
     /// target and make waiting below it the cheapest plan.
-    fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64) -> f64 {
+    fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64, ahead_s: f64) -> f64 {
         let target_c = setpoint_c + self.trim.trim_c();
-        let e = y - target_c;
+        let reference_c = if self.cfg.reference_time_s > 0.0 {
+            target_c - (target_c - self.from_c) * (-ahead_s / self.cfg.reference_time_s).exp()
+        } else {
+            target_c
+        };
+        let e = y - reference_c;
         let over = y - target_c - self.cfg.overshoot_margin_c;
         let mut c = e * e * dt_s;
         if over > 0.0 {
@@ -173,19 +193,20 @@ impl Mpc {
         c
     }
 
-    /// Cost of holding the holding duty from `plant` for `steps` periods.
+    /// Cost of holding the holding duty from `plant` over the plan's periods
+    /// `periods` (period k ends k·dt into the plan).
     fn tail_cost(
         &self,
         mut plant: Plant,
         setpoint_c: f64,
         holding: f64,
         dt_s: f64,
-        steps: usize,
+        periods: std::ops::Range<usize>,
         budget: f64,
     ) -> f64 {
         let mut cost = 0.0;
         let mut carry = 0.0;
-        for _ in 0..steps {
+        for k in periods {
             if cost >= budget {
                 break;
             }
@@ -194,7 +215,12 @@ impl Mpc {
             let level = want.round().clamp(0.0, 10.0);
             carry = want - level;
             plant.step(Action::heat_level(level as u8).actuation(), dt_s);
-            cost += self.stage_cost(plant.sensed_temp_c(), setpoint_c, dt_s);
+            cost += self.stage_cost(
+                plant.sensed_temp_c(),
+                setpoint_c,
+                dt_s,
+                (k + 1) as f64 * dt_s,
+            );
         }
         cost
     }
@@ -227,7 +253,12 @@ impl Mpc {
                     break;
                 }
                 plant.step(first.actuation(), period_s);
-                prefix += self.stage_cost(plant.sensed_temp_c(), setpoint_c, period_s);
+                prefix += self.stage_cost(
+                    plant.sensed_temp_c(),
+                    setpoint_c,
+                    period_s,
+                    m as f64 * period_s,
+                );
                 if BLOCKS.contains(&m) {
                     let budget = best.0 - prefix;
                     let cost = prefix
@@ -236,7 +267,7 @@ impl Mpc {
                             setpoint_c,
                             holding,
                             period_s,
-                            steps - m,
+                            m..steps,
                             budget,
                         );
                     if cost < best.0 {
@@ -267,6 +298,7 @@ impl Controller for Mpc {
         // The trim integrates the filtered reading (the observer's), not the noisy one.
         self.trim
             .update(obs.setpoint_c, self.observer.estimate().sensed_c, period_s);
+        self.from_c = self.observer.estimate().sensed_c;
         let action = self.plan(obs.setpoint_c, period_s);
         self.last = Some(action);
         action
@@ -300,8 +332,18 @@ mod tests {
         setpoint_c: f64,
         seconds: f64,
     ) -> Vec<f64> {
+        closed_loop_with(truth, model, MpcConfig::default(), setpoint_c, seconds)
+    }
+
+    fn closed_loop_with(
+        truth: PlantParams,
+        model: &PlantParams,
+        cfg: MpcConfig,
+        setpoint_c: f64,
+        seconds: f64,
+    ) -> Vec<f64> {
         let mut plant = Plant::new(truth, 3);
-        let mut mpc = Mpc::new(model, MpcConfig::default());
+        let mut mpc = Mpc::new(model, cfg);
         let mut b = ObservationBuilder::new();
         let mut temps = Vec::new();
         for k in 0..(seconds / 0.5) as usize {
@@ -329,5 +371,34 @@ mod tests {
         let window = &temps[400..];
         let mean = window.iter().sum::<f64>() / window.len() as f64;
         assert!((mean - 55.0).abs() < 0.1, "offset: mean {mean}");
+    }
+
+    /// The reference is what keeps a model that underrates the lag from
+    /// overshooting: the model here knows a 1 s thermistor lag and no delay,
+    /// the spring has 2.5 s and 1 s. Charged against the setpoint itself the
+    /// plans heat until the model says the reading arrives, and the real
+    /// reading runs on past it.
+    #[test]
+    fn the_reference_trajectory_tempers_an_approach_the_model_gets_wrong() {
+        let mut truth = PlantParams::nominal();
+        truth.effects.sensor_lag = Some(SensorLag { tau_s: 2.5 });
+        truth.effects.actuation_delay = Some(ActuationDelay { delay_s: 1.0 });
+        let mut model = PlantParams::nominal();
+        model.effects.sensor_lag = Some(SensorLag { tau_s: 1.0 });
+        let peak = |reference_time_s: f64| {
+            let cfg = MpcConfig {
+                reference_time_s,
+                ..MpcConfig::default()
+            };
+            closed_loop_with(truth.clone(), &model, cfg, 40.0, 120.0)
+                .into_iter()
+                .fold(f64::MIN, f64::max)
+                - 40.0
+        };
+        let (without, with) = (peak(0.0), peak(MpcConfig::default().reference_time_s));
+        assert!(
+            with < 0.3 * without,
+            "overshoot {without:.2} °C against the setpoint, {with:.2} °C against the reference"
+        );
     }
 }
