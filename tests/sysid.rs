@@ -348,14 +348,23 @@ fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_co
         .map(|f| f.recording.as_str())
         .collect();
     assert_eq!(fitted, ["session", "experiment 1"]);
-    let n = experiments[0].rows.len();
-    assert_eq!(
-        a.report.fitted[1].samples + a.report.fitted[1].holdout_samples,
-        n
-    );
+    // Every row of each recording is either fitted or held out, and the report's
+    // held-out count is the two tails together.
+    for (f, rows) in a
+        .report
+        .fitted
+        .iter()
+        .zip([&session.rows, &experiments[0].rows])
+    {
+        assert_eq!(f.samples + f.holdout_samples, rows.len(), "{}", f.recording);
+    }
     assert_eq!(
         a.report.holdout_samples,
-        1440 + a.report.fitted[1].holdout_samples
+        a.report
+            .fitted
+            .iter()
+            .map(|f| f.holdout_samples)
+            .sum::<usize>()
     );
     for f in &a.report.fitted {
         assert!(

@@ -46,8 +46,8 @@ pub struct AdaptArgs {
 
 pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
-    let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
-    let experiments = super::read_experiments(&args.experiment)?;
+    let inputs =
+        super::RecordingArgs::read(&args.recording, args.holdout.as_deref(), &args.experiment)?;
     let train = args.training.resolve(smagrip::adapt::default_training)?;
     let old = args.controller.model.load()?;
     let settings = args.controller.settings()?;
@@ -79,11 +79,7 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let started = std::time::Instant::now();
-    let recordings = smagrip::sysid::Recordings {
-        session: &recording,
-        holdout: holdout.as_ref(),
-        experiments: &experiments,
-    };
+    let recordings = inputs.as_recordings();
     let mut adapted = adapt(&recordings, &base, Some(&old), &opts, |stage| match stage {
         Stage::Identifying => eprintln!("[1/3] identifying the plant (sysid) …"),
         Stage::Identified { effects } => eprintln!(

@@ -190,30 +190,42 @@ impl ControllerArg {
     }
 }
 
-/// Read `--recording` and the optional `--holdout` (sysid, adapt).
-pub fn read_recordings(
-    recording: &std::path::Path,
-    holdout: Option<&std::path::Path>,
-) -> anyhow::Result<(
-    smagrip::recording::Recording,
-    Option<smagrip::recording::Recording>,
-)> {
-    use smagrip::recording::Recording;
-    let read = |p: &std::path::Path| {
-        Recording::read_path(p).with_context(|| format!("reading {}", p.display()))
-    };
-    Ok((read(recording)?, holdout.map(read).transpose()?))
+/// The recordings `sysid` and `adapt` take: `--recording`, the optional
+/// `--holdout` and every `--experiment`, in the order given.
+pub struct RecordingArgs {
+    pub recording: smagrip::recording::Recording,
+    pub holdout: Option<smagrip::recording::Recording>,
+    pub experiments: Vec<smagrip::recording::Recording>,
 }
 
-/// The `--experiment` recordings of `sysid` and `adapt`, in the order given.
-pub fn read_experiments(paths: &[PathBuf]) -> anyhow::Result<Vec<smagrip::recording::Recording>> {
-    paths
-        .iter()
-        .map(|p| {
+impl RecordingArgs {
+    pub fn read(
+        recording: &std::path::Path,
+        holdout: Option<&std::path::Path>,
+        experiments: &[PathBuf],
+    ) -> anyhow::Result<RecordingArgs> {
+        let read = |p: &std::path::Path| {
             smagrip::recording::Recording::read_path(p)
                 .with_context(|| format!("reading {}", p.display()))
+        };
+        Ok(RecordingArgs {
+            recording: read(recording)?,
+            holdout: holdout.map(read).transpose()?,
+            experiments: experiments
+                .iter()
+                .map(|p| read(p))
+                .collect::<anyhow::Result<_>>()?,
         })
-        .collect()
+    }
+
+    /// The analysis's view of them.
+    pub fn as_recordings(&self) -> smagrip::sysid::Recordings<'_> {
+        smagrip::sysid::Recordings {
+            session: &self.recording,
+            holdout: self.holdout.as_ref(),
+            experiments: &self.experiments,
+        }
+    }
 }
 
 /// `--config FILE --episodes N --seed S`, shared by every subcommand that trains.

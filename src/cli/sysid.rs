@@ -3,7 +3,7 @@
 use super::PlantArg;
 use clap::Args;
 use smagrip::plant::EffectKind;
-use smagrip::sysid::{Recordings, SysidOptions, analyse_with_progress, report};
+use smagrip::sysid::{SysidOptions, analyse_with_progress, report};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -39,8 +39,8 @@ pub struct SysidArgs {
 
 pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
-    let (recording, holdout) = super::read_recordings(&args.recording, args.holdout.as_deref())?;
-    let experiments = super::read_experiments(&args.experiment)?;
+    let inputs =
+        super::RecordingArgs::read(&args.recording, args.holdout.as_deref(), &args.experiment)?;
     let mut opts = SysidOptions::default();
     if let Some(list) = &args.candidates {
         opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
@@ -56,11 +56,7 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     }
     let started = std::time::Instant::now();
     let mut last_round = String::new();
-    let recordings = Recordings {
-        session: &recording,
-        holdout: holdout.as_ref(),
-        experiments: &experiments,
-    };
+    let recordings = inputs.as_recordings();
     let mut analysis = analyse_with_progress(&recordings, &base, &opts, &mut |what: &str| {
         let elapsed = started.elapsed().as_secs_f64();
         if tty {

@@ -110,8 +110,6 @@ pub struct Mpc {
     last: Option<Action>,
     /// Integral trim added to the setpoint the plans aim at.
     trim: SetpointTrim,
-    /// The observer's reading when the plans were made: where the reference starts.
-    from_c: f64,
 }
 
 impl Mpc {
@@ -129,7 +127,6 @@ impl Mpc {
             observer: PlantObserver::new(model, cfg.observer),
             last: None,
             trim: SetpointTrim::new(cfg.trim()),
-            from_c: 0.0,
         }
     }
 
@@ -180,7 +177,9 @@ impl Mpc {
     fn stage_cost(&self, y: f64, setpoint_c: f64, dt_s: f64, ahead_s: f64) -> f64 {
         let target_c = setpoint_c + self.trim.trim_c();
         let reference_c = if self.cfg.reference_time_s > 0.0 {
-            target_c - (target_c - self.from_c) * (-ahead_s / self.cfg.reference_time_s).exp()
+            // From the observer's present reading (the plans do not move it).
+            let from_c = self.observer.estimate().sensed_c;
+            target_c - (target_c - from_c) * (-ahead_s / self.cfg.reference_time_s).exp()
         } else {
             target_c
         };
@@ -298,7 +297,6 @@ impl Controller for Mpc {
         // The trim integrates the filtered reading (the observer's), not the noisy one.
         self.trim
             .update(obs.setpoint_c, self.observer.estimate().sensed_c, period_s);
-        self.from_c = self.observer.estimate().sensed_c;
         let action = self.plan(obs.setpoint_c, period_s);
         self.last = Some(action);
         action

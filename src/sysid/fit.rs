@@ -77,6 +77,21 @@ impl Data {
     pub fn holdout_samples(&self) -> usize {
         self.holdout_ranges.iter().map(|r| r.len()).sum()
     }
+
+    /// RMS of measured − `sim` (a replay of the held-out trace) over `ranges`.
+    pub fn holdout_rmse_c<'r>(
+        &self,
+        sim: &[f64],
+        ranges: impl IntoIterator<Item = &'r std::ops::Range<usize>>,
+    ) -> f64 {
+        let r: Vec<f64> = ranges
+            .into_iter()
+            .flat_map(|range| {
+                residuals(&self.holdout.measured_c[range.clone()], &sim[range.clone()])
+            })
+            .collect();
+        rms(&r)
+    }
 }
 
 /// One fitted model structure.
@@ -171,17 +186,9 @@ impl Fitter<'_> {
             replay_into(&plant, &self.data.holdout, &mut sim);
             sim
         };
-        let holdout_res: Vec<f64> = self
+        let holdout_rmse_c = self
             .data
-            .holdout_ranges
-            .iter()
-            .flat_map(|range| {
-                residuals(
-                    &self.data.holdout.measured_c[range.clone()],
-                    &holdout_sim[range.clone()],
-                )
-            })
-            .collect();
+            .holdout_rmse_c(&holdout_sim, &self.data.holdout_ranges);
         let n = fit.residuals.len() as f64;
         let n_eff = (n / inflation).max(10.0);
         let k = space.len() as f64;
@@ -189,7 +196,7 @@ impl Fitter<'_> {
         ModelFit {
             space: space.clone(),
             rmse_c: rms(&fit.residuals),
-            holdout_rmse_c: rms(&holdout_res),
+            holdout_rmse_c,
             bic,
             std_theta,
             correlation,

@@ -192,6 +192,13 @@ pub struct SysidReport {
     pub spring: Option<String>,
 }
 
+impl SysidReport {
+    /// Samples fitted, over every recording.
+    pub fn fitted_samples(&self) -> usize {
+        self.fitted.iter().map(|f| f.samples).sum()
+    }
+}
+
 /// The full analysis with its fitted models (for figures and the plant file).
 pub struct Analysis {
     pub report: SysidReport,
@@ -457,17 +464,10 @@ pub fn analyse_with_progress(
     let fitted = data
         .fit
         .segment_ranges()
-        .into_iter()
         .enumerate()
         .zip(&data.holdout_ranges)
         .map(|((i, range), held)| {
-            let held_rmse = |m: &ModelFit| {
-                let r: Vec<f64> = held
-                    .clone()
-                    .map(|k| data.holdout.measured_c[k] - m.holdout_sim[k])
-                    .collect();
-                fit::rms(&r)
-            };
+            let held_rmse = |m: &ModelFit| data.holdout_rmse_c(&m.holdout_sim, [held]);
             FittedRecording {
                 recording: if i == 0 {
                     "session".to_owned()

@@ -48,7 +48,6 @@ pub fn measured_slope(trace: &Trace) -> Vec<f64> {
     // Within each recording: a slope across the seam of two would be meaningless.
     trace
         .segment_ranges()
-        .into_iter()
         .flat_map(|range| range.clone().map(move |k| (k, range.clone())))
         .map(|(k, range)| {
             let a = k.saturating_sub(2).max(range.start);

@@ -90,15 +90,11 @@ impl Trace {
     }
 
     /// The sample ranges of the segments, in order.
-    pub fn segment_ranges(&self) -> Vec<std::ops::Range<usize>> {
-        self.segments
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let end = self.segments.get(i + 1).map_or(self.len(), |n| n.start);
-                s.start..end
-            })
-            .collect()
+    pub fn segment_ranges(&self) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        self.segments.iter().enumerate().map(|(i, s)| {
+            let end = self.segments.get(i + 1).map_or(self.len(), |n| n.start);
+            s.start..end
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -203,7 +199,10 @@ mod tests {
         let second = Trace::from_rows(&simulate(&p, 41.0, 25));
         let both = first.clone().then(&second);
         assert_eq!(both.segments.len(), 2);
-        assert_eq!(both.segment_ranges(), vec![0..400, 400..800]);
+        assert_eq!(
+            both.segment_ranges().collect::<Vec<_>>(),
+            [0..400, 400..800]
+        );
         assert!(
             both.t_s.windows(2).all(|w| w[1] > w[0]),
             "times stay monotonic"

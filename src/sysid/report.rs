@@ -48,7 +48,7 @@ pub fn plant_file_text(a: &Analysis) -> String {
     let _ = writeln!(
         out,
         "# Calibrated on {} samples; held-out RMSE {:.3} °C (calibrated nominal model: {:.3} °C).",
-        r.fitted.iter().map(|f| f.samples).sum::<usize>(),
+        r.fitted_samples(),
         r.improved.holdout_rmse_c,
         r.nominal.holdout_rmse_c
     );
@@ -118,7 +118,7 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     let _ = writeln!(
         out,
         "{} samples fitted by open-loop replay of the recorded actuations; held out: {} ({} samples). Measurement noise estimated at {:.3} °C. Analysis took {:.1} s.\n",
-        r.fitted.iter().map(|f| f.samples).sum::<usize>(),
+        r.fitted_samples(),
         holdout,
         r.holdout_samples,
         r.noise_c,
