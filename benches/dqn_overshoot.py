@@ -9,6 +9,10 @@ the nominal plant, synth all eight effects at seeds 1-9 and synth lag + delay at
     python3 benches/dqn_overshoot.py [--bin target/release/smagrip] [EVAL ARGS...]
     python3 benches/dqn_overshoot.py --controller dqn
     python3 benches/dqn_overshoot.py --controller dqn --controller-config models/dqn-network-only.toml
+    python3 benches/dqn_overshoot.py --tuning --controller dqn --model D/dqn.onnx
+
+`--tuning` pools the 96 tests that DQN-side changes are tuned on instead (synth all eight effects
+at seeds 4-9, lag + delay at seeds 3-8: none of issue #11's acceptance plants).
 
 Every figure is `smagrip eval ... --json` (docs/eval.md).
 """
@@ -18,6 +22,15 @@ import sys
 
 ALL = ("sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,"
        "ambient_drift,radiation,power_dependence")
+
+
+def tuning_plants():
+    """The 12 tuning plants, as (name, `smagrip eval` arguments)."""
+    plants = [(f"all eight s{s}", ["--synth-effects", ALL, "--synth-seed", str(s)])
+              for s in range(4, 10)]
+    plants += [(f"lag+delay s{s}", ["--synth-effects", "sensor_lag,actuation_delay",
+                                    "--synth-seed", str(s)]) for s in range(3, 9)]
+    return plants
 
 
 def pooled_plants():
@@ -39,9 +52,10 @@ def binary_and_args(argv):
 
 
 def main(argv):
-    binary, args = binary_and_args(argv)
+    tuning = argv[:1] == ["--tuning"]
+    binary, args = binary_and_args(argv[1:] if tuning else argv)
     overshoot, error = [], []
-    for _, plant in pooled_plants():
+    for _, plant in (tuning_plants() if tuning else pooled_plants()):
         out = subprocess.run([binary, "eval", "--json", *args, *plant],
                              capture_output=True, text=True, check=True).stdout
         for test in json.loads(out)["setpoints"]:

@@ -54,6 +54,11 @@ pub struct RewardConfig {
     pub goal_band_c: f64,
     /// r_switching when the action changes.
     pub switching_penalty: f64,
+    /// Charged per percentage point the heater duty jumps between two steps
+    /// (≤ 0; 0 in the paper). The flat `switching_penalty` costs a 0 → 60 %
+    /// jump the same as 20 → 30 %; this makes holding with neighbouring duty
+    /// levels cheaper than a wide limit cycle.
+    pub duty_change_penalty_per_pct: f64,
     /// r_cooling for the FAN ON action.
     pub fan_bonus: f64,
     /// How the goal is rewarded (the paper's termination, or holding).
@@ -97,6 +102,7 @@ impl Default for RewardConfig {
             goal_reward: 10.0,
             goal_band_c: 0.5,
             switching_penalty: -2.0,
+            duty_change_penalty_per_pct: 0.0,
             fan_bonus: 2.0,
             goal_mode: GoalMode::Hold,
             temperature: RewardedTemperature::Spring,
@@ -133,8 +139,9 @@ impl RewardConfig {
         if in_goal {
             r += self.goal_reward;
         }
-        if previous.is_some_and(|p| p != action) {
+        if let Some(p) = previous.filter(|&p| p != action) {
             r += self.switching_penalty;
+            r += self.duty_change_penalty_per_pct * (action.duty_pct() - p.duty_pct()).abs();
         }
         if action.is_fan() {
             r += self.fan_bonus;
@@ -180,6 +187,11 @@ pub fn definition_fingerprint(
         // The paper's (and the first models') wording has no suffix.
         RewardedTemperature::Spring => "",
         RewardedTemperature::Reading => ",on=reading",
+    } + &if reward.duty_change_penalty_per_pct == 0.0 {
+        // Models trained before the term existed keep their wording.
+        String::new()
+    } else {
+        format!(",dutychange{}", reward.duty_change_penalty_per_pct)
     }
 }
 
@@ -200,5 +212,33 @@ mod tests {
         // Outside the envelope.
         assert!((r.reward(81.0, 70.0, a3, None).total - (-100.0 - 60.0 - 12.1)).abs() < 1e-9);
         assert!((r.reward(24.0, 35.0, a3, None).total - (-100.0 - 12.1)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_duty_change_penalty_charges_the_size_of_the_jump_not_the_fact_of_it() {
+        let r = RewardConfig {
+            duty_change_penalty_per_pct: -0.05,
+            ..RewardConfig::default()
+        };
+        let at = |to: Action, from: Action| r.reward(50.0, 50.0, to, Some(from)).total;
+        let hold = at(Action::heat_level(3), Action::heat_level(3));
+        // 30 → 40 %: the flat −2 and 10 points at −0.05.
+        let small = at(Action::heat_level(4), Action::heat_level(3));
+        assert!(
+            (small - (hold - 2.0 - 0.5)).abs() < 1e-9,
+            "{small} vs {hold}"
+        );
+        // 0 → 60 %: the same flat −2, six times the jump.
+        let wide = at(Action::heat_level(6), Action::heat_level(0));
+        assert!((wide - (hold - 2.0 - 3.0)).abs() < 1e-9, "{wide}");
+        // The fan runs at 0 % duty: 60 % → fan is a 60-point jump (+2 fan bonus).
+        let fan = at(Action::FAN_ON, Action::heat_level(6));
+        assert!((fan - (hold - 2.0 - 3.0 + 2.0)).abs() < 1e-9, "{fan}");
+        // Off by default, and then the definition keeps the wording of older models.
+        let paper = RewardConfig::default();
+        let obs = ObservationSpec::Paper;
+        let scaling = StateScaling::default();
+        assert!(!definition_fingerprint(&obs, &scaling, &paper).contains("dutychange"));
+        assert!(definition_fingerprint(&obs, &scaling, &r).ends_with(",dutychange-0.05"));
     }
 }

@@ -719,6 +719,16 @@ mod tests {
                 ..TrainConfig::default().reward
             }
         );
+        for (name, per_pct) in [("h12", -0.05), ("h13", -0.1)] {
+            assert_eq!(
+                load(name).reward,
+                RewardConfig {
+                    duty_change_penalty_per_pct: per_pct,
+                    ..TrainConfig::default().reward
+                },
+                "{name}"
+            );
+        }
         for entry in std::fs::read_dir(&dir).expect("models/ablation") {
             let path = entry.expect("entry").path();
             let name = path
