@@ -8,6 +8,9 @@
 #
 #   bash benches/sysid_experiment.sh [SMAGRIP_BINARY] [WORK_DIR] > experiment.tsv
 #   CASES="radiation:3 all:6" bash benches/sysid_experiment.sh    # a subset
+#   ROOM_OFFSET_C=3 ROOM_PER_EXPERIMENT=1 CASES="radiation:3 all:4 all:6" bash benches/sysid_experiment.sh
+#     the experiment played in a room 3 °C warmer (`synth --room-offset-c`), and fitted with a
+#     room of its own (`sysid --room-per-experiment`; without ROOM_PER_EXPERIMENT: one room)
 #
 # Default cases: radiation at seed 3 and all eight effects at seeds 1–6. About 3 minutes on 2 cores
 # (release build); recordings are kept in WORK_DIR.
@@ -20,7 +23,8 @@ summary='
 import json, sys
 j = json.load(open(sys.argv[1]))
 named = ",".join(sorted(f["effect"] for f in j["findings"])) or "-"
-per = " ".join("%s=%.3f" % (f["recording"].replace(" ", ""), f["improved_holdout_rmse_c"]) for f in j["fitted"])
+per = " ".join("%s=%.3f%s" % (f["recording"].replace(" ", ""), f["improved_holdout_rmse_c"],
+               " room%+.2f" % f["room_offset_c"] if "room_offset_c" in f else "") for f in j["fitted"])
 print("%.3f→%.3f\t%s\t%s\t%.1f" % (j["nominal"]["holdout_rmse_c"], j["improved"]["holdout_rmse_c"], named, per, j["elapsed_s"]))
 '
 for case in ${CASES:-radiation:3 all:1 all:2 all:3 all:4 all:5 all:6}; do
@@ -34,9 +38,11 @@ for case in ${CASES:-radiation:3 all:1 all:2 all:3 all:4 all:5 all:6}; do
   alone=$(python3 -c "$summary" "$base.json" | cut -f1,2)
   if "$BIN" excite --report "$base.report/report.json" --out "$base.experiment.toml" >"$base.excite.txt" 2>&1; then
     proposed=$(sed -e 's/^[^:]*: //' "$base.excite.txt" | tail -1)
+    x="$base.experiment${ROOM_OFFSET_C:+.room$ROOM_OFFSET_C}"
     "$BIN" synth --effects "$effects" --seed "$seed" --session 1 --schedule "$base.experiment.toml" \
-      --out "$base.experiment.csv" >/dev/null 2>&1
-    "$BIN" sysid --recording "$base.csv" --experiment "$base.experiment.csv" --json >"$base.both.json" 2>/dev/null
+      --room-offset-c "${ROOM_OFFSET_C:-0}" --out "$x.csv" >/dev/null 2>&1
+    "$BIN" sysid --recording "$base.csv" --experiment "$x.csv" \
+      ${ROOM_PER_EXPERIMENT:+--room-per-experiment} --json >"$base.both.json" 2>/dev/null
     together=$(python3 -c "$summary" "$base.both.json")
   else
     proposed=-

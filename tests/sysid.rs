@@ -377,6 +377,77 @@ fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_co
     }
 }
 
+/// The same experiment run on another day, in a room 3 °C warmer: with one
+/// room for both recordings the fit is wrong (the experiment's warmth is taken
+/// for something else and its held-out part misses by more than the effect);
+/// with `room_per_experiment` the offset comes out at the 3 °C the generator
+/// added and radiation is named alone again, ε within tolerance.
+#[test]
+fn an_experiment_in_a_warmer_room_is_fitted_with_a_room_of_its_own() {
+    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
+    let (experiment, _) = generate(&SynthConfig {
+        session: 1,
+        room_offset_c: 3.0,
+        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
+            EffectKind::Radiation,
+        ])),
+        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+    });
+    let experiments = [experiment];
+    let analyse = |room_per_experiment: bool| {
+        smagrip::sysid::analyse_with_progress(
+            &Recordings {
+                session: &session,
+                holdout: None,
+                experiments: &experiments,
+            },
+            &PlantParams::nominal(),
+            &SysidOptions {
+                room_per_experiment,
+                ..SysidOptions::default()
+            },
+            &mut |_| {},
+        )
+        .expect("analysis runs")
+    };
+    let shared = analyse(false);
+    let own = analyse(true);
+    assert_ne!(named(&shared), vec![EffectKind::Radiation]);
+    assert!(
+        shared.report.improved.holdout_rmse_c > 5.0 * own.report.improved.holdout_rmse_c,
+        "one room: held out {:.3} °C; a room each: {:.3} °C",
+        shared.report.improved.holdout_rmse_c,
+        own.report.improved.holdout_rmse_c
+    );
+    assert!(shared.report.fitted[1].room_offset_c.is_none());
+    assert_eq!(named(&own), vec![EffectKind::Radiation]);
+    check_recovery(&own, &truth, EffectKind::Radiation);
+    let room = &own.report.fitted[1];
+    let offset = room.room_offset_c.expect("the experiment's room");
+    assert!((offset - 3.0).abs() < 0.2, "room offset {offset:.3} °C");
+    assert!(room.room_offset_std_c.is_some_and(f64::is_finite));
+    assert!(
+        own.report.fitted[0].room_offset_c.is_none(),
+        "the session's room is the plant's"
+    );
+    for f in &own.report.fitted {
+        assert!(
+            f.improved_holdout_rmse_c < 1.5 * own.report.noise_c,
+            "{}: held out {:.3} °C, noise {:.3} °C",
+            f.recording,
+            f.improved_holdout_rmse_c,
+            own.report.noise_c
+        );
+    }
+    // The plant file is the session's: its room, not the experiment's.
+    let ambient_c = own.improved.plant.environment.ambient_c;
+    assert!(
+        (ambient_c - truth.base.environment.ambient_c).abs() < 0.5,
+        "room {ambient_c:.2} °C, truth {:.2} °C",
+        truth.base.environment.ambient_c
+    );
+}
+
 #[test]
 fn no_hidden_effect_no_findings() {
     for seed in 1..=3 {
@@ -615,6 +686,61 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     let md =
         std::fs::read_to_string(std::path::Path::new(&both_dir).join("report.md")).expect("report");
     assert!(md.contains("| experiment 1 |"), "{md}");
+    assert!(md.contains("one room for all of them"), "{md}");
+    // The experiment on another day, 2 °C warmer, fitted with a room of its own.
+    let warm = smagrip(&[
+        "synth",
+        "--minutes",
+        "1",
+        "--session",
+        "1",
+        "--room-offset-c",
+        "2",
+        "--out",
+        &path("warm.csv"),
+    ]);
+    assert!(
+        warm.status.success(),
+        "{}",
+        String::from_utf8_lossy(&warm.stderr)
+    );
+    let own_dir = path("own-room");
+    let own = smagrip(&[
+        "sysid",
+        "--recording",
+        &session,
+        "--experiment",
+        &path("warm.csv"),
+        "--room-per-experiment",
+        "--out",
+        &own_dir,
+    ]);
+    assert!(
+        own.status.success(),
+        "{}",
+        String::from_utf8_lossy(&own.stderr)
+    );
+    let printed = String::from_utf8_lossy(&own.stdout);
+    assert!(printed.contains("its room: +"), "{printed}");
+    let own_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(std::path::Path::new(&own_dir).join("report.json"))
+            .expect("report.json"),
+    )
+    .expect("JSON");
+    let offset = own_json["fitted"][1]["room_offset_c"]
+        .as_f64()
+        .expect("the experiment's room offset");
+    assert!(offset > 1.0, "{offset}");
+    assert!(own_json["fitted"][0].get("room_offset_c").is_none());
+    let own_md =
+        std::fs::read_to_string(std::path::Path::new(&own_dir).join("report.md")).expect("report");
+    assert!(own_md.contains("room fitted as an offset"), "{own_md}");
+    let lonely = smagrip(&["sysid", "--recording", &session, "--room-per-experiment"]);
+    assert!(!lonely.status.success());
+    assert!(String::from_utf8_lossy(&lonely.stderr).contains("--experiment"));
+    let far = smagrip(&["synth", "--room-offset-c", "40", "--out", &path("far.csv")]);
+    assert!(!far.status.success());
+    assert!(String::from_utf8_lossy(&far.stderr).contains("--room-offset-c must be within"));
     // An experiment too short to fit, and one that is not there: clear errors naming it.
     std::fs::write(
         path("tiny.csv"),

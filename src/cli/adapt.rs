@@ -20,6 +20,9 @@ pub struct AdaptArgs {
     /// with the recording (as `sysid --experiment`); repeat for several.
     #[arg(long, value_name = "CSV")]
     pub experiment: Vec<PathBuf>,
+    /// Each --experiment ran in a room of its own temperature (as `sysid --room-per-experiment`).
+    #[arg(long, requires = "experiment")]
+    pub room_per_experiment: bool,
     /// Write dqn.onnx, dqn.card.json, improved-plant.toml, report.md, sysid/ and figures here.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -57,7 +60,10 @@ pub fn run(args: AdaptArgs) -> anyhow::Result<()> {
         args.trusted_holdout_rmse_c
     );
     let opts = AdaptOptions {
-        sysid: SysidOptions::default(),
+        sysid: SysidOptions {
+            room_per_experiment: args.room_per_experiment,
+            ..SysidOptions::default()
+        },
         train,
         eval_seed: 1,
         controllers: settings,

@@ -31,6 +31,15 @@ pub struct SynthArgs {
     /// random excitation; the recording lasts as long as the experiment (--minutes is ignored).
     #[arg(long, value_name = "TOML")]
     pub schedule: Option<PathBuf>,
+    /// This session's room is this much warmer (°C; negative: colder) than the plant's: the
+    /// same gripper recorded on another day.
+    #[arg(
+        long,
+        value_name = "C",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub room_offset_c: f64,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
@@ -49,8 +58,14 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         .as_ref()
         .map(|p| Experiment::load(p, &safety))
         .transpose()?;
+    anyhow::ensure!(
+        args.room_offset_c.is_finite() && args.room_offset_c.abs() <= 15.0,
+        "--room-offset-c must be within ±15 °C, got {}",
+        args.room_offset_c
+    );
     let cfg = SynthConfig {
         session: args.session,
+        room_offset_c: args.room_offset_c,
         ventilated_chamber: args.ventilated_chamber,
         experiment,
         ..SynthConfig::new(effects, args.seed, args.minutes)

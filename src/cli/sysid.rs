@@ -20,6 +20,10 @@ pub struct SysidArgs {
     /// Its last 30 % is held out with the session's.
     #[arg(long, value_name = "CSV")]
     pub experiment: Vec<PathBuf>,
+    /// Each --experiment ran in a room of its own temperature (another day, another hour): fit
+    /// one offset from the session's room per experiment instead of one room for all.
+    #[arg(long, requires = "experiment")]
+    pub room_per_experiment: bool,
     #[command(flatten)]
     pub plant: PlantArg,
     /// Write improved-plant.toml, report.md, figures and report.json here.
@@ -41,7 +45,10 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
     let base = args.plant.load()?;
     let inputs =
         super::RecordingArgs::read(&args.recording, args.holdout.as_deref(), &args.experiment)?;
-    let mut opts = SysidOptions::default();
+    let mut opts = SysidOptions {
+        room_per_experiment: args.room_per_experiment,
+        ..SysidOptions::default()
+    };
     if let Some(list) = &args.candidates {
         opts.candidates = EffectKind::parse_list(list).map_err(anyhow::Error::msg)?;
     }
@@ -125,6 +132,9 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
                 f.improved_holdout_rmse_c,
                 f.holdout_samples
             );
+            if let (Some(v), Some(s)) = (f.room_offset_c, f.room_offset_std_c) {
+                println!("    its room: {v:+.2} ± {s:.3} °C from the session's");
+            }
         }
     }
     println!(

@@ -40,6 +40,9 @@ pub struct SynthConfig {
     /// (`minutes` is then the experiment's length): what `smagrip excite`
     /// proposes, run on the concealed plant.
     pub experiment: Option<Experiment>,
+    /// This session's room is this much warmer than the plant's draw, °C
+    /// (the same gripper on another day).
+    pub room_offset_c: f64,
 }
 
 impl SynthConfig {
@@ -52,6 +55,7 @@ impl SynthConfig {
             period_s: 0.5,
             ventilated_chamber: false,
             experiment: None,
+            room_offset_c: 0.0,
         }
     }
 }
@@ -71,6 +75,7 @@ const EXCITATION_CEILING_C: f64 = 75.0;
 /// Record one session of the concealed-effect plant.
 pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     let mut spec = TruthSpec::draw(&cfg.effects, cfg.seed);
+    spec.base.environment.ambient_c += cfg.room_offset_c;
     if let Some(e) = spec.hidden.enclosure_heating.as_mut() {
         e.ventilated = cfg.ventilated_chamber;
     }

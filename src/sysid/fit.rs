@@ -162,7 +162,12 @@ impl Fitter<'_> {
             return vec![f64::INFINITY; self.data.fit.len()];
         }
         let mut sim = Vec::new();
-        replay_into(&plant, &self.data.fit, &mut sim);
+        replay_into(
+            &plant,
+            &self.data.fit,
+            &space.room_offsets_c(theta),
+            &mut sim,
+        );
         residuals(&self.data.fit.measured_c, &sim)
     }
 
@@ -183,7 +188,8 @@ impl Fitter<'_> {
         let plant = space.plant(&self.base, &fit.theta);
         let holdout_sim = {
             let mut sim = Vec::new();
-            replay_into(&plant, &self.data.holdout, &mut sim);
+            let rooms = space.room_offsets_c(&fit.theta);
+            replay_into(&plant, &self.data.holdout, &rooms, &mut sim);
             sim
         };
         let holdout_rmse_c = self
@@ -213,7 +219,7 @@ impl Fitter<'_> {
     pub fn start_with(&self, current: &ModelFit, effect: EffectKind) -> (Space, Vec<f64>) {
         let mut effects = current.space.effects.clone();
         effects.push(effect);
-        let space = Space::new(&effects);
+        let space = current.space.with_effects(&effects);
         // Start from the current model's nominal parameters and from the plant
         // file's: a mis-specified fit can park them far from the truth.
         let mut from_current = current.plant.clone();
@@ -233,10 +239,13 @@ impl Fitter<'_> {
         let mut best: Option<(f64, Vec<f64>)> = None;
         let c = candidate(effect);
         let Some(range) = space.range_of(effect) else {
-            return (space.clone(), space.theta_of(&from_current));
+            let mut theta = space.theta_of(&from_current);
+            space.carry_room_offsets(&mut theta, &current.space, &current.theta);
+            return (space.clone(), theta);
         };
         for origin in [&from_current, &from_file, &fresh] {
-            let origin_theta = space.theta_of(origin);
+            let mut origin_theta = space.theta_of(origin);
+            space.carry_room_offsets(&mut origin_theta, &current.space, &current.theta);
             for start in (c.grid)() {
                 let mut theta = origin_theta.clone();
                 for ((t, v), p) in theta[range.clone()].iter_mut().zip(&start).zip(c.params) {
@@ -248,8 +257,14 @@ impl Fitter<'_> {
                 }
             }
         }
-        let base = from_current;
-        let theta = best.map_or_else(|| space.theta_of(&base), |(_, t)| t);
+        let theta = best.map_or_else(
+            || {
+                let mut t = space.theta_of(&from_current);
+                space.carry_room_offsets(&mut t, &current.space, &current.theta);
+                t
+            },
+            |(_, t)| t,
+        );
         (space, theta)
     }
 }

@@ -77,6 +77,10 @@ pub struct SysidOptions {
     /// RK4 sub-step bound used while fitting (accuracy vs speed; the plant
     /// file written keeps the base plant's own bound).
     pub fit_substep_s: f64,
+    /// Each experiment recording ran in a room of its own temperature: fit
+    /// one offset from the session's room per experiment (`--room-per-experiment`).
+    /// Off, all recordings share one room.
+    pub room_per_experiment: bool,
 }
 
 impl Default for SysidOptions {
@@ -86,6 +90,7 @@ impl Default for SysidOptions {
             min_holdout_gain: 0.10,
             candidates: EffectKind::ALL.to_vec(),
             fit_substep_s: 0.25,
+            room_per_experiment: false,
         }
     }
 }
@@ -127,6 +132,12 @@ pub struct FittedRecording {
     pub holdout_samples: usize,
     pub nominal_holdout_rmse_c: f64,
     pub improved_holdout_rmse_c: f64,
+    /// With `room_per_experiment`, an experiment's room relative to the session's
+    /// under the improved model, °C, and its standard error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub room_offset_c: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub room_offset_std_c: Option<f64>,
 }
 
 /// A named missing mechanism.
@@ -336,7 +347,12 @@ pub fn analyse_with_progress(
 
     // 1. Calibrate the paper's model.
     progress("calibrating the nominal model");
-    let nominal_space = Space::new(&[]);
+    let rooms = if opts.room_per_experiment {
+        recordings.experiments.len()
+    } else {
+        0
+    };
+    let nominal_space = Space::new(&[]).with_room_offsets(rooms);
     let nominal = fitter.fit(&nominal_space, &nominal_space.theta_of(base));
     let fit_range = 0..data.fit.len();
     let mismatch = regimes::breakdown(&data.fit, &nominal.residuals, fit_range.clone());
@@ -468,6 +484,8 @@ pub fn analyse_with_progress(
         .zip(&data.holdout_ranges)
         .map(|((i, range), held)| {
             let held_rmse = |m: &ModelFit| data.holdout_rmse_c(&m.holdout_sim, [held]);
+            // θ ends with the experiments' room offsets, in order (°C: a linear transform).
+            let room = (i > 0 && rooms > 0).then(|| current.theta.len() - rooms + (i - 1));
             FittedRecording {
                 recording: if i == 0 {
                     "session".to_owned()
@@ -480,6 +498,8 @@ pub fn analyse_with_progress(
                 holdout_samples: held.len(),
                 nominal_holdout_rmse_c: held_rmse(&nominal),
                 improved_holdout_rmse_c: held_rmse(&current),
+                room_offset_c: room.map(|j| current.theta[j]),
+                room_offset_std_c: room.map(|j| current.std_theta[j]),
             }
         })
         .collect();

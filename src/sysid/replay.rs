@@ -117,16 +117,29 @@ impl Trace {
 /// Simulated sensed temperature at every sample of `trace`.
 pub fn replay(params: &PlantParams, trace: &Trace) -> Vec<f64> {
     let mut out = Vec::with_capacity(trace.len());
-    replay_into(params, trace, &mut out);
+    replay_into(params, trace, &[], &mut out);
     out
 }
 
 /// [`replay`] into a reused buffer (the fitter calls it thousands of times).
-/// Each segment starts a fresh plant at its first reading.
-pub fn replay_into(params: &PlantParams, trace: &Trace, out: &mut Vec<f64>) {
+/// Each segment starts a fresh plant at its first reading, in a room
+/// `room_offsets_c[k]` warmer than `params`' for segment `k` (missing: 0).
+pub fn replay_into(
+    params: &PlantParams,
+    trace: &Trace,
+    room_offsets_c: &[f64],
+    out: &mut Vec<f64>,
+) {
     out.clear();
-    for (segment, range) in trace.segments.iter().zip(trace.segment_ranges()) {
-        let mut plant = Plant::new(params.clone(), 0);
+    for (k, (segment, range)) in trace
+        .segments
+        .iter()
+        .zip(trace.segment_ranges())
+        .enumerate()
+    {
+        let mut segment_params = params.clone();
+        segment_params.environment.ambient_c += room_offsets_c.get(k).copied().unwrap_or(0.0);
+        let mut plant = Plant::new(segment_params, 0);
         plant.set_temperature(segment.start_c);
         let t0 = trace.t_s.get(range.start).copied().unwrap_or(0.0);
         for k in range.clone() {
@@ -216,6 +229,22 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(worst < 1e-9, "{worst}");
+        // A second segment in a room 3 °C warmer is the second recording replayed in that room.
+        let mut warmer = p.clone();
+        warmer.environment.ambient_c += 3.0;
+        let shifted = {
+            let mut out = Vec::new();
+            replay_into(&p, &both, &[0.0, 3.0], &mut out);
+            out
+        };
+        assert_eq!(shifted[..400], sim[..400]);
+        let worst_warm = shifted[400..]
+            .iter()
+            .zip(&replay(&warmer, &second))
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst_warm < 1e-9, "{worst_warm}");
+        assert!(shifted[799] > sim[799] + 0.5, "the warmer room shows");
         // …and it reproduces the measured second recording, started at 41 °C.
         assert!((sim[400] - 41.0).abs() < 1e-9);
         let worst_measured = sim[400..]

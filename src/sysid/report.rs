@@ -127,12 +127,22 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
     if r.fitted.len() > 1 {
         let _ = writeln!(
             out,
-            "Fitted together, each replayed from its own first reading (each experiment's last 30 % is held out with the session's):\n\n| recording | samples fitted | RMSE nominal → improved (°C) | samples held out | held-out RMSE nominal → improved (°C) |\n|---|---|---|---|---|"
+            "Fitted together, each replayed from its own first reading (each experiment's last 30 % is held out with the session's){}:\n\n| recording | samples fitted | RMSE nominal → improved (°C) | samples held out | held-out RMSE nominal → improved (°C) | room vs the session's (°C) |\n|---|---|---|---|---|---|",
+            if r.fitted.iter().any(|f| f.room_offset_c.is_some()) {
+                "; each experiment's room fitted as an offset from the session's"
+            } else {
+                "; one room for all of them"
+            }
         );
         for f in &r.fitted {
+            let room = match (f.room_offset_c, f.room_offset_std_c) {
+                (Some(v), Some(s)) => format!("{v:+.2} ± {s:.3}"),
+                _ if f.recording == "session" => "—".to_owned(),
+                _ => "shared".to_owned(),
+            };
             let _ = writeln!(
                 out,
-                "| {} | {} | {:.3} → {:.3} | {} | {:.3} → {:.3} |",
+                "| {} | {} | {:.3} → {:.3} | {} | {:.3} → {:.3} | {room} |",
                 f.recording,
                 f.samples,
                 f.nominal_rmse_c,

@@ -147,12 +147,13 @@ fn score(
 fn warm_pair(current: &ModelFit, pair: [(EffectKind, &ModelFit); 2]) -> (Space, Vec<f64>) {
     let mut effects = current.space.effects.clone();
     effects.extend(pair.iter().map(|(e, _)| *e));
-    let space = Space::new(&effects);
+    let space = current.space.with_effects(&effects);
     let mut plant = current.plant.clone();
     for (e, _) in &pair {
         plant.effects.enable_default(*e);
     }
     let mut theta = space.theta_of(&plant);
+    space.carry_room_offsets(&mut theta, &current.space, &current.theta);
     for (e, single) in pair {
         if let (Some(to), Some(from)) = (space.range_of(e), single.space.range_of(e)) {
             theta[to].copy_from_slice(&single.theta[from]);
@@ -260,8 +261,9 @@ pub(crate) fn select(
                     describe(&effects)
                 ));
                 let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
-                let space = Space::new(&rest);
-                let theta = space.theta_of(&current.plant);
+                let space = current.space.with_effects(&rest);
+                let mut theta = space.theta_of(&current.plant);
+                space.carry_room_offsets(&mut theta, &current.space, &current.theta);
                 let without = fitter.fit(&space, &theta);
                 let loss = 1.0 - current.holdout_rmse_c / without.holdout_rmse_c;
                 if loss < gates.min_holdout_gain / 2.0 {

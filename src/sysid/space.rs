@@ -121,11 +121,17 @@ pub fn effect_params(kind: EffectKind) -> Vec<FreeParam> {
         .collect()
 }
 
-/// The parameter vector of one model structure (nominal + some effects).
+/// The parameter vector of one model structure (nominal + some effects), and
+/// optionally one room offset per experiment recording after them.
 #[derive(Debug, Clone)]
 pub struct Space {
     pub effects: Vec<EffectKind>,
     pub params: Vec<FreeParam>,
+    /// How many recordings after the first have a room of their own: θ ends
+    /// with that many offsets (°C) of their room from the first recording's
+    /// (`sysid --room-per-experiment`). They describe the recordings, not the
+    /// gripper, so they are not in the plant file and not in `params`.
+    pub room_offsets: usize,
 }
 
 impl Space {
@@ -137,18 +143,35 @@ impl Space {
         for e in &effects {
             params.extend(effect_params(*e));
         }
-        Space { effects, params }
+        Space {
+            effects,
+            params,
+            room_offsets: 0,
+        }
     }
 
+    /// The same space with `n` room offsets (one per recording after the first).
+    pub fn with_room_offsets(mut self, n: usize) -> Space {
+        self.room_offsets = n;
+        self
+    }
+
+    /// Another model structure over the same recordings (the same room offsets).
+    pub fn with_effects(&self, effects: &[EffectKind]) -> Space {
+        Space::new(effects).with_room_offsets(self.room_offsets)
+    }
+
+    /// Free parameters, the room offsets included.
     pub fn len(&self) -> usize {
-        self.params.len()
+        self.params.len() + self.room_offsets
     }
 
     pub fn is_empty(&self) -> bool {
-        self.params.is_empty()
+        self.len() == 0
     }
 
-    /// θ for a plant (effects not switched on in it start from their defaults).
+    /// θ for a plant (effects not switched on in it start from their defaults;
+    /// the room offsets from 0).
     pub fn theta_of(&self, plant: &PlantParams) -> Vec<f64> {
         let mut plant = plant.clone();
         for e in &self.effects {
@@ -159,6 +182,25 @@ impl Space {
             .iter()
             .zip(values)
             .map(|(fp, v)| fp.transform.to_theta(v))
+            .chain(std::iter::repeat_n(0.0, self.room_offsets))
+            .collect()
+    }
+
+    /// Start θ's room offsets where another fit of the same recordings left them.
+    pub fn carry_room_offsets(&self, theta: &mut [f64], from: &Space, from_theta: &[f64]) {
+        if from.room_offsets == self.room_offsets && self.room_offsets > 0 {
+            let n = self.room_offsets;
+            let (to, src) = (theta.len() - n, from_theta.len() - n);
+            theta[to..].copy_from_slice(&from_theta[src..]);
+        }
+    }
+
+    /// Each recording's room relative to the first's, °C (the first's is 0;
+    /// all 0 without room offsets). θ units are °C.
+    pub fn room_offsets_c(&self, theta: &[f64]) -> Vec<f64> {
+        let n = self.room_offsets;
+        std::iter::once(0.0)
+            .chain(theta[theta.len().saturating_sub(n)..].iter().copied())
             .collect()
     }
 
@@ -258,6 +300,27 @@ mod tests {
         }
         plant.validate().unwrap();
         assert!((plant.heat_capacity_j_per_k() - base.heat_capacity_j_per_k()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn room_offsets_ride_at_the_end_of_theta_and_stay_out_of_the_plant() {
+        let base = PlantParams::nominal();
+        let space = Space::new(&[EffectKind::Radiation]).with_room_offsets(2);
+        let mut theta = space.theta_of(&base);
+        assert_eq!(theta.len(), space.params.len() + 2);
+        assert_eq!(space.room_offsets_c(&theta), [0.0, 0.0, 0.0]);
+        let n = theta.len();
+        theta[n - 2] = 3.0;
+        theta[n - 1] = -1.5;
+        assert_eq!(space.room_offsets_c(&theta), [0.0, 3.0, -1.5]);
+        let plant = space.plant(&base, &theta);
+        assert_eq!(plant.environment.ambient_c, base.environment.ambient_c);
+        // Another structure of the same recordings starts from where this one left them.
+        let wider = space.with_effects(&[EffectKind::Radiation, EffectKind::SensorLag]);
+        let mut start = wider.theta_of(&base);
+        wider.carry_room_offsets(&mut start, &space, &theta);
+        assert_eq!(wider.room_offsets_c(&start), [0.0, 3.0, -1.5]);
+        assert_eq!(Space::new(&[]).room_offsets_c(&[1.0, 2.0, 3.0, 4.0]), [0.0]);
     }
 
     #[test]
