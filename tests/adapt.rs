@@ -125,6 +125,7 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
             "0.001",
             "--experiment",
             experiment.to_str().unwrap(),
+            "--room-per-experiment",
         ],
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -137,6 +138,11 @@ fn adapt_writes_a_loadable_model_a_plant_file_and_a_before_after_report() {
         "{}",
         sysid["fitted"]
     );
+    // The same room, fitted apart (`--room-per-experiment` reaches sysid): an offset near 0.
+    let offset = sysid["fitted"][1]["room_offset_c"]
+        .as_f64()
+        .expect("the experiment's room offset");
+    assert!(offset.abs() < 1.0, "{offset}");
     let report = std::fs::read_to_string(untrusted.join("report.md")).unwrap();
     assert!(
         report.contains("the improved plant predicts the held-out data with")
