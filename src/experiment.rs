@@ -28,6 +28,16 @@
 //! fan = true             # open loop: heater off, fan on
 //! duration_s = 8.0
 //! ```
+//!
+//! An open-loop heating hold is blind to the spring it heats: on a gripper
+//! with more power or a warmer room than the one it was designed on, it can
+//! run into the supervisor's hard limit, which latches the safe state and
+//! ends the experiment. So the player caps it: while a heating hold's reading
+//! is at or above the experiment's `ceiling_c` (top-level key; default
+//! [`DEFAULT_CEILING_C`], always at least [`CEILING_MARGIN_C`] under the
+//! supervisor's limit) the heater is off and the fan on, until the reading is
+//! [`CEILING_HYSTERESIS_C`] below it — what a lab's excitation script does,
+//! recorded as applied, so `sysid` fits what really happened.
 
 use crate::actions::Action;
 use crate::safety::SafetyConfig;
@@ -38,6 +48,12 @@ use std::path::Path;
 pub const MAX_DURATION_S: f64 = 24.0 * 3600.0;
 /// Most steps a file may hold.
 pub const MAX_STEPS: usize = 2000;
+/// Reading above which an open-loop heating hold is replaced by the fan, °C.
+pub const DEFAULT_CEILING_C: f64 = 75.0;
+/// The ceiling stays at least this far below the supervisor's hard limit, °C.
+pub const CEILING_MARGIN_C: f64 = 2.0;
+/// A capped hold heats again once the reading is this far below the ceiling, °C.
+pub const CEILING_HYSTERESIS_C: f64 = 3.0;
 
 /// One step of an experiment: exactly one of a setpoint, a duty or the fan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -130,6 +146,9 @@ pub enum ExperimentError {
     },
     #[error("{0}")]
     Invalid(String),
+    /// The top-level `ceiling_c` is wrong.
+    #[error("ceiling_c: {0}")]
+    Ceiling(String),
 }
 
 impl ExperimentError {
@@ -145,6 +164,7 @@ impl ExperimentError {
                     format!("{at}.{field}")
                 }
             }
+            ExperimentError::Ceiling(_) => "ceiling_c".to_owned(),
             _ => "step".to_owned(),
         }
     }
@@ -154,6 +174,10 @@ impl ExperimentError {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
+    /// Open-loop heating holds are replaced by the fan while the reading is at
+    /// or above this, °C (default 75, and at most the supervisor's limit − 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ceiling_c: Option<f64>,
     /// The steps, in the order they are played (`[[step]]` in the file).
     #[serde(rename = "step", default)]
     pub steps: Vec<Step>,
@@ -174,7 +198,18 @@ pub struct ExperimentProgress {
 
 impl Experiment {
     pub fn new(steps: Vec<Step>) -> Experiment {
-        Experiment { steps }
+        Experiment {
+            ceiling_c: None,
+            steps,
+        }
+    }
+
+    /// The ceiling the player caps heating holds at under a supervisor whose
+    /// hard limit is `max_c`.
+    pub fn ceiling_under(&self, max_c: f64) -> f64 {
+        self.ceiling_c
+            .unwrap_or(DEFAULT_CEILING_C)
+            .min(max_c - CEILING_MARGIN_C)
     }
 
     /// Every step, under `purpose`.
@@ -205,6 +240,15 @@ impl Experiment {
                 "{} steps; at most {MAX_STEPS}",
                 self.steps.len()
             )));
+        }
+        if let Some(c) = self.ceiling_c {
+            let top = max_c - CEILING_MARGIN_C;
+            if !(c.is_finite() && c > min_c && c <= top) {
+                return Err(ExperimentError::Ceiling(format!(
+                    "{c} °C; it must be above {min_c} °C and at most {top} °C \
+                     ({CEILING_MARGIN_C} °C under the supervisor's {max_c} °C limit)"
+                )));
+            }
         }
         for (i, s) in self.steps.iter().enumerate() {
             let index = i + 1;
@@ -310,6 +354,12 @@ impl Experiment {
 #[derive(Debug, Clone)]
 pub struct Player {
     experiment: Experiment,
+    ceiling_c: f64,
+    /// A heating hold is being replaced by the fan (until the reading falls
+    /// `CEILING_HYSTERESIS_C` below the ceiling).
+    capped: bool,
+    /// How many times a hold was capped.
+    caps: u32,
     duration_s: f64,
     first_setpoint_c: Option<f64>,
     start_t_s: Option<f64>,
@@ -319,8 +369,12 @@ pub struct Player {
 }
 
 impl Player {
-    pub fn new(experiment: Experiment) -> Player {
+    /// A player for `experiment` under a supervisor whose hard limit is `max_c`.
+    pub fn new(experiment: Experiment, max_c: f64) -> Player {
         Player {
+            ceiling_c: experiment.ceiling_under(max_c),
+            capped: false,
+            caps: 0,
             duration_s: experiment.duration_s(),
             first_setpoint_c: experiment.first_setpoint_c(),
             experiment,
@@ -359,6 +413,45 @@ impl Player {
         self.first_setpoint_c
     }
 
+    /// What an open-loop hold applies at `temp_c`: the hold, unless it heats
+    /// at or above the ceiling (then the fan, until the reading is
+    /// [`CEILING_HYSTERESIS_C`] below it). A hold that does not heat is never
+    /// changed; a reading that is not a number stops the heating (the
+    /// supervisor judges the sensor).
+    pub fn limit_hold(&mut self, hold: Action, temp_c: f64) -> Action {
+        if hold.duty_pct() <= 0.0 {
+            self.capped = false;
+            return hold;
+        }
+        if !temp_c.is_finite() {
+            return Action::OFF;
+        }
+        let release_c = self.ceiling_c - CEILING_HYSTERESIS_C;
+        let was = self.capped;
+        self.capped = temp_c >= self.ceiling_c || (self.capped && temp_c > release_c);
+        if self.capped && !was {
+            self.caps += 1;
+            if self.caps == 1 {
+                tracing::info!(
+                    temp_c,
+                    ceiling_c = self.ceiling_c,
+                    "experiment hold capped at its ceiling: heater off, fan on (logged once)"
+                );
+            }
+        }
+        if self.capped { Action::FAN_ON } else { hold }
+    }
+
+    /// How many times a heating hold has been capped so far.
+    pub fn caps(&self) -> u32 {
+        self.caps
+    }
+
+    /// The ceiling heating holds are capped at, °C.
+    pub fn ceiling_c(&self) -> f64 {
+        self.ceiling_c
+    }
+
     pub fn experiment(&self) -> &Experiment {
         &self.experiment
     }
@@ -378,7 +471,7 @@ mod tests {
 
     #[test]
     fn steps_follow_each_other_on_engine_time() {
-        let mut p = Player::new(sample());
+        let mut p = Player::new(sample(), 80.0);
         assert_eq!(p.at(100.0), Some(Directive::Setpoint(40.0)));
         assert_eq!(p.at(109.5), Some(Directive::Setpoint(40.0)));
         assert_eq!(p.at(110.0), Some(Directive::Hold(Action::heat_level(6))));
@@ -386,12 +479,12 @@ mod tests {
         assert_eq!(p.at(113.0), None);
         assert_eq!(sample().duration_s(), 13.0);
         // A tick that jumps over a whole step lands in the right one.
-        let mut q = Player::new(sample());
+        let mut q = Player::new(sample(), 80.0);
         assert_eq!(q.at(0.0), Some(Directive::Setpoint(40.0)));
         assert_eq!(q.at(12.5), Some(Directive::Hold(Action::FAN_ON)));
         assert_eq!(q.at(13.0), None);
         assert_eq!(sample().step_at(11.0, 0), Some((1, 12.0)));
-        let mut r = Player::new(sample());
+        let mut r = Player::new(sample(), 80.0);
         assert_eq!(r.progress().step, 1);
         r.at(5.0);
         r.at(15.5);
@@ -400,6 +493,29 @@ mod tests {
             (p.step, p.steps, p.elapsed_s, p.duration_s),
             (2, 3, 10.5, 13.0)
         );
+    }
+
+    #[test]
+    fn a_heating_hold_is_capped_at_the_ceiling_with_hysteresis() {
+        let mut p = Player::new(sample(), 80.0);
+        assert_eq!(p.ceiling_c(), DEFAULT_CEILING_C);
+        let full = Action::heat_level(10);
+        assert_eq!(p.limit_hold(full, 74.9), full);
+        assert_eq!(p.limit_hold(full, 75.0), Action::FAN_ON);
+        // Below the ceiling but inside the hysteresis: still cooling.
+        assert_eq!(p.limit_hold(full, 73.0), Action::FAN_ON);
+        assert_eq!(p.limit_hold(full, 72.0), full);
+        // Holds that do not heat are the experiment's own, whatever the reading.
+        assert_eq!(p.limit_hold(Action::FAN_ON, 79.0), Action::FAN_ON);
+        assert_eq!(p.limit_hold(Action::OFF, 79.0), Action::OFF);
+        assert_eq!(p.limit_hold(full, f64::NAN), Action::OFF);
+        // The file's ceiling, and never closer than the margin to the supervisor's limit.
+        let own = Experiment {
+            ceiling_c: Some(60.0),
+            ..sample()
+        };
+        assert_eq!(Player::new(own, 80.0).ceiling_c(), 60.0);
+        assert_eq!(Player::new(sample(), 70.0).ceiling_c(), 68.0);
     }
 
     #[test]

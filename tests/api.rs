@@ -919,6 +919,11 @@ async fn an_identification_experiment_plays_on_a_spring_and_is_recorded() {
         ),
         // Nothing to file the run under.
         (json!({"step": [{"fan": true, "duration_s": 5}]}), "step"),
+        // A ceiling for open-loop holds above what the supervisor's limit leaves.
+        (
+            json!({"ceiling_c": 90, "step": [{"setpoint_c": 40, "duration_s": 5}]}),
+            "ceiling_c",
+        ),
     ] {
         let (code, answer) = s
             .send_json(reqwest::Method::PUT, path, Some(body.clone()))

@@ -279,6 +279,67 @@ fn excite_writes_an_experiment_that_run_and_synth_play() {
     assert!(err.contains("step 1") && err.contains("duty_pct"), "{err}");
 }
 
+/// An open-loop hold the plant cannot take (100 % for a minute from 45 °C on the
+/// nominal plant, which would reach the supervisor's 80 °C limit and latch)
+/// is capped at the experiment's ceiling: the heater goes off and the fan on
+/// at 75 °C, the rows record what was applied, and the experiment plays to its
+/// end; a ceiling too close to the supervisor's limit is refused, naming it.
+#[test]
+fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    let steps = "[[step]]\nsetpoint_c = 45.0\nduration_s = 60.0\n\n\
+                 [[step]]\nduty_pct = 100\nduration_s = 60.0\n\n\
+                 [[step]]\nsetpoint_c = 40.0\nduration_s = 60.0\n";
+    std::fs::write(path("hot.toml"), steps).unwrap();
+    let out = smagrip(&[
+        "run",
+        "--lockstep",
+        "--schedule",
+        &path("hot.toml"),
+        "--record",
+        &path("hot.csv"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run =
+        smagrip::recording::Recording::read_path(std::path::Path::new(&path("hot.csv"))).unwrap();
+    // A latched fault would have ended the experiment (and the run) at the hold.
+    assert_eq!(run.rows.len(), 360, "all three steps played");
+    let hottest = run.rows.iter().map(|r| r.temp_c).fold(f64::MIN, f64::max);
+    assert!((75.0..78.0).contains(&hottest), "hottest reading {hottest}");
+    let hold: Vec<_> = run
+        .rows
+        .iter()
+        .filter(|r| (60.0..120.0).contains(&r.t_s))
+        .collect();
+    assert!(
+        hold.iter().any(|r| r.fan && r.duty_pct == 0.0),
+        "the cap is recorded"
+    );
+    assert!(
+        hold.iter().any(|r| r.duty_pct == 100.0),
+        "the hold heats below the cap"
+    );
+    assert!(
+        run.rows
+            .iter()
+            .any(|r| r.t_s > 120.0 && r.setpoint_c == Some(40.0))
+    );
+
+    std::fs::write(path("ceiling.toml"), format!("ceiling_c = 79.5\n{steps}")).unwrap();
+    let out = smagrip(&["run", "--lockstep", "--schedule", &path("ceiling.toml")]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("ceiling_c") && err.contains("at most 78"),
+        "{err}"
+    );
+}
+
 /// `serve --check-config` says whether the daemon would start, and with what;
 /// `--listen` takes host names.
 #[test]

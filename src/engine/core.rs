@@ -200,7 +200,7 @@ impl ControlCore {
         experiment.validate_for(self.supervisor.config())?;
         self.setpoint_c = None;
         self.open_loop = None;
-        self.program = Some(Player::new(experiment));
+        self.program = Some(Player::new(experiment, self.supervisor.config().max_temp_c));
         Ok(())
     }
 
@@ -328,10 +328,13 @@ impl ControlCore {
             sample_age_s: sample.map_or(f64::INFINITY, |s| s.age_s),
             applied: self.last_action.actuation(),
             // An open-loop hold is checked for heater runaway as if it aimed at
-            // the envelope's top: heating hard without a rise is a fault there too.
-            setpoint_c: self
-                .setpoint_c
-                .or(self.open_loop.map(|_| self.supervisor.config().max_temp_c)),
+            // the experiment's ceiling (where the player caps it): heating hard
+            // without a rise is a fault there too, holding at the cap is not.
+            setpoint_c: self.setpoint_c.or(self.open_loop.map(|_| {
+                self.program
+                    .as_ref()
+                    .map_or(self.supervisor.config().max_temp_c, Player::ceiling_c)
+            })),
             backend_error: error_text.as_deref(),
             device_applied: sample.and_then(|s| s.applied),
             device_reports: &device_reports,
@@ -346,7 +349,11 @@ impl ControlCore {
                 self.setpoint_c = None;
             }
             (EngineState::Fault, Action::SAFE)
-        } else if let Some(action) = self.open_loop {
+        } else if let Some(hold) = self.open_loop {
+            let action = match self.program.as_mut() {
+                Some(player) => player.limit_hold(hold, temp),
+                None => hold,
+            };
             (EngineState::Regulating, action)
         } else if let Some(sp) = self.setpoint_c {
             if self.fresh_start {

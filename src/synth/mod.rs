@@ -70,7 +70,7 @@ enum Segment {
 }
 
 /// Above this the excitation switches to a fan-cooling hold (a lab would not cook the spring).
-const EXCITATION_CEILING_C: f64 = 75.0;
+const EXCITATION_CEILING_C: f64 = crate::experiment::DEFAULT_CEILING_C;
 
 /// Record one session of the concealed-effect plant.
 pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
