@@ -132,8 +132,8 @@ impl Mpc {
 
     /// The duty fraction that holds the model's spring at `setpoint_c`:
     /// the losses of its heat balance at that temperature (convection to the
-    /// room or to the chamber air at its own steady state, radiation, the
-    /// estimated unmodelled heat) over the heater's power there.
+    /// room or to the chamber air as the observer estimates it now, radiation,
+    /// the estimated unmodelled heat) over the heater's power there.
     fn holding_duty(&self, setpoint_c: f64) -> f64 {
         let plant = self.observer.predictor();
         let model = plant.model();
@@ -150,13 +150,13 @@ impl Mpc {
             ambient_c,
             unmodelled_w: self.observer.estimate().unmodelled_heat_w,
         };
-        if let Some(enc) = model.params().effects.enclosure_heating {
-            // h·A from one evaluation 1 K below the spring, then the air's steady state.
-            x.enclosure_c = setpoint_c - 1.0;
-            let ha = -model.heat_flows(&x, &input(0.0)).convection_w;
-            let g = enc.conductance_w_per_k;
-            x.enclosure_c = (ha * setpoint_c + g * ambient_c) / (ha + g).max(1e-9);
-        }
+        // The chamber air stays where the observer has it: it moves over
+        // minutes and the horizon is tens of seconds, so the tail's duty is
+        // the one that holds the spring with the air it has now. (The air's
+        // eventual steady state was used until it was measured to park the
+        // MPC 0.7 °C below the setpoint for minutes after a fan-cooled step,
+        // on sysid's plants with a chamber: a tail whose duty does not hold
+        // the model's own spring skews every plan's cost; docs/controllers.md.)
         let idle = model.heat_flows(&x, &input(0.0));
         let full = model.heat_flows(&x, &input(100.0));
         let losses_w = idle.convection_w + idle.radiation_w + idle.unmodelled_w;
@@ -353,6 +353,75 @@ mod tests {
         }
         temps
     }
+
+    /// A plant file `sysid` identified (synth all eight effects, seed 4: a
+    /// 5.2 s thermistor lag, latent heat, a chamber of air, power dependence),
+    /// as both the model and the plant, tracking 70 → 45 °C the way the
+    /// evaluation's staircase does (fan-cooled): the MPC holds 45 °C
+    /// afterwards. With the tail's duty taken for the chamber air at its
+    /// eventual steady state it sat ~0.7 °C low for the rest of the step.
+    #[test]
+    fn settles_after_a_fan_cooled_step_on_an_identified_plant_with_a_chamber() {
+        let p = PlantParams::from_toml_str(IDENTIFIED_SEED_4, "sysid seed 4").expect("plant");
+        let mut plant = Plant::new(p.clone(), 5);
+        let mut mpc = Mpc::new(&p, MpcConfig::default());
+        let mut b = ObservationBuilder::new();
+        let mut temps = Vec::new();
+        for k in 0..900 {
+            let setpoint_c = if k < 600 { 70.0 } else { 45.0 };
+            let y = plant.measure().temp_c;
+            temps.push(y);
+            let a = mpc.decide(&b.observe(k as f64 * 0.5, 0.5, setpoint_c, y));
+            b.applied(a);
+            plant.step(a.actuation(), 0.5);
+        }
+        let last = &temps[780..];
+        let mean = last.iter().sum::<f64>() / last.len() as f64;
+        let worst = last.iter().map(|t| (t - 45.0).abs()).fold(0.0, f64::max);
+        assert!(
+            (mean - 45.0).abs() < 0.15,
+            "mean {mean:.3} °C over the last minute"
+        );
+        assert!(worst < 0.5, "{worst:.3} °C off in the last minute");
+    }
+
+    const IDENTIFIED_SEED_4: &str = r#"
+name = "nominal + sysid (sensor_lag, latent_heat, enclosure_heating, power_dependence)"
+[spring]
+mass_kg = 0.00103
+specific_heat_j_per_kg_k = 785.3
+surface_area_m2 = 0.000851
+[heater]
+power_at_full_duty_w = 2.0
+[convection]
+h_natural_w_per_m2_k = 27.88
+h_forced_w_per_m2_k = 123.1
+[environment]
+ambient_c = 24.65
+[sensor]
+noise_std_c = 0.051
+r25_ohm = 10000.0
+beta_k = 3950.0
+series_resistor_ohm = 10000.0
+adc_bits = 12
+[integrator]
+max_substep_s = 0.05
+[effects.sensor_lag]
+tau_s = 5.24
+[effects.latent_heat]
+enthalpy_j = 7.45
+heating_start_c = 48.12
+heating_end_c = 56.63
+cooling_start_c = 44.66
+cooling_end_c = 35.68
+kinetics_tau_s = 0.5
+[effects.enclosure_heating]
+heat_capacity_j_per_k = 57.96
+conductance_w_per_k = 0.181
+conductance_fan_on_w_per_k = 0.392
+[effects.power_dependence]
+resistance_temp_coeff_per_k = 0.00295
+"#;
 
     #[test]
     fn holds_a_lagging_late_spring_without_overshoot_or_offset() {
