@@ -54,6 +54,11 @@ pub const DEFAULT_CEILING_C: f64 = 75.0;
 pub const CEILING_MARGIN_C: f64 = 2.0;
 /// A capped hold heats again once the reading is this far below the ceiling, °C.
 pub const CEILING_HYSTERESIS_C: f64 = 3.0;
+/// Lowest ceiling a file may set, °C. A hold is checked for heater runaway as
+/// if it aimed at the ceiling (below it by more than the runaway margin, heating
+/// must raise the reading); a ceiling this high keeps a detached thermistor,
+/// which reads the room, inside that check in any room up to 40 °C.
+pub const MIN_CEILING_C: f64 = 45.0;
 
 /// One step of an experiment: exactly one of a setpoint, a duty or the fan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -243,9 +248,11 @@ impl Experiment {
         }
         if let Some(c) = self.ceiling_c {
             let top = max_c - CEILING_MARGIN_C;
-            if !(c.is_finite() && c > min_c && c <= top) {
+            let bottom = MIN_CEILING_C.max(min_c);
+            if !(c.is_finite() && c >= bottom && c <= top) {
                 return Err(ExperimentError::Ceiling(format!(
-                    "{c} °C; it must be above {min_c} °C and at most {top} °C \
+                    "{c} °C; it must be at least {bottom} °C (so the heater-runaway check \
+                     still sees a detached sensor) and at most {top} °C \
                      ({CEILING_MARGIN_C} °C under the supervisor's {max_c} °C limit)"
                 )));
             }
@@ -405,7 +412,12 @@ impl Player {
             None => self.experiment.step_at(elapsed_s, 0)?,
         };
         self.current = Some((index, end_s));
-        Some(self.experiment.steps[index].directive())
+        let directive = self.experiment.steps[index].directive();
+        if matches!(directive, Directive::Setpoint(_)) {
+            // A closed-loop step ends any cap: the next hold starts as written.
+            self.capped = false;
+        }
+        Some(directive)
     }
 
     /// [`Experiment::first_setpoint_c`], found once (the loop asks every tick).
@@ -516,6 +528,30 @@ mod tests {
         };
         assert_eq!(Player::new(own, 80.0).ceiling_c(), 60.0);
         assert_eq!(Player::new(sample(), 70.0).ceiling_c(), 68.0);
+        // A closed-loop step ends a cap: the next heating hold starts as written.
+        let mut q = Player::new(
+            Experiment::new(vec![
+                Step::duty(100.0, 1.0),
+                Step::setpoint(40.0, 1.0),
+                Step::duty(100.0, 1.0),
+            ]),
+            80.0,
+        );
+        assert_eq!(q.at(0.0), Some(Directive::Hold(full)));
+        assert_eq!(q.limit_hold(full, 76.0), Action::FAN_ON);
+        assert_eq!(q.at(1.0), Some(Directive::Setpoint(40.0)));
+        assert_eq!(q.at(2.0), Some(Directive::Hold(full)));
+        assert_eq!(q.limit_hold(full, 73.0), full);
+        // Ceilings a file may not set: too low for the runaway check, too close to the limit.
+        for (ceiling_c, words) in [(40.0, "at least 45"), (79.0, "at most 78")] {
+            let e = Experiment {
+                ceiling_c: Some(ceiling_c),
+                ..sample()
+            };
+            let err = e.validate(25.0, 80.0).expect_err("refused");
+            assert_eq!(err.field(), "ceiling_c");
+            assert!(err.to_string().contains(words), "{err}");
+        }
     }
 
     #[test]

@@ -318,26 +318,8 @@ fn the_proposed_experiment_identifies_what_the_session_could_not() {
 /// heater-off stretches split them).
 #[test]
 fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_could_not() {
-    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
-    let (experiment, _) = generate(&SynthConfig {
-        session: 1,
-        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
-            EffectKind::Radiation,
-        ])),
-        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
-    });
-    let experiments = [experiment];
-    let a = smagrip::sysid::analyse_with_progress(
-        &Recordings {
-            session: &session,
-            holdout: None,
-            experiments: &experiments,
-        },
-        &PlantParams::nominal(),
-        &SysidOptions::default(),
-        &mut |_| {},
-    )
-    .expect("analysis runs");
+    let (session, experiments, truth) = radiation_session_and_experiment(0.0);
+    let a = analyse_jointly(&session, &experiments, false);
     assert_eq!(named(&a), vec![EffectKind::Radiation]);
     check_recovery(&a, &truth, EffectKind::Radiation);
     assert_halves_holdout_error(&a);
@@ -366,6 +348,54 @@ fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_co
             .map(|f| f.holdout_samples)
             .sum::<usize>()
     );
+    assert_every_recording_held_out_near_the_noise(&a);
+}
+
+/// Radiation at seed 3: a 40-minute session, and the experiment `excite`
+/// proposes for radiation run on the same plant (`--session 1`) in a room
+/// `room_offset_c` warmer.
+fn radiation_session_and_experiment(
+    room_offset_c: f64,
+) -> (
+    smagrip::recording::Recording,
+    [smagrip::recording::Recording; 1],
+    TruthSpec,
+) {
+    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
+    let (experiment, _) = generate(&SynthConfig {
+        session: 1,
+        room_offset_c,
+        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
+            EffectKind::Radiation,
+        ])),
+        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+    });
+    (session, [experiment], truth)
+}
+
+fn analyse_jointly(
+    session: &smagrip::recording::Recording,
+    experiments: &[smagrip::recording::Recording],
+    room_per_experiment: bool,
+) -> Analysis {
+    smagrip::sysid::analyse_with_progress(
+        &Recordings {
+            session,
+            holdout: None,
+            experiments,
+        },
+        &PlantParams::nominal(),
+        &SysidOptions {
+            room_per_experiment,
+            ..SysidOptions::default()
+        },
+        &mut |_| {},
+    )
+    .expect("analysis runs")
+}
+
+/// Each fitted recording's held-out tail replays within 1.5× the noise.
+fn assert_every_recording_held_out_near_the_noise(a: &Analysis) {
     for f in &a.report.fitted {
         assert!(
             f.improved_holdout_rmse_c < 1.5 * a.report.noise_c,
@@ -384,32 +414,9 @@ fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_co
 /// added and radiation is named alone again, ε within tolerance.
 #[test]
 fn an_experiment_in_a_warmer_room_is_fitted_with_a_room_of_its_own() {
-    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
-    let (experiment, _) = generate(&SynthConfig {
-        session: 1,
-        room_offset_c: 3.0,
-        experiment: Some(smagrip::sysid::candidates::experiment_for(&[
-            EffectKind::Radiation,
-        ])),
-        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
-    });
-    let experiments = [experiment];
-    let analyse = |room_per_experiment: bool| {
-        smagrip::sysid::analyse_with_progress(
-            &Recordings {
-                session: &session,
-                holdout: None,
-                experiments: &experiments,
-            },
-            &PlantParams::nominal(),
-            &SysidOptions {
-                room_per_experiment,
-                ..SysidOptions::default()
-            },
-            &mut |_| {},
-        )
-        .expect("analysis runs")
-    };
+    let (session, experiments, truth) = radiation_session_and_experiment(3.0);
+    let analyse =
+        |room_per_experiment| analyse_jointly(&session, &experiments, room_per_experiment);
     let shared = analyse(false);
     let own = analyse(true);
     assert_ne!(named(&shared), vec![EffectKind::Radiation]);
@@ -430,15 +437,7 @@ fn an_experiment_in_a_warmer_room_is_fitted_with_a_room_of_its_own() {
         own.report.fitted[0].room_offset_c.is_none(),
         "the session's room is the plant's"
     );
-    for f in &own.report.fitted {
-        assert!(
-            f.improved_holdout_rmse_c < 1.5 * own.report.noise_c,
-            "{}: held out {:.3} °C, noise {:.3} °C",
-            f.recording,
-            f.improved_holdout_rmse_c,
-            own.report.noise_c
-        );
-    }
+    assert_every_recording_held_out_near_the_noise(&own);
     // The plant file is the session's: its room, not the experiment's.
     let ambient_c = own.improved.plant.environment.ambient_c;
     assert!(

@@ -354,8 +354,9 @@ mod tests {
         temps
     }
 
-    /// A plant file `sysid` identified (synth all eight effects, seed 4: a
-    /// 5.2 s thermistor lag, latent heat, a chamber of air, power dependence),
+    /// The plant file `sysid` identified from the 40-minute synth recording
+    /// with all eight effects at seed 4 (it named four: a 5.2 s thermistor
+    /// lag, latent heat, a chamber of air, power dependence; rounded here),
     /// as both the model and the plant, tracking 70 → 45 °C the way the
     /// evaluation's staircase does (fan-cooled): the MPC holds 45 °C
     /// afterwards. With the tail's duty taken for the chamber air at its

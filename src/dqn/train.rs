@@ -135,6 +135,11 @@ pub enum ConfigFileError {
     Toml(#[from] toml::de::Error),
     #[error("cannot represent the base configuration as TOML: {0}")]
     Base(#[from] toml::ser::Error),
+    #[error("{field}: {message}")]
+    Invalid {
+        field: &'static str,
+        message: String,
+    },
 }
 
 impl TrainConfig {
@@ -153,6 +158,13 @@ impl TrainConfig {
         // table, which would deserialise as the shipped randomisation.
         if base.randomize.is_none() && !sets_randomize {
             cfg.randomize = None;
+        }
+        let per_pct = cfg.reward.duty_change_penalty_per_pct;
+        if !(per_pct.is_finite() && per_pct <= 0.0) {
+            return Err(ConfigFileError::Invalid {
+                field: "reward.duty_change_penalty_per_pct",
+                message: format!("a penalty is 0 or negative, got {per_pct}"),
+            });
         }
         Ok(cfg)
     }
@@ -718,6 +730,17 @@ mod tests {
                 overshoot_penalty: -200.0,
                 ..TrainConfig::default().reward
             }
+        );
+        let positive = TrainConfig::from_toml_over(
+            &TrainConfig::default(),
+            "[reward]\nduty_change_penalty_per_pct = 0.5\n",
+        )
+        .expect_err("a reward for switching");
+        assert!(
+            positive
+                .to_string()
+                .contains("reward.duty_change_penalty_per_pct"),
+            "{positive}"
         );
         for (name, per_pct) in [("h12", -0.05), ("h13", -0.1)] {
             assert_eq!(

@@ -90,6 +90,10 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
         Some(e) => scheduled_segment(e, t_s),
         None => random_segment(rng, t_s, duration_s),
     };
+    // A scheduled experiment's own ceiling (the daemon caps its holds there).
+    let ceiling_c = cfg.experiment.as_ref().map_or(EXCITATION_CEILING_C, |e| {
+        e.ceiling_under(crate::safety::SafetyConfig::default().max_temp_c)
+    });
     let ticks = (duration_s / cfg.period_s).round() as usize;
     let mut pid = build_baseline(ControllerKind::Pid, &ControllerSettings::default());
     let mut observer = ObservationBuilder::new();
@@ -101,7 +105,7 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
             Segment::Hold { until_s, .. } | Segment::Track { until_s, .. } => until_s,
         };
         let (_, temp_c) = plant.measure();
-        if temp_c > EXCITATION_CEILING_C
+        if temp_c > ceiling_c
             && !matches!(
                 segment,
                 Segment::Hold {

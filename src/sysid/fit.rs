@@ -150,6 +150,10 @@ pub fn noise_level_c(trace: &Trace) -> f64 {
     1.4826 * d[d.len() / 2] / 6f64.sqrt()
 }
 
+/// The largest room offset between recordings a fit may take, °C (a recording
+/// of the same gripper 20 °C warmer is another set-up, not another day).
+const MAX_ROOM_OFFSET_C: f64 = 20.0;
+
 pub(crate) struct Fitter<'a> {
     pub data: &'a Data,
     pub base: PlantParams,
@@ -158,16 +162,16 @@ pub(crate) struct Fitter<'a> {
 impl Fitter<'_> {
     fn fit_residuals(&self, space: &Space, theta: &[f64]) -> Vec<f64> {
         let plant = space.plant(&self.base, theta);
-        if plant.validate().is_err() {
+        let rooms = space.room_offsets_c(theta);
+        if plant.validate().is_err()
+            || rooms
+                .iter()
+                .any(|o| o.is_nan() || o.abs() > MAX_ROOM_OFFSET_C)
+        {
             return vec![f64::INFINITY; self.data.fit.len()];
         }
         let mut sim = Vec::new();
-        replay_into(
-            &plant,
-            &self.data.fit,
-            &space.room_offsets_c(theta),
-            &mut sim,
-        );
+        replay_into(&plant, &self.data.fit, &rooms, &mut sim);
         residuals(&self.data.fit.measured_c, &sim)
     }
 

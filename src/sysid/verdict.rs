@@ -64,7 +64,9 @@ pub(crate) fn verdict(
     let mut worst: Option<(String, f64)> = None;
     if let Some(range) = fit.space.range_of(effect) {
         for i in range.clone() {
-            for (j, other) in fit.space.params.iter().enumerate() {
+            // Every other estimate, the experiments' room offsets (after the
+            // parameters in θ) included: an effect can trade off against a room.
+            for j in 0..fit.theta.len() {
                 if range.contains(&j) {
                     continue;
                 }
@@ -75,16 +77,15 @@ pub(crate) fn verdict(
                     .copied()
                     .unwrap_or(f64::NAN);
                 if r.is_finite() && worst.as_ref().is_none_or(|(_, w)| r.abs() > w.abs()) {
-                    let owner = other
-                        .effect
-                        .map_or("nominal".to_owned(), |e| e.name().to_owned());
-                    worst = Some((
-                        format!(
-                            "{} ({owner}) against {}",
-                            other.name, fit.space.params[i].name
-                        ),
-                        r,
-                    ));
+                    let other = match fit.space.params.get(j) {
+                        Some(p) => {
+                            format!("{} ({})", p.name, p.effect.map_or("nominal", |e| e.name()))
+                        }
+                        None => {
+                            format!("the room of experiment {}", j + 1 - fit.space.params.len())
+                        }
+                    };
+                    worst = Some((format!("{other} against {}", fit.space.params[i].name), r));
                 }
             }
         }
