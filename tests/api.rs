@@ -770,11 +770,12 @@ async fn samples_reach_the_database_within_seconds_of_being_taken() {
     s.daemon.stop().await;
 }
 
-/// An open-loop hold that overheats the spring is stopped by the supervisor, not by the
-/// experiment: the fault latches the safe state and ends the experiment and its run, and no
-/// experiment starts while the fault holds.
+/// An open-loop hold that would overheat the spring (full heat for ten minutes; the nominal
+/// spring would settle near 140 °C, the supervisor's limit here is 50 °C) is capped at the
+/// experiment's ceiling (the limit − 2 °C): the experiment plays on, no fault latches, and the
+/// spring stays under the limit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_experiment_that_overheats_ends_in_the_safe_state_and_none_starts_in_fault() {
+async fn an_experiment_hold_that_would_overheat_is_capped_and_plays_on() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(dir.path(), 10.0);
     cfg.safety.max_temp_c = 50.0;
@@ -782,8 +783,59 @@ async fn an_experiment_that_overheats_ends_in_the_safe_state_and_none_starts_in_
     let s = start(cfg).await;
     s.wait_status("first tick", |v| v["engine_time_s"].is_number())
         .await;
+    let experiment = json!({"step": [
+        {"setpoint_c": 30, "duration_s": 2},
+        {"duty_pct": 100, "duration_s": 600},
+    ]});
+    let (code, answer) = s
+        .send_json(
+            reqwest::Method::PUT,
+            "/api/v1/springs/default/experiment",
+            Some(experiment),
+        )
+        .await;
+    assert_eq!(code, 202, "{answer}");
+    // A minute of the hold: long past the time full heat takes to 50 °C (≈ 10 s).
+    let held = s
+        .wait_status("a minute of the capped hold", |v| {
+            v["springs"][0]["experiment"]["elapsed_s"]
+                .as_f64()
+                .is_some_and(|t| t > 60.0)
+        })
+        .await;
+    let spring = &held["springs"][0];
+    assert_eq!(spring["faults"], json!([]), "{spring}");
+    assert_eq!(spring["experiment"]["step"], 2, "{spring}");
+    assert!(
+        spring["temp_c"].as_f64().is_some_and(|t| t < 50.0),
+        "{spring}"
+    );
+    s.daemon.stop().await;
+}
+
+/// An open-loop hold whose heater does not heat (a spring whose heater gives 2.5 % of its
+/// power: a loose connection) is stopped by the supervisor, not by the experiment: the
+/// heater-runaway fault latches the safe state and ends the experiment and its run, and no
+/// experiment starts while the fault holds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_experiment_whose_heater_does_not_heat_ends_in_the_safe_state_and_none_starts_in_fault()
+{
+    let dir = tempfile::tempdir().unwrap();
+    let nominal = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/plant-nominal.toml"
+    ))
+    .expect("the nominal plant file");
+    let loose = nominal.replace("power_at_full_duty_w = 2.0", "power_at_full_duty_w = 0.05");
+    assert_ne!(loose, nominal, "the heater's power is in the file");
+    let plant = dir.path().join("loose-heater.toml");
+    std::fs::write(&plant, loose).expect("write the plant file");
+    let mut cfg = config(dir.path(), 10.0);
+    cfg.plant = Some(plant);
+    let s = start(cfg).await;
+    s.wait_status("first tick", |v| v["engine_time_s"].is_number())
+        .await;
     let path = "/api/v1/springs/default/experiment";
-    // Full heat for ten minutes: the nominal spring would settle near 140 °C.
     let experiment = json!({"step": [
         {"setpoint_c": 30, "duration_s": 2},
         {"duty_pct": 100, "duration_s": 600},
@@ -793,14 +845,14 @@ async fn an_experiment_that_overheats_ends_in_the_safe_state_and_none_starts_in_
         .await;
     assert_eq!(code, 202, "{answer}");
     let faulted = s
-        .wait_status("the over-temperature fault", |v| {
+        .wait_status("the heater-runaway fault", |v| {
             v["springs"][0]["faults"]
                 .as_array()
                 .is_some_and(|f| !f.is_empty())
         })
         .await;
     let spring = &faulted["springs"][0];
-    assert_eq!(spring["faults"][0]["kind"], "over_temperature", "{spring}");
+    assert_eq!(spring["faults"][0]["kind"], "heater_runaway", "{spring}");
     assert!(
         spring["experiment"].is_null(),
         "the fault ended it: {spring}"
