@@ -484,8 +484,8 @@ pub fn analyse_with_progress(
         .zip(&data.holdout_ranges)
         .map(|((i, range), held)| {
             let held_rmse = |m: &ModelFit| data.holdout_rmse_c(&m.holdout_sim, [held]);
-            // θ ends with the experiments' room offsets, in order (°C: a linear transform).
-            let room = (i > 0 && rooms > 0).then(|| current.theta.len() - rooms + (i - 1));
+            // θ's room offsets are in °C (a linear transform).
+            let room = current.space.room_offset_index(i);
             FittedRecording {
                 recording: if i == 0 {
                     "session".to_owned()

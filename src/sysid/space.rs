@@ -195,6 +195,12 @@ impl Space {
         }
     }
 
+    /// Where recording `k`'s room offset sits in θ (`k` ≥ 1 counts the
+    /// recordings after the first), if this space fits one.
+    pub fn room_offset_index(&self, k: usize) -> Option<usize> {
+        (k >= 1 && k <= self.room_offsets).then(|| self.params.len() + k - 1)
+    }
+
     /// Each recording's room relative to the first's, °C (the first's is 0;
     /// all 0 without room offsets). θ units are °C.
     pub fn room_offsets_c(&self, theta: &[f64]) -> Vec<f64> {
@@ -313,6 +319,13 @@ mod tests {
         theta[n - 2] = 3.0;
         theta[n - 1] = -1.5;
         assert_eq!(space.room_offsets_c(&theta), [0.0, 3.0, -1.5]);
+        assert_eq!(
+            space.room_offset_index(0),
+            None,
+            "the session's room is the plant's"
+        );
+        assert_eq!(space.room_offset_index(2).map(|j| theta[j]), Some(-1.5));
+        assert_eq!(space.room_offset_index(3), None);
         let plant = space.plant(&base, &theta);
         assert_eq!(plant.environment.ambient_c, base.environment.ambient_c);
         // Another structure of the same recordings starts from where this one left them.
