@@ -600,6 +600,25 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     }
     assert!(md.contains("`holdout.csv`"), "{md}");
     assert!(md.contains("Spring **left** of the gripper"), "{md}");
+    // --refit on the plant file just written: no search, the same effect.
+    let recording = path("real.csv");
+    let refit = smagrip(&[
+        "sysid",
+        "--json",
+        "--recording",
+        &recording,
+        "--plant",
+        plant_file,
+        "--refit",
+    ]);
+    assert!(
+        refit.status.success(),
+        "{}",
+        String::from_utf8_lossy(&refit.stderr)
+    );
+    let refit: serde_json::Value = serde_json::from_slice(&refit.stdout).expect("JSON");
+    assert_eq!(refit["candidates"], serde_json::json!([]));
+    assert_eq!(refit["improved"]["effects"][0], "sensor_lag");
     let plant_text = std::fs::read_to_string(plant_file).expect("plant file");
     assert!(
         plant_text.contains("spring left's recording"),
@@ -768,6 +787,46 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     ]);
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.csv"));
+}
+
+/// `--refit`: the same gripper's model on a new recording. A plant file sysid
+/// wrote for one session is refitted, effects and all, on a second session of
+/// the same gripper, without a search; every other candidate still gets its
+/// verdict, and a plant file without effects is refused.
+#[test]
+fn refit_refreshes_a_plant_files_effects_on_another_recording_without_a_search() {
+    use smagrip::sysid::SysidError;
+    let effects = vec![EffectKind::SensorLag, EffectKind::LatentHeat];
+    let (first, _) = analyse_synth(&effects, 2);
+    assert_eq!(named(&first), effects);
+    let (second, _) = generate(&SynthConfig {
+        session: 1,
+        ..SynthConfig::new(effects.clone(), 2, 40.0)
+    });
+    let opts = SysidOptions {
+        refit: true,
+        ..SysidOptions::default()
+    };
+    let refit = analyse(&second, None, &first.improved.plant, &opts).expect("refit runs");
+    assert!(refit.report.candidates.is_empty(), "no search");
+    assert_eq!(named(&refit), effects);
+    assert!(
+        refit.report.findings[0]
+            .evidence
+            .contains("refitted from the plant file"),
+        "{}",
+        refit.report.findings[0].evidence
+    );
+    let (held_out, noise) = (refit.report.improved.holdout_rmse_c, refit.report.noise_c);
+    assert!(
+        held_out < 3.0 * noise,
+        "held-out {held_out:.3} °C, noise {noise:.3} °C"
+    );
+    let tau = |a: &Analysis| params(a, EffectKind::SensorLag)["tau_s"];
+    assert_within("refitted lag", tau(&refit), tau(&first), 0.2);
+    assert_eq!(refit.report.verdicts.len(), EffectKind::ALL.len());
+    let nothing = analyse(&second, None, &PlantParams::nominal(), &opts);
+    assert!(matches!(nothing, Err(SysidError::NothingToRefit)));
 }
 
 #[test]

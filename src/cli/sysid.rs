@@ -24,6 +24,11 @@ pub struct SysidArgs {
     /// one offset from the session's room per experiment instead of one room for all.
     #[arg(long, requires = "experiment")]
     pub room_per_experiment: bool,
+    /// Refit the effects the --plant file has, from its values, instead of searching (the same
+    /// gripper on a new recording; a model structure you already know). Every other candidate
+    /// still gets its verdict.
+    #[arg(long)]
+    pub refit: bool,
     #[command(flatten)]
     pub plant: PlantArg,
     /// Write improved-plant.toml, report.md, figures and report.json here.
@@ -47,6 +52,7 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
         super::RecordingArgs::read(&args.recording, args.holdout.as_deref(), &args.experiment)?;
     let mut opts = SysidOptions {
         room_per_experiment: args.room_per_experiment,
+        refit: args.refit,
         ..SysidOptions::default()
     };
     if let Some(list) = &args.candidates {

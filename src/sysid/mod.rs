@@ -81,6 +81,11 @@ pub struct SysidOptions {
     /// one offset from the session's room per experiment (`--room-per-experiment`).
     /// Off, all recordings share one room.
     pub room_per_experiment: bool,
+    /// Refit the base plant's own effects, from its values, instead of
+    /// searching (`--refit`): the same gripper's model on a new recording, or
+    /// a structure the lab already knows. The verdicts still cover every
+    /// other candidate.
+    pub refit: bool,
 }
 
 impl Default for SysidOptions {
@@ -91,6 +96,7 @@ impl Default for SysidOptions {
             candidates: EffectKind::ALL.to_vec(),
             fit_substep_s: 0.25,
             room_per_experiment: false,
+            refit: false,
         }
     }
 }
@@ -104,6 +110,8 @@ pub enum SysidError {
     NoExcitation,
     #[error("experiment recording {index} has {usable} usable samples; at least 20 are needed")]
     ExperimentTooShort { index: usize, usable: usize },
+    #[error("--refit needs a plant file with effects to refit; this one has none")]
+    NothingToRefit,
 }
 
 /// What one analysis is given.
@@ -358,17 +366,39 @@ pub fn analyse_with_progress(
     let mismatch = regimes::breakdown(&data.fit, &nominal.residuals, fit_range.clone());
     let mismatch_summary = regimes::describe(&mismatch, nominal.rmse_c, noise_c);
 
-    // 2–3. Forward selection over the candidates ([`select`]).
-    let selection = select::select(
-        &fitter,
-        &nominal,
-        &opts.candidates,
-        &select::Gates {
-            min_holdout_gain: opts.min_holdout_gain,
-            noise_c,
-        },
-        progress,
-    );
+    // 2–3. Forward selection over the candidates ([`select`]), or the base
+    // plant's own effects refitted together from its values.
+    let selection = if opts.refit {
+        let effects = base.effects.active();
+        if effects.is_empty() {
+            return Err(SysidError::NothingToRefit);
+        }
+        progress(&format!(
+            "refitting the plant file's {} effects",
+            effects.len()
+        ));
+        let space = nominal_space.with_effects(&effects);
+        let mut theta = space.theta_of(base);
+        space.carry_room_offsets(&mut theta, &nominal.space, &nominal.theta);
+        let fit = fitter.fit(&space, &theta);
+        select::Selection {
+            current: fit.clone(),
+            added: vec![(effects, nominal.clone(), fit)],
+            trials: Vec::new(),
+            left_out: Vec::new(),
+        }
+    } else {
+        select::select(
+            &fitter,
+            &nominal,
+            &opts.candidates,
+            &select::Gates {
+                min_holdout_gain: opts.min_holdout_gain,
+                noise_c,
+            },
+            progress,
+        )
+    };
     let select::Selection {
         current,
         added,
@@ -417,7 +447,9 @@ pub fn analyse_with_progress(
         .iter()
         .flat_map(|(group, before, after)| group.iter().map(move |e| (e, group, before, after)))
         .map(|(effect, group, before, after)| {
-            let together = if group.len() > 1 {
+            let together = if opts.refit {
+                " (refitted from the plant file with all its effects, not searched for)".to_string()
+            } else if group.len() > 1 {
                 let others: Vec<&str> = group.iter().filter(|g| *g != effect).map(|g| g.name()).collect();
                 format!(" (named together with {}: neither passed alone)", others.join(", "))
             } else {

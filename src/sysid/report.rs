@@ -252,6 +252,29 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
             let _ = writeln!(out, "| {}.{k} | – | {v:.4} ± {u:.3} |", f.effect);
         }
     }
+    if r.candidates.is_empty() {
+        let _ = writeln!(
+            out,
+            "\n## Candidates tried\n\nNone: the plant file's effects were refitted as they are (`--refit`), without a search.\n"
+        );
+    } else {
+        candidates_table(&mut out, &r.candidates);
+    }
+    let _ = writeln!(
+        out,
+        "\n## Residuals by regime (fitted data), before and after\n"
+    );
+    regime_table(&mut out, &r.mismatch, &r.improved.mismatch);
+    let _ = writeln!(out, "\n## Improved plant file\n");
+    let _ = writeln!(
+        out,
+        "`{plant_file}` — load it with `--plant` in `serve`, `eval`, `train`, `run` and `mcu-emulator`."
+    );
+    out
+}
+
+/// The search's trials, round by round.
+fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
     let _ = writeln!(out, "\n## Candidates tried (greedy forward selection)\n");
     let _ = writeln!(
         out,
@@ -262,7 +285,7 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         "| round | effect | fit RMSE (°C) | held-out RMSE (°C) | held-out gain | ΔBIC | accepted |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|");
-    for t in &r.candidates {
+    for t in candidates {
         let _ = writeln!(
             out,
             "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
@@ -285,17 +308,6 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
             }
         );
     }
-    let _ = writeln!(
-        out,
-        "\n## Residuals by regime (fitted data), before and after\n"
-    );
-    regime_table(&mut out, &r.mismatch, &r.improved.mismatch);
-    let _ = writeln!(out, "\n## Improved plant file\n");
-    let _ = writeln!(
-        out,
-        "`{plant_file}` — load it with `--plant` in `serve`, `eval`, `train`, `run` and `mcu-emulator`."
-    );
-    out
 }
 
 /// File name of the figure for kept step `k`.
