@@ -799,7 +799,7 @@ fn refit_refreshes_a_plant_files_effects_on_another_recording_without_a_search()
     let effects = vec![EffectKind::SensorLag, EffectKind::LatentHeat];
     let (first, _) = analyse_synth(&effects, 2);
     assert_eq!(named(&first), effects);
-    let (second, _) = generate(&SynthConfig {
+    let (second, truth) = generate(&SynthConfig {
         session: 1,
         ..SynthConfig::new(effects.clone(), 2, 40.0)
     });
@@ -822,9 +822,22 @@ fn refit_refreshes_a_plant_files_effects_on_another_recording_without_a_search()
         held_out < 3.0 * noise,
         "held-out {held_out:.3} °C, noise {noise:.3} °C"
     );
-    let tau = |a: &Analysis| params(a, EffectKind::SensorLag)["tau_s"];
-    assert_within("refitted lag", tau(&refit), tau(&first), 0.2);
+    // Against the generator, with the tolerances of the search's own results.
+    for effect in &effects {
+        check_recovery(&refit, &truth, *effect);
+    }
     assert_eq!(refit.report.verdicts.len(), EffectKind::ALL.len());
+    // The report says how the model was made: a refit here, a search there
+    // (even one that tried nothing: the no-effect recording is at the noise at once).
+    let md = |a: &Analysis| smagrip::sysid::report::markdown(a, "improved-plant.toml");
+    assert!(refit.report.refit && md(&refit).contains("(`--refit`), without a search"));
+    let (none, _) = analyse_synth(&[], 1);
+    assert!(
+        none.report.candidates.is_empty(),
+        "{:#?}",
+        none.report.candidates
+    );
+    assert!(!none.report.refit && !md(&none).contains("--refit"));
     let nothing = analyse(&second, None, &PlantParams::nominal(), &opts);
     assert!(matches!(nothing, Err(SysidError::NothingToRefit)));
 }

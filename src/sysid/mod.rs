@@ -205,6 +205,8 @@ pub struct SysidReport {
     pub verdicts: Vec<Verdict>,
     pub improved: Improved,
     pub elapsed_s: f64,
+    /// The base plant's effects were refitted as they are (`--refit`), without a search.
+    pub refit: bool,
     /// The gripper's spring the recording is of (`--spring`; a daemon records each spring's runs
     /// apart), when named.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -373,20 +375,7 @@ pub fn analyse_with_progress(
         if effects.is_empty() {
             return Err(SysidError::NothingToRefit);
         }
-        progress(&format!(
-            "refitting the plant file's {} effects",
-            effects.len()
-        ));
-        let space = nominal_space.with_effects(&effects);
-        let mut theta = space.theta_of(base);
-        space.carry_room_offsets(&mut theta, &nominal.space, &nominal.theta);
-        let fit = fitter.fit(&space, &theta);
-        select::Selection {
-            current: fit.clone(),
-            added: vec![(effects, nominal.clone(), fit)],
-            trials: Vec::new(),
-            left_out: Vec::new(),
-        }
+        select::refit(&fitter, &nominal, base, &effects, progress)
     } else {
         select::select(
             &fitter,
@@ -556,6 +545,7 @@ pub fn analyse_with_progress(
             mismatch: improved_mismatch,
         },
         elapsed_s: started.elapsed().as_secs_f64(),
+        refit: opts.refit,
         spring: None,
     };
     Ok(Analysis {

@@ -252,7 +252,7 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
             let _ = writeln!(out, "| {}.{k} | – | {v:.4} ± {u:.3} |", f.effect);
         }
     }
-    if r.candidates.is_empty() {
+    if r.refit {
         let _ = writeln!(
             out,
             "\n## Candidates tried\n\nNone: the plant file's effects were refitted as they are (`--refit`), without a search.\n"

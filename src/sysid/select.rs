@@ -1,6 +1,8 @@
 //! Which candidates to keep: greedy forward selection with gates against
 //! over-naming, a pair search when no single candidate passes, and a backward
 //! pass that drops what a later term made redundant.
+//! (`sysid --refit` skips all of it: [`refit`] fits the plant file's own
+//! effects as one group.)
 //!
 //! A candidate (or pair) is kept when it lowers the held-out RMSE by at least
 //! `min_holdout_gain`, lowers the BIC (with the residuals' effective sample
@@ -13,7 +15,7 @@
 use super::fit::{Fitter, ModelFit};
 use super::regimes;
 use super::space::{Space, Transform};
-use crate::plant::EffectKind;
+use crate::plant::{EffectKind, PlantParams};
 use serde::Serialize;
 
 /// The parameter of `effect` that sits at the edge of its physical range, if any.
@@ -287,6 +289,31 @@ pub(crate) fn select(
         added,
         trials,
         left_out,
+    }
+}
+
+/// No search: `effects` (the base plant's own) refitted together from the
+/// base plant's values, kept as one group (`sysid --refit`).
+pub(crate) fn refit(
+    fitter: &Fitter<'_>,
+    nominal: &ModelFit,
+    base: &PlantParams,
+    effects: &[EffectKind],
+    progress: Progress<'_>,
+) -> Selection {
+    progress(&format!(
+        "refitting the plant file's {} effects",
+        effects.len()
+    ));
+    let space = nominal.space.with_effects(effects);
+    let mut theta = space.theta_of(base);
+    space.carry_room_offsets(&mut theta, &nominal.space, &nominal.theta);
+    let fit = fitter.fit(&space, &theta);
+    Selection {
+        current: fit.clone(),
+        added: vec![(fit.space.effects.clone(), nominal.clone(), fit)],
+        trials: Vec::new(),
+        left_out: Vec::new(),
     }
 }
 
