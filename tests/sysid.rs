@@ -278,13 +278,13 @@ fn room_cycle_alone_is_named_and_recovered() {
     single(EffectKind::RoomCycle);
 }
 
-/// The next experiment works: at seed 3 the session's excitation cannot split
-/// radiation from the convection and names the power dependence instead
-/// (docs/sysid.md's matrix); the experiment `excite` proposes for radiation,
-/// run on the same plant, names radiation and nothing else.
+/// The next experiment works: in a 30-minute session at seed 2 the
+/// excitation cannot split radiation from the convection and names the power
+/// dependence instead (docs/sysid.md); the experiment `excite` proposes for
+/// radiation, run on the same plant, names radiation and nothing else.
 #[test]
 fn the_proposed_experiment_identifies_what_the_session_could_not() {
-    let (before, _) = analyse_synth(&[EffectKind::Radiation], 3);
+    let (before, _) = analyse_config(&radiation_session());
     assert_eq!(named(&before), vec![EffectKind::PowerDependence]);
     let verdict = before
         .report
@@ -301,7 +301,7 @@ fn the_proposed_experiment_identifies_what_the_session_could_not() {
         experiment: Some(smagrip::sysid::candidates::experiment_for(&[
             EffectKind::Radiation,
         ])),
-        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+        ..SynthConfig::new(vec![EffectKind::Radiation], RADIATION_SEED, 0.0)
     };
     let (after, truth) = analyse_config(&cfg);
     assert_eq!(named(&after), vec![EffectKind::Radiation]);
@@ -311,14 +311,13 @@ fn the_proposed_experiment_identifies_what_the_session_could_not() {
 
 /// …and fitted together with the session (`sysid --experiment`), the
 /// experiment turns the session's wrong answer into the right one: radiation,
-/// nothing else, ε within ±0.2 of the generator's. Both halves of the design
-/// are needed: fitted without the experiment, or with the experiment fitted
-/// but only the session's tail held out, the power dependence is named again
-/// (both terms replay the session's tail equally well; only the experiment's
-/// heater-off stretches split them).
+/// nothing else, ε within ±0.2 of the generator's (fitted without the
+/// experiment the power dependence is named: the test above; both terms
+/// replay the session equally well, only the experiment's heater-off
+/// stretches split them).
 #[test]
 fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_could_not() {
-    let (session, experiments, truth) = radiation_session_and_experiment(0.0);
+    let (session, experiments, truth) = radiation_session_and_experiment(radiation_session(), 0.0);
     let a = analyse_jointly(&session, &experiments, false);
     assert_eq!(named(&a), vec![EffectKind::Radiation]);
     check_recovery(&a, &truth, EffectKind::Radiation);
@@ -351,24 +350,34 @@ fn the_session_and_its_experiment_fitted_together_name_what_the_session_alone_co
     assert_every_recording_held_out_near_the_noise(&a);
 }
 
-/// Radiation at seed 3: a 40-minute session, and the experiment `excite`
-/// proposes for radiation run on the same plant (`--session 1`) in a room
-/// `room_offset_c` warmer.
+/// The radiation case of the experiment tests: a seed and session length at
+/// which the session alone names the power dependence instead (at 40 minutes
+/// every seed 1–5 names radiation).
+const RADIATION_SEED: u64 = 2;
+
+fn radiation_session() -> SynthConfig {
+    SynthConfig::new(vec![EffectKind::Radiation], RADIATION_SEED, 30.0)
+}
+
+/// A radiation session, and the experiment `excite` proposes for radiation
+/// run on the same plant (`--session 1`) in a room `room_offset_c` warmer.
 fn radiation_session_and_experiment(
+    session: SynthConfig,
     room_offset_c: f64,
 ) -> (
     smagrip::recording::Recording,
     [smagrip::recording::Recording; 1],
     TruthSpec,
 ) {
-    let (session, truth) = generate(&SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0));
+    let seed = session.seed;
+    let (session, truth) = generate(&session);
     let (experiment, _) = generate(&SynthConfig {
         session: 1,
         room_offset_c,
         experiment: Some(smagrip::sysid::candidates::experiment_for(&[
             EffectKind::Radiation,
         ])),
-        ..SynthConfig::new(vec![EffectKind::Radiation], 3, 0.0)
+        ..SynthConfig::new(vec![EffectKind::Radiation], seed, 0.0)
     });
     (session, [experiment], truth)
 }
@@ -411,10 +420,16 @@ fn assert_every_recording_held_out_near_the_noise(a: &Analysis) {
 /// room for both recordings the fit is wrong (the experiment's warmth is taken
 /// for something else and its held-out part misses by more than the effect);
 /// with `room_per_experiment` the offset comes out at the 3 °C the generator
-/// added and radiation is named alone again, ε within tolerance.
+/// added and radiation is named alone again, ε within tolerance. (On the
+/// 40-minute session of seed 3, which names radiation by itself: the 30-minute
+/// one of seed 2 above gets the offset and radiation too, but its experiment's
+/// tail misses by 2× the noise; docs/sysid.md.)
 #[test]
 fn an_experiment_in_a_warmer_room_is_fitted_with_a_room_of_its_own() {
-    let (session, experiments, truth) = radiation_session_and_experiment(3.0);
+    let (session, experiments, truth) = radiation_session_and_experiment(
+        SynthConfig::new(vec![EffectKind::Radiation], 3, 40.0),
+        3.0,
+    );
     let analyse =
         |room_per_experiment| analyse_jointly(&session, &experiments, room_per_experiment);
     let shared = analyse(false);

@@ -8,7 +8,10 @@
 //! `min_holdout_gain`, lowers the BIC (with the residuals' effective sample
 //! size), explains more than the measurement noise, and needs no parameter
 //! pinned at the edge of its physical range (then it mimics rather than
-//! explains). Each round refits every kept effect jointly with the new one,
+//! explains). Of those that pass in a round the one with the lowest held-out
+//! RMSE is kept, unless another is within 5 % of it (the held-out part
+//! cannot tell them apart) and decisively better on the BIC: then that one.
+//! Each round refits every kept effect jointly with the new one,
 //! from several starts. The search stops when the held-out error is at the
 //! noise floor or nothing qualifies.
 
@@ -164,6 +167,56 @@ fn warm_pair(current: &ModelFit, pair: [(EffectKind, &ModelFit); 2]) -> (Space, 
     (space, theta)
 }
 
+/// Held-out RMSEs within this fraction of the round's best are a tie: the
+/// held-out tail (30 % of a session, a few hundred independent samples once
+/// the residuals' autocorrelation is counted) cannot tell them apart.
+const HOLDOUT_TIE: f64 = 0.05;
+/// In a tie the fitted part's evidence decides, but only when it is very
+/// strong: a ΔBIC lower by more than 10 (Kass & Raftery's "very strong" on
+/// the 2·ln Bayes-factor scale) than the held-out best's. On the radiation
+/// recording of seed 3 the power dependence held out 0.0766 °C and radiation
+/// 0.0781 °C (2 % apart), while radiation fitted the 70 % to the noise
+/// (0.057 °C, ΔBIC −528 against −319): the lower held-out figure named the
+/// wrong term. On the lag + latent heat recording of seed 1 a lag (0.928 °C,
+/// ΔBIC −6.5) and a delay (0.931 °C, −6.7) tie on both, and the held-out
+/// best stays.
+const BIC_DECISIVE: f64 = 10.0;
+
+/// A candidate (or pair) that passed every gate in a round: its effects, its
+/// fit, and its ΔBIC against the round's model.
+type Passed = (Vec<EffectKind>, ModelFit, f64);
+
+/// The option a round keeps.
+fn choose(mut options: Vec<Passed>) -> Option<(Vec<EffectKind>, ModelFit)> {
+    let scores: Vec<(f64, f64)> = options
+        .iter()
+        .map(|(_, fit, delta_bic)| (fit.holdout_rmse_c, *delta_bic))
+        .collect();
+    let (effects, fit, _) = options.swap_remove(tie_break(&scores)?);
+    Some((effects, fit))
+}
+
+/// Of options scored (held-out RMSE, ΔBIC): the lowest held-out RMSE, unless
+/// another is tied with it ([`HOLDOUT_TIE`]) and has a decisively lower ΔBIC
+/// ([`BIC_DECISIVE`]); then the tied one with the lowest ΔBIC. `None` for no
+/// options.
+fn tie_break(scores: &[(f64, f64)]) -> Option<usize> {
+    let (held_out_best, best) = scores
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.0.total_cmp(&b.1.0))?;
+    let (by_bic, tied) = scores
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.0 <= best.0 * (1.0 + HOLDOUT_TIE))
+        .min_by(|a, b| a.1.1.total_cmp(&b.1.1))?;
+    Some(if tied.1 < best.1 - BIC_DECISIVE {
+        by_bic
+    } else {
+        held_out_best
+    })
+}
+
 /// Forward selection (singles, then pairs when no single passes), then the backward pass.
 pub(crate) fn select(
     fitter: &Fitter<'_>,
@@ -181,7 +234,7 @@ pub(crate) fn select(
     while !remaining.is_empty() && current.holdout_rmse_c > NOISE_FLOOR * gates.noise_c {
         round += 1;
         let mut singles: Vec<(EffectKind, ModelFit)> = Vec::new();
-        let mut best: Option<(Vec<EffectKind>, ModelFit)> = None;
+        let mut options: Vec<Passed> = Vec::new();
         for &e in &remaining {
             progress(&format!(
                 "round {round}: {} + {e}",
@@ -190,17 +243,13 @@ pub(crate) fn select(
             let (space, theta) = fitter.start_with(&current, e);
             let fit = fitter.fit(&space, &theta);
             let (trial, accepted) = score(gates, round, &current, &[e], &fit);
-            trials.push(trial);
-            if accepted
-                && best
-                    .as_ref()
-                    .is_none_or(|(_, b)| fit.holdout_rmse_c < b.holdout_rmse_c)
-            {
-                best = Some((vec![e], fit.clone()));
+            if accepted {
+                options.push((vec![e], fit.clone(), trial.delta_bic));
             }
+            trials.push(trial);
             singles.push((e, fit));
         }
-        if best.is_none() && remaining.len() >= 2 {
+        if options.is_empty() && remaining.len() >= 2 {
             // No single term passes: two that only explain the residual together
             // (e.g. a lag and the transformation) may. Only pairs whose members
             // each did better than the current model alone are tried.
@@ -225,18 +274,14 @@ pub(crate) fn select(
                     accepted &= [&a.1, &b.1].iter().all(|single| {
                         fit.holdout_rmse_c <= (1.0 - gates.min_holdout_gain) * single.holdout_rmse_c
                     });
-                    trials.push(trial);
-                    if accepted
-                        && best
-                            .as_ref()
-                            .is_none_or(|(_, f)| fit.holdout_rmse_c < f.holdout_rmse_c)
-                    {
-                        best = Some((pair.to_vec(), fit));
+                    if accepted {
+                        options.push((pair.to_vec(), fit, trial.delta_bic));
                     }
+                    trials.push(trial);
                 }
             }
         }
-        let Some((effects, fit)) = best else {
+        let Some((effects, fit)) = choose(options) else {
             left_out = singles;
             break;
         };
@@ -326,5 +371,35 @@ fn describe(effects: &[EffectKind]) -> String {
             .map(|e| e.name())
             .collect::<Vec<_>>()
             .join(" + ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_held_out_tie_goes_to_the_fitted_parts_evidence() {
+        // Radiation against the power dependence at seed 3: 2 % apart held
+        // out, radiation far ahead on ΔBIC.
+        assert_eq!(tie_break(&[(0.0766, -319.3), (0.0781, -528.1)]), Some(1));
+    }
+
+    #[test]
+    fn a_clear_held_out_win_is_not_overruled_by_the_bic() {
+        assert_eq!(tie_break(&[(0.070, -100.0), (0.080, -900.0)]), Some(0));
+        assert_eq!(tie_break(&[(0.090, -900.0), (0.070, -100.0)]), Some(1));
+    }
+
+    #[test]
+    fn a_tie_on_both_scores_keeps_the_held_out_best() {
+        // A lag against a delay at lag + latent heat seed 1.
+        assert_eq!(tie_break(&[(0.9283, -6.5), (0.9313, -6.7)]), Some(0));
+    }
+
+    #[test]
+    fn one_option_is_kept_and_none_is_none() {
+        assert_eq!(tie_break(&[(0.2, 5.0)]), Some(0));
+        assert_eq!(tie_break(&[]), None);
     }
 }
