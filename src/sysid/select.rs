@@ -168,8 +168,8 @@ fn warm_pair(current: &ModelFit, pair: [(EffectKind, &ModelFit); 2]) -> (Space, 
 }
 
 /// Held-out RMSEs within this fraction of the round's best are a tie: the
-/// held-out tail (30 % of a session, a few hundred independent samples once
-/// the residuals' autocorrelation is counted) cannot tell them apart.
+/// held-out tail (30 % of a session, with strongly autocorrelated residuals)
+/// cannot tell them apart.
 const HOLDOUT_TIE: f64 = 0.05;
 /// In a tie the fitted part's evidence decides, but only when it is very
 /// strong: a ΔBIC lower by more than 10 (Kass & Raftery's "very strong" on
