@@ -12,8 +12,13 @@
 #     the experiment played in a room 3 °C warmer (`synth --room-offset-c`), and fitted with a
 #     room of its own (`sysid --room-per-experiment`; without ROOM_PER_EXPERIMENT: one room)
 #
-# Default cases: radiation at seed 3 and all eight effects at seeds 1–6. About 3 minutes on 2 cores
-# (release build); recordings are kept in WORK_DIR.
+# A case is HIDDEN:SEED[:MINUTES[:EXCITE]]: the session lasts MINUTES (40), and with EXCITE the
+# experiment is `excite --effects EXCITE` instead of what the session's report proposes. Default
+# cases: radiation at seed 2 in a 30-minute session with the radiation experiment (docs/sysid.md's
+# radiation case: that session names the power dependence), radiation at seed 3 (40 minutes: the
+# session names radiation itself, and excite proposes the power dependence and the room cycle), and
+# all eight effects at seeds 1–6. About 3 minutes on 2 cores (release build); recordings are kept
+# in WORK_DIR.
 set -euo pipefail
 BIN=${1:-target/release/smagrip}
 WORK=${2:-target/sysid-experiment}
@@ -27,16 +32,21 @@ per = " ".join("%s=%.3f%s" % (f["recording"].replace(" ", ""), f["improved_holdo
                " room%+.2f" % f["room_offset_c"] if "room_offset_c" in f else "") for f in j["fitted"])
 print("%.3f→%.3f\t%s\t%s\t%.1f" % (j["nominal"]["holdout_rmse_c"], j["improved"]["holdout_rmse_c"], named, per, j["elapsed_s"]))
 '
-for case in ${CASES:-radiation:3 all:1 all:2 all:3 all:4 all:5 all:6}; do
-  hidden=${case%%:*}
-  seed=${case##*:}
+for case in ${CASES:-radiation:2:30:radiation radiation:3 all:1 all:2 all:3 all:4 all:5 all:6}; do
+  IFS=: read -r hidden seed minutes excite_effects <<<"$case"
+  minutes=${minutes:-40}
   effects=$hidden
   [ "$hidden" = all ] && effects=$ALL
-  base="$WORK/$hidden-$seed"
-  [ -f "$base.csv" ] || "$BIN" synth --effects "$effects" --seed "$seed" --minutes 40 --out "$base.csv" >/dev/null 2>&1
+  base="$WORK/$hidden-$seed${excite_effects:+-$minutes-$excite_effects}"
+  [ -f "$base.csv" ] || "$BIN" synth --effects "$effects" --seed "$seed" --minutes "$minutes" --out "$base.csv" >/dev/null 2>&1
   "$BIN" sysid --recording "$base.csv" --out "$base.report" --json >"$base.json" 2>/dev/null
   alone=$(python3 -c "$summary" "$base.json" | cut -f1,2)
-  if "$BIN" excite --report "$base.report/report.json" --out "$base.experiment.toml" >"$base.excite.txt" 2>&1; then
+  if [ -n "$excite_effects" ]; then
+    excite=(--effects "$excite_effects")     # the named experiment, not the report's
+  else
+    excite=(--report "$base.report/report.json")
+  fi
+  if "$BIN" excite "${excite[@]}" --out "$base.experiment.toml" >"$base.excite.txt" 2>&1; then
     proposed=$(sed -e 's/^[^:]*: //' "$base.excite.txt" | tail -1)
     x="$base.experiment${ROOM_OFFSET_C:+.room$ROOM_OFFSET_C}"
     "$BIN" synth --effects "$effects" --seed "$seed" --session 1 --schedule "$base.experiment.toml" \

@@ -6,7 +6,8 @@
 //!   parameters are recovered within the tolerances stated in docs/sysid.md;
 //! - combinations are all named;
 //! - a recording with no hidden effect yields no findings;
-//! - whenever an effect is present the held-out RMSE falls by at least 50 %.
+//! - whenever an effect is present the held-out RMSE falls by at least 50 %
+//!   (radiation at seed 3, 43 %, is the one exception, tested for its tie).
 //!
 //! The seeds are fixed so the tests are exact; docs/sysid.md has the same
 //! matrix over more seeds, misses included.
@@ -266,6 +267,58 @@ fn ambient_drift_alone_is_named_and_recovered() {
 #[test]
 fn radiation_alone_is_named_and_recovered() {
     single(EffectKind::Radiation);
+}
+
+/// Radiation at seed 3: the power dependence holds out 2 % lower (0.077
+/// against 0.078 °C), a tie the held-out tail cannot decide, and radiation
+/// fits the other 70 % to the noise (its ΔBIC ~200 lower; the rule asks for
+/// more than 10): radiation is kept, and the report says over what and why.
+#[test]
+fn a_held_out_tie_is_decided_by_the_fitted_evidence_and_the_report_says_so() {
+    let (a, truth) = analyse_synth(&[EffectKind::Radiation], 3);
+    assert_eq!(
+        named(&a),
+        vec![EffectKind::Radiation],
+        "{:#?}",
+        a.report.candidates
+    );
+    check_recovery(&a, &truth, EffectKind::Radiation);
+    let kept = a
+        .report
+        .candidates
+        .iter()
+        .find(|t| t.accepted)
+        .expect("a kept trial");
+    assert_eq!(kept.kept_over, Some(vec![EffectKind::PowerDependence]));
+    let over = a
+        .report
+        .candidates
+        .iter()
+        .find(|t| t.round == kept.round && t.effects == [EffectKind::PowerDependence])
+        .expect("the power dependence's trial");
+    assert!(over.holdout_rmse_c < kept.holdout_rmse_c);
+    assert!(kept.holdout_rmse_c < 1.05 * over.holdout_rmse_c);
+    assert!(kept.delta_bic < over.delta_bic - 10.0);
+    assert!(
+        a.report.findings[0]
+            .evidence
+            .contains("kept over power_dependence"),
+        "{}",
+        a.report.findings[0].evidence
+    );
+    let md = smagrip::sysid::report::markdown(&a, "improved-plant.toml");
+    assert!(md.contains("yes, over power_dependence"), "{md}");
+    // The note is on the one trial it concerns, and left out of the JSON
+    // everywhere else.
+    let json = serde_json::to_value(&a.report).expect("report serialises");
+    let trials = json["candidates"].as_array().expect("candidates");
+    assert_eq!(
+        trials
+            .iter()
+            .filter(|t| t.get("kept_over").is_some())
+            .count(),
+        1
+    );
 }
 
 #[test]

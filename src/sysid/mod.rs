@@ -16,8 +16,9 @@
 //! 3. **names** it: every candidate term of [`crate::plant::effects`] is fitted
 //!    on top of the current model (nominal parameters and every kept effect
 //!    free too: a joint refit), and greedy
-//!    forward selection keeps the one that lowers the held-out RMSE most, if
-//!    it lowers it by at least 10 % *and* lowers the Bayesian information
+//!    forward selection keeps the one that lowers the held-out RMSE most (or,
+//!    when another is within 5 % of that, a tie, the one decisively better on
+//!    the BIC), if it lowers it by at least 10 % *and* lowers the Bayesian information
 //!    criterion (computed with the residuals' effective sample size) *and* the error it explains exceeds the measurement noise, and no
 //!    parameter of it is pinned at the edge of its physical range (then it
 //!    mimics rather than explains), until the held-out error is at the noise
@@ -444,6 +445,7 @@ pub fn analyse_with_progress(
             } else {
                 String::new()
             };
+            let tie = tie_sentence(&trials, *effect);
             let (params, uncertainty) = effect_params(&current, *effect);
             let helped = most_improved_regime(&data.fit, &before.residuals, &after.residuals);
             let gain = 100.0 * (1.0 - after.holdout_rmse_c / before.holdout_rmse_c);
@@ -454,7 +456,7 @@ pub fn analyse_with_progress(
             Finding {
                 effect: *effect,
                 evidence: format!(
-                    "{}{together}: adding it lowers the held-out RMSE {:.3} → {:.3} °C (−{gain:.0} %) and the fit RMSE {:.3} → {:.3} °C, ΔBIC {:.0}; it helps most in \"{}\" (mean residual {:+.2} → {:+.2} °C). Fitted: {}.",
+                    "{}{together}: adding it lowers the held-out RMSE {:.3} → {:.3} °C (−{gain:.0} %) and the fit RMSE {:.3} → {:.3} °C, ΔBIC {:.0}; it helps most in \"{}\" (mean residual {:+.2} → {:+.2} °C).{tie} Fitted: {}.",
                     mechanism(*effect),
                     before.holdout_rmse_c,
                     after.holdout_rmse_c,
@@ -582,4 +584,33 @@ fn most_improved_regime(trace: &Trace, before: &[f64], after: &[f64]) -> (String
         }
     }
     (best.0, best.1, best.2)
+}
+
+/// The finding's sentence when the held-out tie of the round that kept
+/// `effect` was decided by the ΔBIC (`CandidateTrial::kept_over`); empty
+/// otherwise. The kept trial is found by the effect, not by its group: the
+/// backward pass may have dropped the group's other member, and no effect is
+/// kept in two rounds.
+fn tie_sentence(trials: &[CandidateTrial], effect: EffectKind) -> String {
+    let Some(kept) = trials
+        .iter()
+        .find(|t| t.accepted && t.effects.contains(&effect))
+    else {
+        return String::new();
+    };
+    let Some(over) = kept.kept_over.as_ref().and_then(|over| {
+        trials
+            .iter()
+            .find(|t| t.round == kept.round && &t.effects == over)
+    }) else {
+        return String::new();
+    };
+    let names: Vec<&str> = over.effects.iter().map(|e| e.name()).collect();
+    format!(
+        " It was kept over {}, which held out {:.3} °C: within {:.0} %, a tie the held-out part cannot decide, and this term's ΔBIC is lower by {:.0}.",
+        names.join(" + "),
+        100.0 * select::HOLDOUT_TIE,
+        over.holdout_rmse_c,
+        over.delta_bic - kept.delta_bic
+    )
 }

@@ -278,7 +278,9 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
     let _ = writeln!(out, "\n## Candidates tried (greedy forward selection)\n");
     let _ = writeln!(
         out,
-        "Accepted when the held-out RMSE falls by at least 10 %, the BIC falls, the error it explains exceeds the measurement noise, and no parameter of the term is pinned at the edge of its physical range.\n"
+        "A candidate passes when the held-out RMSE falls by at least 10 %, the BIC falls, the error it explains exceeds the measurement noise, and no parameter of the term is pinned at the edge of its physical range. Of those that pass in a round the lowest held-out RMSE is kept (\"yes\" in the last column), unless another is within {:.0} % of it (a tie the held-out part cannot decide) and lower on ΔBIC by more than {:.0}: then that one.\n",
+        100.0 * super::select::HOLDOUT_TIE,
+        super::select::BIC_DECISIVE
     );
     let _ = writeln!(
         out,
@@ -290,17 +292,18 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
             out,
             "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
             t.round,
-            t.effects
-                .iter()
-                .map(|e| e.name())
-                .collect::<Vec<_>>()
-                .join(" + "),
+            describe(&t.effects),
             t.rmse_c,
             t.holdout_rmse_c,
             100.0 * t.holdout_gain,
             t.delta_bic,
             if t.accepted {
-                "yes".to_owned()
+                t.kept_over.as_ref().map_or("yes".to_owned(), |over| {
+                    format!(
+                        "yes, over {} (a held-out tie, decided by the ΔBIC)",
+                        describe(over)
+                    )
+                })
             } else {
                 t.pinned
                     .clone()
@@ -308,6 +311,14 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
             }
         );
     }
+}
+
+fn describe(effects: &[crate::plant::EffectKind]) -> String {
+    effects
+        .iter()
+        .map(|e| e.name())
+        .collect::<Vec<_>>()
+        .join(" + ")
 }
 
 /// File name of the figure for kept step `k`.

@@ -88,6 +88,11 @@ pub struct CandidateTrial {
     /// Set when the fit needs a parameter pinned at the edge of its physical
     /// range: then the term is mimicking something else, not explaining it.
     pub pinned: Option<String>,
+    /// Set on a kept trial that was kept over another of its round which held
+    /// out lower: the two tied on the held-out part and this one's ΔBIC was
+    /// decisively lower (`HOLDOUT_TIE`, `BIC_DECISIVE`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kept_over: Option<Vec<EffectKind>>,
 }
 
 /// What the search kept: each effect with the model before and after it was added.
@@ -142,6 +147,7 @@ fn score(
             delta_bic,
             accepted: false,
             pinned: edge,
+            kept_over: None,
         },
         accepted,
     )
@@ -170,7 +176,7 @@ fn warm_pair(current: &ModelFit, pair: [(EffectKind, &ModelFit); 2]) -> (Space, 
 /// Held-out RMSEs within this fraction of the round's best are a tie: the
 /// held-out tail (30 % of a session, with strongly autocorrelated residuals)
 /// cannot tell them apart.
-const HOLDOUT_TIE: f64 = 0.05;
+pub(crate) const HOLDOUT_TIE: f64 = 0.05;
 /// In a tie the fitted part's evidence decides, but only when it is very
 /// strong: a ΔBIC lower by more than 10 (Kass & Raftery's "very strong" on
 /// the 2·ln Bayes-factor scale) than the held-out best's. On the radiation
@@ -180,27 +186,33 @@ const HOLDOUT_TIE: f64 = 0.05;
 /// wrong term. On the lag + latent heat recording of seed 1 a lag (0.928 °C,
 /// ΔBIC −6.5) and a delay (0.931 °C, −6.7) tie on both, and the held-out
 /// best stays.
-const BIC_DECISIVE: f64 = 10.0;
+pub(crate) const BIC_DECISIVE: f64 = 10.0;
 
 /// A candidate (or pair) that passed every gate in a round: its effects, its
 /// fit, and its ΔBIC against the round's model.
 type Passed = (Vec<EffectKind>, ModelFit, f64);
 
-/// The option a round keeps.
-fn choose(mut options: Vec<Passed>) -> Option<(Vec<EffectKind>, ModelFit)> {
+/// The option a round keeps, and the effects of the one with the lowest
+/// held-out RMSE when that is another.
+#[allow(clippy::type_complexity)]
+fn choose(
+    mut options: Vec<Passed>,
+) -> Option<(Vec<EffectKind>, ModelFit, Option<Vec<EffectKind>>)> {
     let scores: Vec<(f64, f64)> = options
         .iter()
         .map(|(_, fit, delta_bic)| (fit.holdout_rmse_c, *delta_bic))
         .collect();
-    let (effects, fit, _) = options.swap_remove(tie_break(&scores)?);
-    Some((effects, fit))
+    let (kept, held_out_best) = tie_break(&scores)?;
+    let over = (kept != held_out_best).then(|| options[held_out_best].0.clone());
+    let (effects, fit, _) = options.swap_remove(kept);
+    Some((effects, fit, over))
 }
 
 /// Of options scored (held-out RMSE, ΔBIC): the lowest held-out RMSE, unless
 /// another is tied with it ([`HOLDOUT_TIE`]) and has a decisively lower ΔBIC
-/// ([`BIC_DECISIVE`]); then the tied one with the lowest ΔBIC. `None` for no
-/// options.
-fn tie_break(scores: &[(f64, f64)]) -> Option<usize> {
+/// ([`BIC_DECISIVE`]); then the tied one with the lowest ΔBIC. Returns (the
+/// index kept, the index of the lowest held-out RMSE); `None` for no options.
+fn tie_break(scores: &[(f64, f64)]) -> Option<(usize, usize)> {
     let (held_out_best, best) = scores
         .iter()
         .enumerate()
@@ -210,11 +222,12 @@ fn tie_break(scores: &[(f64, f64)]) -> Option<usize> {
         .enumerate()
         .filter(|(_, s)| s.0 <= best.0 * (1.0 + HOLDOUT_TIE))
         .min_by(|a, b| a.1.1.total_cmp(&b.1.1))?;
-    Some(if tied.1 < best.1 - BIC_DECISIVE {
+    let kept = if tied.1 < best.1 - BIC_DECISIVE {
         by_bic
     } else {
         held_out_best
-    })
+    };
+    Some((kept, held_out_best))
 }
 
 /// Forward selection (singles, then pairs when no single passes), then the backward pass.
@@ -281,7 +294,7 @@ pub(crate) fn select(
                 }
             }
         }
-        let Some((effects, fit)) = choose(options) else {
+        let Some((effects, fit, over)) = choose(options) else {
             left_out = singles;
             break;
         };
@@ -291,6 +304,7 @@ pub(crate) fn select(
             .find(|t| t.round == round && t.effects == effects)
         {
             t.accepted = true;
+            t.kept_over = over;
         }
         remaining.retain(|e| !effects.contains(e));
         added.push((effects, current.clone(), fit.clone()));
@@ -382,24 +396,27 @@ mod tests {
     fn a_held_out_tie_goes_to_the_fitted_parts_evidence() {
         // Radiation against the power dependence at seed 3: 2 % apart held
         // out, radiation far ahead on ΔBIC.
-        assert_eq!(tie_break(&[(0.0766, -319.3), (0.0781, -528.1)]), Some(1));
+        assert_eq!(
+            tie_break(&[(0.0766, -319.3), (0.0781, -528.1)]),
+            Some((1, 0))
+        );
     }
 
     #[test]
     fn a_clear_held_out_win_is_not_overruled_by_the_bic() {
-        assert_eq!(tie_break(&[(0.070, -100.0), (0.080, -900.0)]), Some(0));
-        assert_eq!(tie_break(&[(0.090, -900.0), (0.070, -100.0)]), Some(1));
+        assert_eq!(tie_break(&[(0.070, -100.0), (0.080, -900.0)]), Some((0, 0)));
+        assert_eq!(tie_break(&[(0.090, -900.0), (0.070, -100.0)]), Some((1, 1)));
     }
 
     #[test]
     fn a_tie_on_both_scores_keeps_the_held_out_best() {
         // A lag against a delay at lag + latent heat seed 1.
-        assert_eq!(tie_break(&[(0.9283, -6.5), (0.9313, -6.7)]), Some(0));
+        assert_eq!(tie_break(&[(0.9283, -6.5), (0.9313, -6.7)]), Some((0, 0)));
     }
 
     #[test]
     fn one_option_is_kept_and_none_is_none() {
-        assert_eq!(tie_break(&[(0.2, 5.0)]), Some(0));
+        assert_eq!(tie_break(&[(0.2, 5.0)]), Some((0, 0)));
         assert_eq!(tie_break(&[]), None);
     }
 }
