@@ -167,11 +167,27 @@ impl TestServer {
             (rows.last().unwrap().0 + t0 - end_t_s).abs() < 1e-6,
             "job {id}: last row = its end"
         );
-        let period = rows[1].0 - rows[0].0;
-        assert_eq!(
-            rows.len(),
-            ((end_t_s - start_t_s) / period).round() as usize + 1,
-            "job {id}: no row missing"
+        // The control period: the shortest gap (a skipped tick makes one gap two periods long).
+        let period = rows
+            .windows(2)
+            .map(|w| w[1].0 - w[0].0)
+            .fold(f64::INFINITY, f64::min);
+        // A row may be missing only for a tick the engine counted: a period the pacer skipped
+        // (a tick so late it went on with the next; on a loaded machine at this test's speed-up
+        // a few milliseconds are enough) or a row dropped at a full recorder queue. Never silently.
+        let whole = ((end_t_s - start_t_s) / period).round() as usize + 1;
+        let counted = self
+            .metric("smagrip_control_ticks_skipped_total")
+            .await
+            .max(0.0)
+            + self
+                .metric("smagrip_recording_rows_dropped_total")
+                .await
+                .max(0.0);
+        assert!(
+            rows.len() <= whole && (whole - rows.len()) as f64 <= counted,
+            "job {id}: {} of {whole} rows, {counted} ticks skipped or rows dropped counted",
+            rows.len()
         );
         let attempts = job["attempts"].as_array().unwrap();
         let temps: Vec<f64> = attempts
