@@ -223,10 +223,15 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
     }
 }
 
+/// `effect` is named, nothing else, with its parameters within docs/sysid.md's tolerances.
+fn assert_named_alone_and_recovered(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
+    assert_eq!(named(a), vec![effect], "{:#?}", a.report.candidates);
+    check_recovery(a, truth, effect);
+}
+
 fn single(effect: EffectKind) {
     let (a, truth) = analyse_synth(&[effect], 1);
-    assert_eq!(named(&a), vec![effect], "{:#?}", a.report.candidates);
-    check_recovery(&a, &truth, effect);
+    assert_named_alone_and_recovered(&a, &truth, effect);
     assert_halves_holdout_error(&a);
     // The improved plant is an ordinary, valid plant file with the effect switched on.
     let text = smagrip::sysid::report::plant_file_text(&a);
@@ -276,13 +281,7 @@ fn radiation_alone_is_named_and_recovered() {
 #[test]
 fn a_held_out_tie_is_decided_by_the_fitted_evidence_and_the_report_says_so() {
     let (a, truth) = analyse_synth(&[EffectKind::Radiation], 3);
-    assert_eq!(
-        named(&a),
-        vec![EffectKind::Radiation],
-        "{:#?}",
-        a.report.candidates
-    );
-    check_recovery(&a, &truth, EffectKind::Radiation);
+    assert_named_alone_and_recovered(&a, &truth, EffectKind::Radiation);
     let kept = a
         .report
         .candidates
@@ -299,12 +298,10 @@ fn a_held_out_tie_is_decided_by_the_fitted_evidence_and_the_report_says_so() {
     assert!(over.holdout_rmse_c < kept.holdout_rmse_c);
     assert!(kept.holdout_rmse_c < 1.05 * over.holdout_rmse_c);
     assert!(kept.delta_bic < over.delta_bic - 10.0);
+    let evidence = &a.report.findings[0].evidence;
     assert!(
-        a.report.findings[0]
-            .evidence
-            .contains("kept over power_dependence"),
-        "{}",
-        a.report.findings[0].evidence
+        evidence.contains("kept over power_dependence"),
+        "{evidence}"
     );
     let md = smagrip::sysid::report::markdown(&a, "improved-plant.toml");
     assert!(md.contains("yes, over power_dependence"), "{md}");
@@ -980,13 +977,7 @@ fn a_chamber_the_fan_ventilates_is_named_with_both_conductances() {
         ..SynthConfig::new(vec![EffectKind::EnclosureHeating], 1, 40.0)
     };
     let (a, truth) = analyse_config(&cfg);
-    assert_eq!(
-        named(&a),
-        vec![EffectKind::EnclosureHeating],
-        "{:#?}",
-        a.report.candidates
-    );
-    check_recovery(&a, &truth, EffectKind::EnclosureHeating);
+    assert_named_alone_and_recovered(&a, &truth, EffectKind::EnclosureHeating);
     assert_halves_holdout_error(&a);
     let p = params(&a, EffectKind::EnclosureHeating);
     assert!(
