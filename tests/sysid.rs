@@ -299,10 +299,12 @@ fn a_held_out_tie_is_decided_by_the_fitted_evidence_and_the_report_says_so() {
     assert!(kept.holdout_rmse_c < 1.05 * over.holdout_rmse_c);
     assert!(kept.delta_bic < over.delta_bic - 10.0);
     let evidence = &a.report.findings[0].evidence;
-    assert!(
-        evidence.contains("kept over power_dependence"),
-        "{evidence}"
+    let said = format!(
+        "kept over power_dependence, which held out {:.3} °C: within 5 %, a tie the held-out part cannot decide, and this term's ΔBIC is lower by {:.0}.",
+        over.holdout_rmse_c,
+        over.delta_bic - kept.delta_bic
     );
+    assert!(evidence.contains(&said), "{evidence}");
     let md = smagrip::sysid::report::markdown(&a, "improved-plant.toml");
     assert!(md.contains("yes, over power_dependence"), "{md}");
     // The note is on the one trial it concerns, and left out of the JSON

@@ -605,12 +605,11 @@ fn tie_sentence(trials: &[CandidateTrial], effect: EffectKind) -> String {
     }) else {
         return String::new();
     };
-    let names: Vec<&str> = over.effects.iter().map(|e| e.name()).collect();
     format!(
         " It was kept over {}, which held out {:.3} °C: within {:.0} %, a tie the held-out part cannot decide, and this term's ΔBIC is lower by {:.0}.",
-        names.join(" + "),
-        100.0 * select::HOLDOUT_TIE,
+        select::describe(&over.effects),
         over.holdout_rmse_c,
+        100.0 * select::HOLDOUT_TIE,
         over.delta_bic - kept.delta_bic
     )
 }

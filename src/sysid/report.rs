@@ -292,7 +292,7 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
             out,
             "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
             t.round,
-            describe(&t.effects),
+            super::select::describe(&t.effects),
             t.rmse_c,
             t.holdout_rmse_c,
             100.0 * t.holdout_gain,
@@ -301,7 +301,7 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
                 t.kept_over.as_ref().map_or("yes".to_owned(), |over| {
                     format!(
                         "yes, over {} (a held-out tie, decided by the ΔBIC)",
-                        describe(over)
+                        super::select::describe(over)
                     )
                 })
             } else {
@@ -311,14 +311,6 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
             }
         );
     }
-}
-
-fn describe(effects: &[crate::plant::EffectKind]) -> String {
-    effects
-        .iter()
-        .map(|e| e.name())
-        .collect::<Vec<_>>()
-        .join(" + ")
 }
 
 /// File name of the figure for kept step `k`.

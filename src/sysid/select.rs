@@ -376,7 +376,8 @@ pub(crate) fn refit(
     }
 }
 
-fn describe(effects: &[EffectKind]) -> String {
+/// Effects as `a + b`, or "nominal" for none.
+pub(crate) fn describe(effects: &[EffectKind]) -> String {
     if effects.is_empty() {
         "nominal".into()
     } else {
