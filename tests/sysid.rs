@@ -939,6 +939,43 @@ fn a_combination_only_a_pair_explains_is_found_by_the_pair_search() {
     assert_halves_holdout_error(&a);
 }
 
+/// All eight effects at seed 6 (one of #11's adapt recordings): after the lag
+/// no single term passes, and the pair latent heat + enclosure takes 71 % off
+/// the squared error. On the lag-only model's residuals (n_eff at the clamp)
+/// that pair was refused and the search stopped at 20× the noise; judged on
+/// its own residuals it is kept, and the search goes on to name every effect.
+#[test]
+fn a_pair_is_judged_on_its_own_residuals_and_the_search_goes_on() {
+    let all = [
+        EffectKind::SensorLag,
+        EffectKind::ActuationDelay,
+        EffectKind::LatentHeat,
+        EffectKind::EnclosureHeating,
+        EffectKind::FanDynamics,
+        EffectKind::AmbientDrift,
+        EffectKind::Radiation,
+        EffectKind::PowerDependence,
+    ];
+    let (a, _) = analyse_synth(&all, 6);
+    let pair = a
+        .report
+        .candidates
+        .iter()
+        .find(|t| t.accepted && t.effects.len() == 2)
+        .unwrap_or_else(|| panic!("a pair was kept: {:#?}", a.report.candidates));
+    let mut kept = pair.effects.clone();
+    kept.sort();
+    assert_eq!(kept, [EffectKind::LatentHeat, EffectKind::EnclosureHeating]);
+    assert!(pair.delta_bic < 0.0, "{pair:#?}");
+    assert!(named(&a).len() >= 6, "{:?}", named(&a));
+    let improved = a.report.improved.holdout_rmse_c;
+    assert!(
+        improved < 2.5 * a.report.noise_c,
+        "held out {improved:.3} °C, noise {:.3} °C",
+        a.report.noise_c
+    );
+}
+
 #[test]
 fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     use smagrip::sysid::VerdictKind;

@@ -445,6 +445,10 @@ pub fn analyse_with_progress(
             } else {
                 String::new()
             };
+            // A pair is judged on its own footing (`select::pair_delta_bic`),
+            // also when the backward pass has since dropped one of the two.
+            let group_was_a_pair =
+                !opts.refit && after.space.effects.len() == before.space.effects.len() + 2;
             let tie = tie_sentence(&trials, *effect);
             let (params, uncertainty) = effect_params(&current, *effect);
             let helped = most_improved_regime(&data.fit, &before.residuals, &after.residuals);
@@ -462,7 +466,11 @@ pub fn analyse_with_progress(
                     after.holdout_rmse_c,
                     before.rmse_c,
                     after.rmse_c,
-                    select::delta_bic(before, after),
+                    if group_was_a_pair {
+                        select::pair_delta_bic(before, after)
+                    } else {
+                        select::delta_bic(before, after)
+                    },
                     helped.0,
                     helped.1,
                     helped.2,

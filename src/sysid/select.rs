@@ -65,12 +65,37 @@ const EXPLAINED_OVER_NOISE: f64 = 1.5;
 /// independent samples than rows; each model's own n_eff would make the two
 /// criteria incomparable).
 pub(crate) fn delta_bic(smaller: &ModelFit, larger: &ModelFit) -> f64 {
-    let n = smaller.residuals.len() as f64;
-    let rho = regimes::lag1_autocorrelation(&smaller.residuals);
+    delta_bic_on(smaller, larger, smaller)
+}
+
+/// [`delta_bic`] with both models on the effective sample size of `footing`'s
+/// residuals.
+fn delta_bic_on(smaller: &ModelFit, larger: &ModelFit, footing: &ModelFit) -> f64 {
+    let n = footing.residuals.len() as f64;
+    let rho = regimes::lag1_autocorrelation(&footing.residuals);
     let n_eff = (n * (1.0 - rho) / (1.0 + rho)).clamp(10.0, n);
     let ssr = |f: &ModelFit| f.residuals.iter().map(|r| r * r).sum::<f64>().max(1e-300);
     let dk = larger.space.len() as f64 - smaller.space.len() as f64;
     n_eff * (ssr(larger) / ssr(smaller)).ln() + dk * n_eff.ln()
+}
+
+/// The ΔBIC a pair is judged on: both models on the *pair's* residuals.
+///
+/// A pair is tried only when no single term passed, so the round's model
+/// still misses most of what is there, and its residuals are a smooth misfit
+/// whose lag-1 autocorrelation sits at the 0.99 clamp: n_eff ≈ 17 for a
+/// 40-minute recording, whatever the recording holds. On that footing a pair
+/// of 6–8 parameters must take ~70 % off the squared error to pass. On all
+/// eight effects at seed 6 latent heat + the enclosure take 71 % off (1.15 →
+/// 0.62 °C fitted, 1.03 → 0.68 °C held out) and were refused by +1.8 — and
+/// the search stopped at the lag alone, 20× the noise. If the pair explains
+/// what it claims, its own residuals are the nearer to the noise process,
+/// and those are what n_eff is meant to count. Singles keep the smaller
+/// model's footing (the conservative one: on the smaller footing the room
+/// cycle is refused where it would mimic an enclosure), and a pair must
+/// also beat each of its members alone (`select`).
+pub(crate) fn pair_delta_bic(smaller: &ModelFit, pair: &ModelFit) -> f64 {
+    delta_bic_on(smaller, pair, pair)
 }
 
 /// One candidate tried in one round of the selection.
@@ -124,7 +149,11 @@ fn score(
     fit: &ModelFit,
 ) -> (CandidateTrial, bool) {
     let gain = 1.0 - fit.holdout_rmse_c / current.holdout_rmse_c;
-    let delta_bic = delta_bic(current, fit);
+    let delta_bic = if effects.len() == 2 {
+        pair_delta_bic(current, fit)
+    } else {
+        delta_bic(current, fit)
+    };
     let edge = effects.iter().find_map(|e| pinned_parameter(fit, *e));
     // The part of the held-out error the term explains, in quadrature: it must
     // stand above the measurement noise itself, or the term is fitting slow
@@ -413,6 +442,53 @@ mod tests {
     fn a_tie_on_both_scores_keeps_the_held_out_best() {
         // A lag against a delay at lag + latent heat seed 1.
         assert_eq!(tie_break(&[(0.9283, -6.5), (0.9313, -6.7)]), Some((0, 0)));
+    }
+
+    fn fit_with(effects: &[EffectKind], residuals: Vec<f64>) -> ModelFit {
+        let space = Space::new(effects);
+        ModelFit {
+            theta: vec![0.0; space.len()],
+            space,
+            std_theta: Vec::new(),
+            correlation: Vec::new(),
+            plant: PlantParams::nominal(),
+            rmse_c: 0.0,
+            holdout_rmse_c: 0.0,
+            bic: 0.0,
+            residuals,
+            holdout_sim: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_pair_is_judged_on_the_footing_of_its_own_residuals() {
+        // The seed-6 numbers: a smooth misfit (lag-1 autocorrelation at the
+        // clamp) against a pair that leaves 29 % of its squared error as
+        // nearly white residuals.
+        let n = 3360;
+        let smooth: Vec<f64> = (0..n).map(|k| (k as f64 / 200.0).sin()).collect();
+        let ssr = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
+        let scale = (0.29 * ssr(&smooth) / n as f64).sqrt();
+        let white: Vec<f64> = (0..n)
+            .map(|k| if (k * 7919) % 3 == 0 { scale } else { -scale })
+            .collect();
+        let smaller = fit_with(&[], smooth);
+        let pair = fit_with(
+            &[EffectKind::LatentHeat, EffectKind::EnclosureHeating],
+            white,
+        );
+        assert!(pair.space.len() >= 6);
+        assert!(
+            delta_bic(&smaller, &pair) > 0.0,
+            "refused on the smaller footing"
+        );
+        assert!(pair_delta_bic(&smaller, &pair) < 0.0, "kept on its own");
+        // Both footings agree where the two models' residuals are alike.
+        let same = fit_with(
+            &[EffectKind::LatentHeat, EffectKind::EnclosureHeating],
+            smaller.residuals.iter().map(|r| 0.5 * r).collect(),
+        );
+        assert!((delta_bic(&smaller, &same) - pair_delta_bic(&smaller, &same)).abs() < 1e-9);
     }
 
     #[test]
