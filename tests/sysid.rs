@@ -946,16 +946,12 @@ fn a_combination_only_a_pair_explains_is_found_by_the_pair_search() {
 /// its own residuals it is kept, and the search goes on to name every effect.
 #[test]
 fn a_pair_is_judged_on_its_own_residuals_and_the_search_goes_on() {
-    let all = [
-        EffectKind::SensorLag,
-        EffectKind::ActuationDelay,
-        EffectKind::LatentHeat,
-        EffectKind::EnclosureHeating,
-        EffectKind::FanDynamics,
-        EffectKind::AmbientDrift,
-        EffectKind::Radiation,
-        EffectKind::PowerDependence,
-    ];
+    // "All eight": every candidate but the room cycle, the ninth.
+    let all: Vec<EffectKind> = EffectKind::ALL
+        .into_iter()
+        .filter(|e| *e != EffectKind::RoomCycle)
+        .collect();
+    assert_eq!(all.len(), 8);
     let (a, _) = analyse_synth(&all, 6);
     let pair = a
         .report
