@@ -398,13 +398,21 @@ pub fn analyse_with_progress(
     // The search stopped at the noise floor before trying what is left: fit
     // each on top of the final model anyway, so the report can say whether
     // the recording pins it down or cannot tell.
-    for &e in &opts.candidates {
-        if !current.space.effects.contains(&e) && !left_out.iter().any(|(x, _)| *x == e) {
-            progress(&format!("what the recording can tell about {e}"));
+    let untried: Vec<EffectKind> = opts
+        .candidates
+        .iter()
+        .copied()
+        .filter(|e| !current.space.effects.contains(e) && !left_out.iter().any(|(x, _)| x == e))
+        .collect();
+    let fits = select::fit_each(
+        &untried,
+        |&e| {
             let (space, theta) = fitter.start_with(&current, e);
-            left_out.push((e, fitter.fit(&space, &theta)));
-        }
-    }
+            fitter.fit(&space, &theta)
+        },
+        &mut |e, _| progress(&format!("what the recording can tell about {e}: fitted")),
+    );
+    left_out.extend(untried.into_iter().zip(fits));
     let verdicts: Vec<Verdict> = opts
         .candidates
         .iter()

@@ -259,6 +259,53 @@ fn tie_break(scores: &[(f64, f64)]) -> Option<(usize, usize)> {
     Some((kept, held_out_best))
 }
 
+/// `fit` applied to every item, the items spread over the machine's cores
+/// (the fits of one round are independent; inside each, the Jacobian's
+/// columns are spread too, but the line-search replays and the starting
+/// grid are serial). `done` hears of each fit as it finishes, in any order;
+/// the fits come back in the items' order, so the search is the same on any
+/// number of cores.
+pub(crate) fn fit_each<T: Sync>(
+    items: &[T],
+    fit: impl Fn(&T) -> ModelFit + Sync,
+    done: &mut dyn FnMut(&T, &ModelFit),
+) -> Vec<ModelFit> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len());
+    if threads <= 1 {
+        return items
+            .iter()
+            .map(|item| {
+                let f = fit(item);
+                done(item, &f);
+                f
+            })
+            .collect();
+    }
+    let mut out: Vec<Option<ModelFit>> = vec![None; items.len()];
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let fit = &fit;
+        for t in 0..threads {
+            let tx = tx.clone();
+            s.spawn(move || {
+                for k in (t..items.len()).step_by(threads) {
+                    // The receiver outlives the workers (same scope).
+                    let _ = tx.send((k, fit(&items[k])));
+                }
+            });
+        }
+        drop(tx);
+        for (k, f) in rx {
+            done(&items[k], &f);
+            out[k] = Some(f);
+        }
+    });
+    // A worker that panicked has already propagated out of the scope.
+    out.into_iter().flatten().collect()
+}
+
 /// Forward selection (singles, then pairs when no single passes), then the backward pass.
 pub(crate) fn select(
     fitter: &Fitter<'_>,
@@ -277,13 +324,21 @@ pub(crate) fn select(
         round += 1;
         let mut singles: Vec<(EffectKind, ModelFit)> = Vec::new();
         let mut options: Vec<Passed> = Vec::new();
-        for &e in &remaining {
-            progress(&format!(
-                "round {round}: {} + {e}",
-                describe(&current.space.effects)
-            ));
-            let (space, theta) = fitter.start_with(&current, e);
-            let fit = fitter.fit(&space, &theta);
+        let base = describe(&current.space.effects);
+        let fits = fit_each(
+            &remaining,
+            |&e| {
+                let (space, theta) = fitter.start_with(&current, e);
+                fitter.fit(&space, &theta)
+            },
+            &mut |e, fit| {
+                progress(&format!(
+                    "round {round}: {base} + {e}: held out {:.3} °C",
+                    fit.holdout_rmse_c
+                ))
+            },
+        );
+        for (&e, fit) in remaining.iter().zip(fits) {
             let (trial, accepted) = score(gates, round, &current, &[e], &fit);
             if accepted {
                 options.push((vec![e], fit.clone(), trial.delta_bic));
@@ -299,28 +354,36 @@ pub(crate) fn select(
                 .iter()
                 .filter(|(_, f)| f.holdout_rmse_c < current.holdout_rmse_c)
                 .collect();
-            for (i, a) in helpful.iter().enumerate() {
-                for b in &helpful[i + 1..] {
-                    progress(&format!(
-                        "round {round}: {} + {} and {} together",
-                        describe(&current.space.effects),
-                        a.0,
-                        b.0
-                    ));
+            let pairs: Vec<[&(EffectKind, ModelFit); 2]> = helpful
+                .iter()
+                .enumerate()
+                .flat_map(|(i, a)| helpful[i + 1..].iter().map(move |b| [*a, *b]))
+                .collect();
+            let fits = fit_each(
+                &pairs,
+                |[a, b]| {
                     let (space, theta) = warm_pair(&current, [(a.0, &a.1), (b.0, &b.1)]);
-                    let fit = fitter.fit(&space, &theta);
-                    let pair = [a.0, b.0];
-                    let (trial, mut accepted) = score(gates, round, &current, &pair, &fit);
-                    // Together they must beat each of them alone by the same margin,
-                    // or the pair is one term plus a passenger.
-                    accepted &= [&a.1, &b.1].iter().all(|single| {
-                        fit.holdout_rmse_c <= (1.0 - gates.min_holdout_gain) * single.holdout_rmse_c
-                    });
-                    if accepted {
-                        options.push((pair.to_vec(), fit, trial.delta_bic));
-                    }
-                    trials.push(trial);
+                    fitter.fit(&space, &theta)
+                },
+                &mut |[a, b], fit| {
+                    progress(&format!(
+                        "round {round}: {base} + {} and {} together: held out {:.3} °C",
+                        a.0, b.0, fit.holdout_rmse_c
+                    ))
+                },
+            );
+            for ([a, b], fit) in pairs.into_iter().zip(fits) {
+                let pair = [a.0, b.0];
+                let (trial, mut accepted) = score(gates, round, &current, &pair, &fit);
+                // Together they must beat each of them alone by the same margin,
+                // or the pair is one term plus a passenger.
+                accepted &= [&a.1, &b.1].iter().all(|single| {
+                    fit.holdout_rmse_c <= (1.0 - gates.min_holdout_gain) * single.holdout_rmse_c
+                });
+                if accepted {
+                    options.push((pair.to_vec(), fit, trial.delta_bic));
                 }
+                trials.push(trial);
             }
         }
         let Some((effects, fit, over)) = choose(options) else {
@@ -344,17 +407,27 @@ pub(crate) fn select(
     if current.space.effects.len() > 1 {
         loop {
             let effects = current.space.effects.clone();
+            let kept = describe(&effects);
+            let withouts = fit_each(
+                &effects,
+                |&e| {
+                    let rest: Vec<EffectKind> =
+                        effects.iter().copied().filter(|x| *x != e).collect();
+                    let space = current.space.with_effects(&rest);
+                    let mut theta = space.theta_of(&current.plant);
+                    space.carry_room_offsets(&mut theta, &current.space, &current.theta);
+                    fitter.fit(&space, &theta)
+                },
+                &mut |e, fit| {
+                    progress(&format!(
+                        "backward pass: {kept} without {e}: held out {:.3} °C",
+                        fit.holdout_rmse_c
+                    ))
+                },
+            );
             let mut dropped = false;
-            for &e in &effects {
-                progress(&format!(
-                    "backward pass: {} without {e}",
-                    describe(&effects)
-                ));
-                let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
-                let space = current.space.with_effects(&rest);
-                let mut theta = space.theta_of(&current.plant);
-                space.carry_room_offsets(&mut theta, &current.space, &current.theta);
-                let without = fitter.fit(&space, &theta);
+            // The first in order that is redundant goes, as one at a time would.
+            for (&e, without) in effects.iter().zip(withouts) {
                 let loss = 1.0 - current.holdout_rmse_c / without.holdout_rmse_c;
                 if loss < gates.min_holdout_gain / 2.0 {
                     tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
@@ -489,6 +562,22 @@ mod tests {
             smaller.residuals.iter().map(|r| 0.5 * r).collect(),
         );
         assert!((delta_bic(&smaller, &same) - pair_delta_bic(&smaller, &same)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fits_come_back_in_the_items_order_and_each_is_reported_once() {
+        let items: Vec<usize> = (0..9).collect();
+        let mut heard = Vec::new();
+        let fits = fit_each(
+            &items,
+            |&k| fit_with(&[], vec![k as f64]),
+            &mut |&k, fit| heard.push((k, fit.residuals[0])),
+        );
+        let order: Vec<f64> = fits.iter().map(|f| f.residuals[0]).collect();
+        assert_eq!(order, (0..9).map(|k| k as f64).collect::<Vec<_>>());
+        heard.sort_by_key(|(k, _)| *k);
+        assert_eq!(heard, (0..9).map(|k| (k, k as f64)).collect::<Vec<_>>());
+        assert!(fit_each(&[] as &[usize], |_| unreachable!(), &mut |_, _| ()).is_empty());
     }
 
     #[test]
