@@ -6,13 +6,15 @@
 //!
 //! A candidate (or pair) is kept when it lowers the held-out RMSE by at least
 //! `min_holdout_gain`, lowers the BIC (with the residuals' effective sample
-//! size), explains more than the measurement noise, and needs no parameter
+//! size: the round model's residuals for a single, the pair's own for a
+//! pair), explains more than the measurement noise, and needs no parameter
 //! pinned at the edge of its physical range (then it mimics rather than
 //! explains). Of those that pass in a round the one with the lowest held-out
 //! RMSE is kept, unless another is within 5 % of it (the held-out part
 //! cannot tell them apart) and decisively better on the BIC: then that one.
 //! Each round refits every kept effect jointly with the new one,
-//! from several starts. The search stops when the held-out error is at the
+//! from several starts; the fits of a round are independent and run side by
+//! side (`fit_each`). The search stops when the held-out error is at the
 //! noise floor or nothing qualifies.
 
 use super::fit::{Fitter, ModelFit};
