@@ -277,7 +277,11 @@ PY
 step "SIGTERM: clean shutdown (heater off, fan on, recordings flushed)"
 podman stop -t 20 "$name" >/dev/null
 rc="$(podman inspect --format '{{.State.ExitCode}}' "$name")"
-podman logs "$name" >"$work/daemon.log" 2>&1
+# Not through the podman() wrapper: its stderr filter is a process substitution, which may still
+# be writing the daemon's log (the daemon logs to stderr) into the file when podman returns, and
+# the grep below then saw a log without its last lines (CI of 2026-12-21: "no clean shutdown"
+# printed under a tail that ends in "smagrip stopped"). `podman logs` has no systemd complaint.
+command podman logs "$name" >"$work/daemon.log" 2>&1
 grep -q "smagrip stopped" "$work/daemon.log" || { tail -20 "$work/daemon.log"; fail "no clean shutdown in the log"; }
 [ "$rc" = 0 ] || fail "the daemon exited with $rc after SIGTERM"
 echo "exit code $rc"
