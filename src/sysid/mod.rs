@@ -453,11 +453,11 @@ pub fn analyse_with_progress(
             } else {
                 String::new()
             };
-            // A pair is judged on its own footing (`select::pair_delta_bic`),
-            // also when the backward pass has since dropped one of the two.
-            let group_was_a_pair =
-                !opts.refit && after.space.effects.len() == before.space.effects.len() + 2;
-            let tie = tie_sentence(&trials, *effect);
+            let kept = kept_trial(&trials, *effect);
+            // The ΔBIC the search judged the step on (a pair's is on its own
+            // footing); a refit has no trials.
+            let delta_bic = kept.map_or_else(|| select::delta_bic(before, after), |t| t.delta_bic);
+            let tie = kept.map(|t| tie_sentence(&trials, t)).unwrap_or_default();
             let (params, uncertainty) = effect_params(&current, *effect);
             let helped = most_improved_regime(&data.fit, &before.residuals, &after.residuals);
             let gain = 100.0 * (1.0 - after.holdout_rmse_c / before.holdout_rmse_c);
@@ -474,11 +474,7 @@ pub fn analyse_with_progress(
                     after.holdout_rmse_c,
                     before.rmse_c,
                     after.rmse_c,
-                    if group_was_a_pair {
-                        select::pair_delta_bic(before, after)
-                    } else {
-                        select::delta_bic(before, after)
-                    },
+                    delta_bic,
                     helped.0,
                     helped.1,
                     helped.2,
@@ -602,18 +598,18 @@ fn most_improved_regime(trace: &Trace, before: &[f64], after: &[f64]) -> (String
     (best.0, best.1, best.2)
 }
 
-/// The finding's sentence when the held-out tie of the round that kept
-/// `effect` was decided by the ΔBIC (`CandidateTrial::kept_over`); empty
-/// otherwise. The kept trial is found by the effect, not by its group: the
+/// The trial that kept `effect`, found by the effect, not by its group: the
 /// backward pass may have dropped the group's other member, and no effect is
 /// kept in two rounds.
-fn tie_sentence(trials: &[CandidateTrial], effect: EffectKind) -> String {
-    let Some(kept) = trials
+fn kept_trial(trials: &[CandidateTrial], effect: EffectKind) -> Option<&CandidateTrial> {
+    trials
         .iter()
         .find(|t| t.accepted && t.effects.contains(&effect))
-    else {
-        return String::new();
-    };
+}
+
+/// The finding's sentence when the held-out tie of the round of `kept` was
+/// decided by the ΔBIC (`CandidateTrial::kept_over`); empty otherwise.
+fn tie_sentence(trials: &[CandidateTrial], kept: &CandidateTrial) -> String {
     let Some(over) = kept.kept_over.as_ref().and_then(|over| {
         trials
             .iter()

@@ -96,7 +96,7 @@ fn delta_bic_on(smaller: &ModelFit, larger: &ModelFit, footing: &ModelFit) -> f6
 /// model's footing (the conservative one: on the smaller footing the room
 /// cycle is refused where it would mimic an enclosure), and a pair must
 /// also beat each of its members alone (`select`).
-pub(crate) fn pair_delta_bic(smaller: &ModelFit, pair: &ModelFit) -> f64 {
+fn pair_delta_bic(smaller: &ModelFit, pair: &ModelFit) -> f64 {
     delta_bic_on(smaller, pair, pair)
 }
 
@@ -539,18 +539,19 @@ mod tests {
     fn a_pair_is_judged_on_the_footing_of_its_own_residuals() {
         // The seed-6 numbers: a smooth misfit (lag-1 autocorrelation at the
         // clamp) against a pair that leaves 29 % of its squared error as
-        // nearly white residuals.
+        // residuals that change sign from sample to sample.
         let n = 3360;
         let smooth: Vec<f64> = (0..n).map(|k| (k as f64 / 200.0).sin()).collect();
         let ssr = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
         let scale = (0.29 * ssr(&smooth) / n as f64).sqrt();
-        let white: Vec<f64> = (0..n)
-            .map(|k| if (k * 7919) % 3 == 0 { scale } else { -scale })
+        // +, −, − repeating: lag-1 autocorrelation −0.5, n_eff at its cap n.
+        let rough: Vec<f64> = (0..n)
+            .map(|k| if k % 3 == 0 { scale } else { -scale })
             .collect();
         let smaller = fit_with(&[], smooth);
         let pair = fit_with(
             &[EffectKind::LatentHeat, EffectKind::EnclosureHeating],
-            white,
+            rough,
         );
         assert!(pair.space.len() >= 6);
         assert!(
