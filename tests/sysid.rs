@@ -939,6 +939,30 @@ fn a_combination_only_a_pair_explains_is_found_by_the_pair_search() {
     assert_halves_holdout_error(&a);
 }
 
+/// Lag + latent heat at seed 1: once the lag is kept, the grid start with the
+/// lowest raw cost puts the transformation windows in the wrong basin (the
+/// right ones ranked third, because the nominal parameters had not moved to
+/// meet them) and the search stopped at the lag, 0.93 °C held out. A few
+/// steps of the whole fit from each of the three cheapest starts pick the
+/// right one; both are named with the generator's parameters.
+#[test]
+fn the_transformation_windows_are_found_from_refined_starts() {
+    let effects = vec![EffectKind::SensorLag, EffectKind::LatentHeat];
+    let (a, truth) = analyse_synth(&effects, 1);
+    let mut expected = effects.clone();
+    expected.sort();
+    assert_eq!(named(&a), expected, "{:#?}", a.report.candidates);
+    for e in effects {
+        check_recovery(&a, &truth, e);
+    }
+    assert!(
+        a.report.improved.holdout_rmse_c < 2.5 * a.report.noise_c,
+        "held out {:.3} °C against noise {:.3}",
+        a.report.improved.holdout_rmse_c,
+        a.report.noise_c
+    );
+}
+
 /// All eight effects at seed 6 (one of #11's adapt recordings): after the lag
 /// no single term passes, and the pair latent heat + enclosure takes 71 % off
 /// the squared error. On the lag-only model's residuals (n_eff at the clamp)

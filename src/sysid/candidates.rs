@@ -44,6 +44,10 @@ pub struct Candidate {
     /// Starting points of its fit, as values in `params` order: the cost is
     /// multi-modal (e.g. in the transformation windows), one start is not enough.
     pub grid: fn() -> Vec<Vec<f64>>,
+    /// Whether the grid's cheapest points are refined by a short fit before one
+    /// is chosen ([`crate::sysid::fit`]): for grids over coupled parameters whose
+    /// raw cost ranks the basins wrongly until the nominal parameters move.
+    pub refine_start: bool,
     /// Its values in a plant where it is switched on.
     pub values: fn(&Effects) -> Vec<f64>,
     /// Switch it on in `plant` with these values (`base`: what the fit holds fixed).
@@ -63,6 +67,17 @@ pub fn experiment_for(effects: &[EffectKind]) -> Experiment {
 
 /// Lags shorter than this are invisible at a 0.5 s sampling period.
 const FAST_TAU: Transform = Transform::LogAbove { min: 0.1 };
+
+/// A transformation window's span. A NiTi spring transforms over a few to some
+/// tens of kelvin (the ones the paper's springs and the datasheets describe:
+/// 5–20 °C); a window stretched over the whole working range, or one narrower
+/// than the thermistor can resolve, is the term mimicking something else (on
+/// an enclosure recording, a 44 °C heating window stood in for the chamber
+/// air). At either edge the fit is refused as pinned.
+const WIDTH: Transform = Transform::LogBounded {
+    min: 2.0,
+    max: 30.0,
+};
 
 const fn param(name: &'static str, transform: Transform) -> Param {
     Param {
@@ -107,6 +122,7 @@ static TABLE: [Candidate; 9] = [
         mechanism: "the thermistor reads the spring late (a first-order lag of its own thermal mass)",
         params: &[param("tau_s", FAST_TAU)],
         grid: || singles(&[0.5, 1.5, 4.0, 10.0]),
+        refine_start: false,
         values: |e| vec![e.sensor_lag.map_or(1.0, |s| s.tau_s)],
         apply: |p, v, _| p.effects.sensor_lag = Some(SensorLag { tau_s: v[0] }),
         report: |r| as_named(candidate(EffectKind::SensorLag).params, r),
@@ -129,6 +145,7 @@ static TABLE: [Candidate; 9] = [
         mechanism: "commands act late (a dead time between the command and the heater/fan)",
         params: &[param("delay_s", Transform::Log)],
         grid: || singles(&[0.3, 1.0, 2.5]),
+        refine_start: false,
         values: |e| vec![e.actuation_delay.map_or(0.5, |d| d.delay_s)],
         apply: |p, v, _| p.effects.actuation_delay = Some(ActuationDelay { delay_s: v[0] }),
         report: |r| as_named(candidate(EffectKind::ActuationDelay).params, r),
@@ -148,9 +165,9 @@ static TABLE: [Candidate; 9] = [
         params: &[
             param("enthalpy_j", Transform::Log),
             param("heating_start_c", Transform::Linear { scale: 10.0 }),
-            param("heating_width_c", Transform::Log),
+            param("heating_width_c", WIDTH),
             param("cooling_end_c", Transform::Linear { scale: 10.0 }),
-            param("cooling_width_c", Transform::Log),
+            param("cooling_width_c", WIDTH),
         ],
         grid: || {
             let mut out = Vec::new();
@@ -163,6 +180,9 @@ static TABLE: [Candidate; 9] = [
             }
             out
         },
+        // Two windows of start and width: the lowest raw cost put them in the
+        // wrong basin at lag + latent heat seed 1 (the right ones ranked third).
+        refine_start: true,
         values: |e| {
             e.latent_heat.map_or_else(Vec::new, |l| {
                 vec![
@@ -251,6 +271,11 @@ static TABLE: [Candidate; 9] = [
             }
             out
         },
+        // Refined too at first: as many exact on the 70-recording matrix, but at
+        // all eight seed 6 the refined enclosure held out worse than the lag
+        // alone, its pair with latent heat went untried and the search stopped
+        // at the lag (1.03 °C held out; docs/sysid.md, "Refined starts").
+        refine_start: false,
         values: |e| {
             e.enclosure_heating.map_or_else(Vec::new, |c| {
                 vec![
@@ -313,6 +338,7 @@ static TABLE: [Candidate; 9] = [
             }
             out
         },
+        refine_start: false,
         values: |e| {
             e.fan_dynamics.map_or_else(Vec::new, |f| {
                 vec![f.tau_s, f.coast_down_tau_s.unwrap_or(f.tau_s) / f.tau_s]
@@ -352,6 +378,7 @@ static TABLE: [Candidate; 9] = [
         mechanism: "the room temperature drifts during the session",
         params: &[param("rate_c_per_h", Transform::Linear { scale: 1.0 })],
         grid: || singles(&[-2.0, 0.0, 2.0]),
+        refine_start: false,
         values: |e| vec![e.ambient_drift.map_or(0.0, |d| d.rate_c_per_h)],
         apply: |p, v, _| p.effects.ambient_drift = Some(AmbientDrift { rate_c_per_h: v[0] }),
         report: |r| as_named(candidate(EffectKind::AmbientDrift).params, r),
@@ -378,6 +405,7 @@ static TABLE: [Candidate; 9] = [
         mechanism: "grey-body radiation (∝ T⁴) adds a loss that grows faster than linearly with temperature",
         params: &[param("emissivity", Transform::Logistic)],
         grid: || singles(&[0.1, 0.4, 0.8]),
+        refine_start: false,
         values: |e| vec![e.radiation.map_or(0.3, |r| r.emissivity)],
         apply: |p, v, _| p.effects.radiation = Some(Radiation { emissivity: v[0] }),
         report: |r| as_named(candidate(EffectKind::Radiation).params, r),
@@ -401,6 +429,7 @@ static TABLE: [Candidate; 9] = [
             Transform::Linear { scale: 0.001 },
         )],
         grid: || singles(&[0.0, 0.003, 0.008]),
+        refine_start: false,
         values: |e| {
             vec![
                 e.power_dependence
@@ -456,6 +485,8 @@ static TABLE: [Candidate; 9] = [
             }
             out
         },
+        // Period and phase: 24 points over a cost that folds with the phase.
+        refine_start: true,
         values: |e| {
             e.room_cycle.map_or_else(Vec::new, |c| {
                 vec![c.amplitude_c, c.period_s, c.phase_s / c.period_s]

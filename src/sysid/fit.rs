@@ -154,6 +154,15 @@ pub fn noise_level_c(trace: &Trace) -> f64 {
 /// of the same gripper 20 °C warmer is another set-up, not another day).
 const MAX_ROOM_OFFSET_C: f64 = 20.0;
 
+/// How many of a candidate's cheapest grid points are refined before one is
+/// chosen, and by how many steps of the whole model's fit. On lag + latent
+/// heat at seed 1 two starts missed the windows and three found them (a
+/// fourth changed nothing); one step left 0.27 °C held out, two 0.105 °C
+/// (measured with every grid refined, before the windows' width bound;
+/// docs/sysid.md, "Refined starts").
+const REFINED_STARTS: usize = 3;
+const REFINE_ITERATIONS: usize = 2;
+
 pub(crate) struct Fitter<'a> {
     pub data: &'a Data,
     pub base: PlantParams,
@@ -218,8 +227,16 @@ impl Fitter<'_> {
     }
 
     /// θ for `current` plus `effect`, with the effect's parameters started from
-    /// the best point of a coarse grid (the cost is multi-modal in e.g. the
-    /// transformation windows, so one starting point is not enough).
+    /// a coarse grid (the cost is multi-modal in e.g. the transformation
+    /// windows, so one starting point is not enough). Each grid point is taken
+    /// from the best of three origins; where the candidate asks for it
+    /// (`refine_start`) the [`REFINED_STARTS`] cheapest points each get
+    /// [`REFINE_ITERATIONS`] steps of the whole model's fit, and the one that
+    /// ends lowest is the start. Ranked on the raw cost alone, the
+    /// grid can pick a point whose windows sit in the wrong basin only because
+    /// the nominal parameters have not yet moved to meet it (lag + latent heat
+    /// at seed 1: the right windows ranked third, and the search stopped at the
+    /// lag, 0.93 °C held out).
     pub fn start_with(&self, current: &ModelFit, effect: EffectKind) -> (Space, Vec<f64>) {
         let mut effects = current.space.effects.clone();
         effects.push(effect);
@@ -240,28 +257,53 @@ impl Fitter<'_> {
         for e in &space.effects {
             fresh.effects.enable_default(*e);
         }
-        let mut best: Option<(f64, Vec<f64>)> = None;
+        let mut starts: Vec<(f64, Vec<f64>)> = Vec::new();
         let c = candidate(effect);
         let Some(range) = space.range_of(effect) else {
             let mut theta = space.theta_of(&from_current);
             space.carry_room_offsets(&mut theta, &current.space, &current.theta);
             return (space.clone(), theta);
         };
-        for origin in [&from_current, &from_file, &fresh] {
-            let mut origin_theta = space.theta_of(origin);
-            space.carry_room_offsets(&mut origin_theta, &current.space, &current.theta);
-            for start in (c.grid)() {
+        let origins: Vec<Vec<f64>> = [&from_current, &from_file, &fresh]
+            .iter()
+            .map(|o| {
+                let mut t = space.theta_of(o);
+                space.carry_room_offsets(&mut t, &current.space, &current.theta);
+                t
+            })
+            .collect();
+        for start in (c.grid)() {
+            let mut best: Option<(f64, Vec<f64>)> = None;
+            for origin_theta in &origins {
                 let mut theta = origin_theta.clone();
                 for ((t, v), p) in theta[range.clone()].iter_mut().zip(&start).zip(c.params) {
                     *t = p.transform.to_theta(*v);
                 }
                 let cost = self.cost(&space, &theta);
-                if best.as_ref().is_none_or(|(b, _)| cost < *b) {
+                if cost.is_finite() && best.as_ref().is_none_or(|(b, _)| cost < *b) {
                     best = Some((cost, theta));
                 }
             }
+            starts.extend(best);
         }
-        let theta = best.map_or_else(
+        starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        starts.truncate(REFINED_STARTS);
+        if c.refine_start && starts.len() > 1 {
+            let f = |x: &[f64]| self.fit_residuals(&space, x);
+            let short = lm::LmOptions {
+                max_iterations: REFINE_ITERATIONS,
+                ..Default::default()
+            };
+            starts = starts
+                .iter()
+                .map(|(_, t)| {
+                    let r = lm::minimise(&f, t, short);
+                    (r.ssr, r.theta)
+                })
+                .collect();
+            starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        let theta = starts.into_iter().next().map_or_else(
             || {
                 let mut t = space.theta_of(&from_current);
                 space.carry_room_offsets(&mut t, &current.space, &current.theta);

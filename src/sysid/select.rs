@@ -350,11 +350,19 @@ pub(crate) fn select(
         }
         if options.is_empty() && remaining.len() >= 2 {
             // No single term passes: two that only explain the residual together
-            // (e.g. a lag and the transformation) may. Only pairs whose members
-            // each did better than the current model alone are tried.
+            // (e.g. a lag and the transformation) may. A pair's members must each
+            // have done better than the current model alone, held out or on the
+            // fitted part's BIC: a term that fits far better but cannot hold out
+            // better alone may be waiting for its partner (all eight at seed 3,
+            // refined starts: the lag at ΔBIC −245 held out 0.400 against
+            // 0.399 °C; with the drift, which the held-out tail needs, the pair
+            // passed).
             let helpful: Vec<&(EffectKind, ModelFit)> = singles
                 .iter()
-                .filter(|(_, f)| f.holdout_rmse_c < current.holdout_rmse_c)
+                .filter(|(_, f)| {
+                    f.holdout_rmse_c < current.holdout_rmse_c
+                        || delta_bic(&current, f) < -BIC_EVIDENCE
+                })
                 .collect();
             let pairs: Vec<[&(EffectKind, ModelFit); 2]> = helpful
                 .iter()
