@@ -68,12 +68,12 @@ pub fn experiment_for(effects: &[EffectKind]) -> Experiment {
 /// Lags shorter than this are invisible at a 0.5 s sampling period.
 const FAST_TAU: Transform = Transform::LogAbove { min: 0.1 };
 
-/// A transformation window's span. A NiTi spring transforms over a few to some
-/// tens of kelvin (the ones the paper's springs and the datasheets describe:
-/// 5–20 °C); a window stretched over the whole working range, or one narrower
-/// than the thermistor can resolve, is the term mimicking something else (on
-/// an enclosure recording, a 44 °C heating window stood in for the chamber
-/// air). At either edge the fit is refused as pinned.
+/// A transformation window's span. NiTi springs typically transform over some
+/// 5–20 °C (general materials knowledge; the paper gives no windows, and the
+/// generator of `synth` draws 10–14 °C); a window stretched over the whole
+/// working range, or one narrower than the thermistor can resolve, is the term
+/// mimicking something else (on an enclosure recording, a 44 °C heating window
+/// stood in for the chamber air). At either edge the fit is refused as pinned.
 const WIDTH: Transform = Transform::LogBounded {
     min: 2.0,
     max: 30.0,

@@ -257,13 +257,7 @@ impl Fitter<'_> {
         for e in &space.effects {
             fresh.effects.enable_default(*e);
         }
-        let mut starts: Vec<(f64, Vec<f64>)> = Vec::new();
-        let c = candidate(effect);
-        let Some(range) = space.range_of(effect) else {
-            let mut theta = space.theta_of(&from_current);
-            space.carry_room_offsets(&mut theta, &current.space, &current.theta);
-            return (space.clone(), theta);
-        };
+        // θ of each origin; the first (the current model's) is the fallback.
         let origins: Vec<Vec<f64>> = [&from_current, &from_file, &fresh]
             .iter()
             .map(|o| {
@@ -272,6 +266,11 @@ impl Fitter<'_> {
                 t
             })
             .collect();
+        let c = candidate(effect);
+        let Some(range) = space.range_of(effect) else {
+            return (space, origins[0].clone());
+        };
+        let mut starts: Vec<(f64, Vec<f64>)> = Vec::new();
         for start in (c.grid)() {
             let mut best: Option<(f64, Vec<f64>)> = None;
             for origin_theta in &origins {
@@ -303,14 +302,10 @@ impl Fitter<'_> {
                 .collect();
             starts.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
-        let theta = starts.into_iter().next().map_or_else(
-            || {
-                let mut t = space.theta_of(&from_current);
-                space.carry_room_offsets(&mut t, &current.space, &current.theta);
-                t
-            },
-            |(_, t)| t,
-        );
+        let theta = starts
+            .into_iter()
+            .next()
+            .map_or_else(|| origins[0].clone(), |(_, t)| t);
         (space, theta)
     }
 }

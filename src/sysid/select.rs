@@ -354,7 +354,7 @@ pub(crate) fn select(
             // have done better than the current model alone, held out or on the
             // fitted part's BIC: a term that fits far better but cannot hold out
             // better alone may be waiting for its partner (all eight at seed 3,
-            // refined starts: the lag at ΔBIC −245 held out 0.400 against
+            // every grid refined: the lag at ΔBIC −245 held out 0.400 against
             // 0.399 °C; with the drift, which the held-out tail needs, the pair
             // passed).
             let helpful: Vec<&(EffectKind, ModelFit)> = singles
