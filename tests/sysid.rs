@@ -996,6 +996,55 @@ fn a_pair_is_judged_on_its_own_residuals_and_the_search_goes_on() {
     );
 }
 
+/// All eight effects at seed 1: the stepwise search stops at the delay and a
+/// room drift, 15× the noise (latent heat, the enclosure and the heater's
+/// falling power each hold out worse alone or in pairs). Every candidate
+/// fitted at once and pruned names all eight.
+#[test]
+fn what_explains_the_recording_only_all_together_is_fitted_at_once_and_pruned() {
+    let all: Vec<EffectKind> = EffectKind::ALL
+        .into_iter()
+        .filter(|e| *e != EffectKind::RoomCycle)
+        .collect();
+    let (a, _) = analyse_synth(&all, 1);
+    let joint = a
+        .report
+        .candidates
+        .iter()
+        .find(|t| t.accepted && t.effects.len() > 2)
+        .unwrap_or_else(|| panic!("a joint step was kept: {:#?}", a.report.candidates));
+    assert!(joint.delta_bic < 0.0, "{joint:#?}");
+    assert!(joint.pinned.is_none(), "{joint:#?}");
+    // The stepwise part kept fewer than six: the joint step did the work.
+    let stepwise: usize = a
+        .report
+        .candidates
+        .iter()
+        .filter(|t| t.accepted && t.effects.len() <= 2)
+        .map(|t| t.effects.len())
+        .sum();
+    assert!(stepwise < 6, "{:#?}", a.report.candidates);
+    let mut found = named(&a);
+    found.sort();
+    let mut truth = all.clone();
+    truth.sort();
+    assert_eq!(found, truth);
+    let improved = a.report.improved.holdout_rmse_c;
+    assert!(
+        improved < 3.0 * a.report.noise_c,
+        "held out {improved:.3} °C, noise {:.3} °C",
+        a.report.noise_c
+    );
+    assert!(
+        a.report
+            .findings
+            .iter()
+            .any(|f| f.evidence.contains("every candidate at once")),
+        "{:#?}",
+        a.report.findings
+    );
+}
+
 #[test]
 fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     use smagrip::sysid::VerdictKind;

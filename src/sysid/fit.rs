@@ -192,8 +192,17 @@ impl Fitter<'_> {
 
     /// Fit `space` from `theta0` and score it.
     pub fn fit(&self, space: &Space, theta0: &[f64]) -> ModelFit {
+        self.fit_within(space, theta0, lm::LmOptions::default().max_iterations)
+    }
+
+    /// [`Fitter::fit`], stopped after at most `max_iterations` steps.
+    pub fn fit_within(&self, space: &Space, theta0: &[f64], max_iterations: usize) -> ModelFit {
         let f = |t: &[f64]| self.fit_residuals(space, t);
-        let fit = lm::minimise(&f, theta0, lm::LmOptions::default());
+        let opts = lm::LmOptions {
+            max_iterations,
+            ..Default::default()
+        };
+        let fit = lm::minimise(&f, theta0, opts);
         let rho = regimes::lag1_autocorrelation(&fit.residuals);
         let inflation = ((1.0 + rho) / (1.0 - rho)).max(1.0);
         let std_theta = lm::standard_errors(&fit, inflation);

@@ -449,7 +449,12 @@ pub fn analyse_with_progress(
                 " (refitted from the plant file with all its effects, not searched for)".to_string()
             } else if group.len() > 1 {
                 let others: Vec<&str> = group.iter().filter(|g| *g != effect).map(|g| g.name()).collect();
-                format!(" (named together with {}: neither passed alone)", others.join(", "))
+                let why = if group.len() == 2 {
+                    "neither passed alone"
+                } else {
+                    "fitted with every candidate at once after none passed alone or in a pair, and kept by the backward pass"
+                };
+                format!(" (named together with {}: {why})", others.join(", "))
             } else {
                 String::new()
             };

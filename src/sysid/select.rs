@@ -15,7 +15,10 @@
 //! Each round refits every kept effect jointly with the new one,
 //! from several starts; the fits of a round are independent and run side by
 //! side (`fit_each`). The search stops when the held-out error is at the
-//! noise floor or nothing qualifies.
+//! noise floor or nothing qualifies. If it stopped several times the noise
+//! above the floor, every candidate left is fitted together with the kept
+//! ones (judged on the same gates as a pair) and the backward pass prunes
+//! what that joint model did not need.
 
 use super::fit::{Fitter, ModelFit};
 use super::regimes;
@@ -151,7 +154,7 @@ fn score(
     fit: &ModelFit,
 ) -> (CandidateTrial, bool) {
     let gain = 1.0 - fit.holdout_rmse_c / current.holdout_rmse_c;
-    let delta_bic = if effects.len() == 2 {
+    let delta_bic = if effects.len() >= 2 {
         pair_delta_bic(current, fit)
     } else {
         delta_bic(current, fit)
@@ -308,7 +311,9 @@ pub(crate) fn fit_each<T: Sync>(
     out.into_iter().flatten().collect()
 }
 
-/// Forward selection (singles, then pairs when no single passes), then the backward pass.
+/// Forward selection (singles, then pairs when no single passes), the
+/// backward pass, and, when that leaves several times the noise, every
+/// candidate fitted together and pruned.
 pub(crate) fn select(
     fitter: &Fitter<'_>,
     nominal: &ModelFit,
@@ -413,45 +418,45 @@ pub(crate) fn select(
         current = fit;
     }
 
-    // Backward pass: an effect kept early may be redundant once a later one is in.
-    if current.space.effects.len() > 1 {
-        loop {
-            let effects = current.space.effects.clone();
-            let kept = describe(&effects);
-            let withouts = fit_each(
-                &effects,
-                |&e| {
-                    let rest: Vec<EffectKind> =
-                        effects.iter().copied().filter(|x| *x != e).collect();
-                    let space = current.space.with_effects(&rest);
-                    let mut theta = space.theta_of(&current.plant);
-                    space.carry_room_offsets(&mut theta, &current.space, &current.theta);
-                    fitter.fit(&space, &theta)
-                },
-                &mut |e, fit| {
-                    progress(&format!(
-                        "backward pass: {kept} without {e}: held out {:.3} °C",
-                        fit.holdout_rmse_c
-                    ))
-                },
+    backward(fitter, gates, &mut current, &mut added, None, progress);
+    // Still far from the noise: what is left may explain the residual only all
+    // together. Fit every candidate at once, then prune what it did not need.
+    let left: Vec<EffectKind> = candidates
+        .iter()
+        .copied()
+        .filter(|e| !current.space.effects.contains(e))
+        .collect();
+    if current.holdout_rmse_c > JOINT_ABOVE_NOISE * gates.noise_c && left.len() >= 3 {
+        round += 1;
+        let (trial, fit, promising) = joint(fitter, gates, round, &current, candidates, progress);
+        trials.push(trial);
+        if promising {
+            let before = current.clone();
+            let mut pruned = fit.clone();
+            let mut group = vec![(left.clone(), before.clone(), fit)];
+            backward(
+                fitter,
+                gates,
+                &mut pruned,
+                &mut group,
+                Some(&left),
+                progress,
             );
-            let mut dropped = false;
-            // The first in order that is redundant goes, as one at a time would.
-            for (&e, without) in effects.iter().zip(withouts) {
-                let loss = 1.0 - current.holdout_rmse_c / without.holdout_rmse_c;
-                if loss < gates.min_holdout_gain / 2.0 {
-                    tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
-                    for (group, _, _) in &mut added {
-                        group.retain(|a| *a != e);
-                    }
-                    added.retain(|(group, _, _)| !group.is_empty());
-                    current = without;
-                    dropped = true;
-                    break;
-                }
-            }
-            if !dropped || current.space.effects.len() <= 1 {
-                break;
+            drop_pinned(fitter, &mut pruned, &left, progress);
+            let kept: Vec<EffectKind> = left
+                .iter()
+                .copied()
+                .filter(|e| pruned.space.effects.contains(e))
+                .collect();
+            // What is left of it must pass every gate a pair passes.
+            let (mut trial, accepted) = score(gates, round, &before, &kept, &pruned);
+            if accepted && !kept.is_empty() {
+                trial.accepted = true;
+                trials.push(trial);
+                added.push((kept, before, pruned.clone()));
+                current = pruned;
+            } else {
+                trials.push(trial);
             }
         }
     }
@@ -460,6 +465,168 @@ pub(crate) fn select(
         added,
         trials,
         left_out,
+    }
+}
+
+/// When the stepwise search (and its backward pass) leaves more than this
+/// many times the measurement noise held out, every candidate is fitted
+/// together ([`joint`]). Below it the single effects of docs/sysid.md's
+/// matrix end (the worst, an enclosure at seed 1, at 3.8×), and fitting all
+/// nine from two starts costs 1–16 s; all eight effects at seed 1 stopped at
+/// the delay and a room drift, 15× the noise: its latent heat, enclosure and
+/// the heater's falling power explain the recording only together (each alone,
+/// or in pairs, held out worse), and the joint fit names all eight.
+const JOINT_ABOVE_NOISE: f64 = 4.0;
+
+/// The joint fit's step limit (a fit's default is 40). From the plant file's
+/// defaults the 22 parameters of every candidate can wander for all 40 steps:
+/// 16 s at all eight seed 11, where it is refused anyway; at 20 seed 1's joint
+/// fit holds out the same 0.137 °C. The pruning refits run to convergence.
+const JOINT_ITERATIONS: usize = 20;
+
+/// Every candidate fitted at once on top of `current` (the round's number is
+/// `round`), from two starts, the lower fit kept: the plant file's values with
+/// every effect at its default (a greedy search can park the nominal
+/// parameters far from the truth: at seed 1 a 3.1 s delay and a room 4 °C
+/// warm), and `current` with what it lacks at its defaults. Returns its trial
+/// and whether it is worth pruning: it passes the gates a pair must pass
+/// except the pinned-parameter one (with every candidate in, a term that is
+/// not there runs to the edge of its range; the pruned model must pass all).
+fn joint(
+    fitter: &Fitter<'_>,
+    gates: &Gates,
+    round: usize,
+    current: &ModelFit,
+    candidates: &[EffectKind],
+    progress: Progress<'_>,
+) -> (CandidateTrial, ModelFit, bool) {
+    let space = current.space.with_effects(candidates);
+    let mut fresh = fitter.base.clone();
+    fresh.effects = Default::default();
+    let mut from_current = current.plant.clone();
+    for e in candidates {
+        from_current.effects.enable_default(*e);
+    }
+    let starts: Vec<Vec<f64>> = [&fresh, &from_current]
+        .iter()
+        .map(|plant| {
+            let mut theta = space.theta_of(plant);
+            space.carry_room_offsets(&mut theta, &current.space, &current.theta);
+            theta
+        })
+        .collect();
+    let base = describe(&current.space.effects);
+    let fits = fit_each(
+        &starts,
+        |t| fitter.fit_within(&space, t, JOINT_ITERATIONS),
+        &mut |_, fit| {
+            progress(&format!(
+                "round {round}: {base} + every other candidate together, one start: held out {:.3} °C",
+                fit.holdout_rmse_c
+            ))
+        },
+    );
+    let fit = fits
+        .into_iter()
+        .min_by(|a, b| a.rmse_c.total_cmp(&b.rmse_c))
+        .unwrap_or_else(|| current.clone());
+    let new: Vec<EffectKind> = candidates
+        .iter()
+        .copied()
+        .filter(|e| !current.space.effects.contains(e))
+        .collect();
+    let (trial, _) = score(gates, round, current, &new, &fit);
+    let explained_c = (current.holdout_rmse_c.powi(2) - fit.holdout_rmse_c.powi(2))
+        .max(0.0)
+        .sqrt();
+    let promising = trial.holdout_gain >= gates.min_holdout_gain
+        && explained_c >= EXPLAINED_OVER_NOISE * gates.noise_c
+        && trial.delta_bic < -BIC_EVIDENCE
+        && fit.holdout_rmse_c.is_finite();
+    (trial, fit, promising)
+}
+
+/// Drops, one at a time and refitting after each, the effects of `group` that
+/// `fit` still needs a parameter pinned at the edge of its range for.
+fn drop_pinned(
+    fitter: &Fitter<'_>,
+    fit: &mut ModelFit,
+    group: &[EffectKind],
+    progress: Progress<'_>,
+) {
+    while let Some(e) = group
+        .iter()
+        .copied()
+        .find(|e| fit.space.effects.contains(e) && pinned_parameter(fit, *e).is_some())
+    {
+        let rest: Vec<EffectKind> = fit
+            .space
+            .effects
+            .iter()
+            .copied()
+            .filter(|x| *x != e)
+            .collect();
+        let space = fit.space.with_effects(&rest);
+        let mut theta = space.theta_of(&fit.plant);
+        space.carry_room_offsets(&mut theta, &fit.space, &fit.theta);
+        let without = fitter.fit(&space, &theta);
+        progress(&format!(
+            "{} without {e} (pinned): held out {:.3} °C",
+            describe(&fit.space.effects),
+            without.holdout_rmse_c
+        ));
+        *fit = without;
+    }
+}
+
+/// The backward pass: an effect kept early may be redundant once a later one
+/// is in. Each pass refits the model without each effect (of `droppable`, or
+/// all) and drops the first in order whose absence costs less than half the
+/// held-out gain a term must bring; until none does.
+fn backward(
+    fitter: &Fitter<'_>,
+    gates: &Gates,
+    current: &mut ModelFit,
+    added: &mut Vec<(Vec<EffectKind>, ModelFit, ModelFit)>,
+    droppable: Option<&[EffectKind]>,
+    progress: Progress<'_>,
+) {
+    while current.space.effects.len() > 1 {
+        let effects = current.space.effects.clone();
+        let tried: Vec<EffectKind> = effects
+            .iter()
+            .copied()
+            .filter(|e| droppable.is_none_or(|d| d.contains(e)))
+            .collect();
+        let kept = describe(&effects);
+        let withouts = fit_each(
+            &tried,
+            |&e| {
+                let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
+                let space = current.space.with_effects(&rest);
+                let mut theta = space.theta_of(&current.plant);
+                space.carry_room_offsets(&mut theta, &current.space, &current.theta);
+                fitter.fit(&space, &theta)
+            },
+            &mut |e, fit| {
+                progress(&format!(
+                    "backward pass: {kept} without {e}: held out {:.3} °C",
+                    fit.holdout_rmse_c
+                ))
+            },
+        );
+        // The first in order that is redundant goes, as one at a time would.
+        let Some((e, without)) = tried.iter().zip(withouts).find(|(_, without)| {
+            1.0 - current.holdout_rmse_c / without.holdout_rmse_c < gates.min_holdout_gain / 2.0
+        }) else {
+            break;
+        };
+        tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
+        for (group, _, _) in added.iter_mut() {
+            group.retain(|a| a != e);
+        }
+        added.retain(|(group, _, _)| !group.is_empty());
+        *current = without;
     }
 }
 
