@@ -36,6 +36,42 @@ fn analyse_config(cfg: &SynthConfig) -> (Analysis, TruthSpec) {
     (analysis, truth)
 }
 
+/// "All eight": every candidate but the room cycle, the ninth.
+fn all_eight() -> Vec<EffectKind> {
+    let all: Vec<EffectKind> = EffectKind::ALL
+        .into_iter()
+        .filter(|e| *e != EffectKind::RoomCycle)
+        .collect();
+    assert_eq!(all.len(), 8);
+    all
+}
+
+/// The kept trial whose number of effects `size` accepts.
+fn kept_trial(a: &Analysis, size: impl Fn(usize) -> bool) -> &smagrip::sysid::CandidateTrial {
+    a.report
+        .candidates
+        .iter()
+        .find(|t| t.accepted && size(t.effects.len()))
+        .unwrap_or_else(|| panic!("no such trial was kept: {:#?}", a.report.candidates))
+}
+
+fn assert_held_out_below(a: &Analysis, times_noise: f64) {
+    let improved = a.report.improved.holdout_rmse_c;
+    assert!(
+        improved < times_noise * a.report.noise_c,
+        "held out {improved:.3} °C, noise {:.3} °C",
+        a.report.noise_c
+    );
+}
+
+fn assert_a_finding_says(a: &Analysis, text: &str) {
+    assert!(
+        a.report.findings.iter().any(|f| f.evidence.contains(text)),
+        "no finding says {text:?}: {:#?}",
+        a.report.findings
+    );
+}
+
 fn named(a: &Analysis) -> Vec<EffectKind> {
     let mut v: Vec<EffectKind> = a.report.findings.iter().map(|f| f.effect).collect();
     v.sort();
@@ -928,14 +964,7 @@ fn a_combination_only_a_pair_explains_is_found_by_the_pair_search() {
         "a pair was kept: {:#?}",
         a.report.candidates
     );
-    assert!(
-        a.report
-            .findings
-            .iter()
-            .any(|f| f.evidence.contains("named together with")),
-        "{:#?}",
-        a.report.findings
-    );
+    assert_a_finding_says(&a, "named together with");
     assert_halves_holdout_error(&a);
 }
 
@@ -970,30 +999,15 @@ fn the_transformation_windows_are_found_from_refined_starts() {
 /// its own residuals it is kept, and the search goes on to name every effect.
 #[test]
 fn a_pair_is_judged_on_its_own_residuals_and_the_search_goes_on() {
-    // "All eight": every candidate but the room cycle, the ninth.
-    let all: Vec<EffectKind> = EffectKind::ALL
-        .into_iter()
-        .filter(|e| *e != EffectKind::RoomCycle)
-        .collect();
-    assert_eq!(all.len(), 8);
+    let all = all_eight();
     let (a, _) = analyse_synth(&all, 6);
-    let pair = a
-        .report
-        .candidates
-        .iter()
-        .find(|t| t.accepted && t.effects.len() == 2)
-        .unwrap_or_else(|| panic!("a pair was kept: {:#?}", a.report.candidates));
+    let pair = kept_trial(&a, |n| n == 2);
     let mut kept = pair.effects.clone();
     kept.sort();
     assert_eq!(kept, [EffectKind::LatentHeat, EffectKind::EnclosureHeating]);
     assert!(pair.delta_bic < 0.0, "{pair:#?}");
     assert!(named(&a).len() >= 6, "{:?}", named(&a));
-    let improved = a.report.improved.holdout_rmse_c;
-    assert!(
-        improved < 2.5 * a.report.noise_c,
-        "held out {improved:.3} °C, noise {:.3} °C",
-        a.report.noise_c
-    );
+    assert_held_out_below(&a, 2.5);
 }
 
 /// All eight effects at seed 1: the stepwise search stops at the delay and a
@@ -1002,17 +1016,9 @@ fn a_pair_is_judged_on_its_own_residuals_and_the_search_goes_on() {
 /// fitted at once and pruned names all eight.
 #[test]
 fn what_explains_the_recording_only_all_together_is_fitted_at_once_and_pruned() {
-    let all: Vec<EffectKind> = EffectKind::ALL
-        .into_iter()
-        .filter(|e| *e != EffectKind::RoomCycle)
-        .collect();
+    let all = all_eight();
     let (a, _) = analyse_synth(&all, 1);
-    let joint = a
-        .report
-        .candidates
-        .iter()
-        .find(|t| t.accepted && t.effects.len() > 2)
-        .unwrap_or_else(|| panic!("a joint step was kept: {:#?}", a.report.candidates));
+    let joint = kept_trial(&a, |n| n > 2);
     assert!(joint.delta_bic < 0.0, "{joint:#?}");
     assert!(joint.pinned.is_none(), "{joint:#?}");
     // The stepwise part kept fewer than six: the joint step did the work.
@@ -1029,20 +1035,8 @@ fn what_explains_the_recording_only_all_together_is_fitted_at_once_and_pruned() 
     let mut truth = all.clone();
     truth.sort();
     assert_eq!(found, truth);
-    let improved = a.report.improved.holdout_rmse_c;
-    assert!(
-        improved < 3.0 * a.report.noise_c,
-        "held out {improved:.3} °C, noise {:.3} °C",
-        a.report.noise_c
-    );
-    assert!(
-        a.report
-            .findings
-            .iter()
-            .any(|f| f.evidence.contains("every candidate at once")),
-        "{:#?}",
-        a.report.findings
-    );
+    assert_held_out_below(&a, 3.0);
+    assert_a_finding_says(&a, "every candidate at once");
 }
 
 #[test]

@@ -15,18 +15,11 @@
 //!    ([`regimes`]) and a description in words of where they concentrate;
 //! 3. **names** it: every candidate term of [`crate::plant::effects`] is fitted
 //!    on top of the current model (nominal parameters and every kept effect
-//!    free too: a joint refit), and greedy
-//!    forward selection keeps the one that lowers the held-out RMSE most (or,
-//!    when another is within 5 % of that, a tie, the one decisively better on
-//!    the BIC), if it lowers it by at least 10 % *and* lowers the Bayesian information
-//!    criterion (computed with the residuals' effective sample size) *and* the error it explains exceeds the measurement noise, and no
-//!    parameter of it is pinned at the edge of its physical range (then it
-//!    mimics rather than explains), until the held-out error is at the noise
-//!    level. When no single candidate passes, pairs of candidates that each
-//!    helped a little are fitted together (some effects only explain the
-//!    residual jointly); a
-//!    backward pass then drops any kept effect that a later one made
-//!    redundant. Data the nominal model already explains yields no findings;
+//!    free too), and [`select`] keeps what passes its gates against
+//!    over-naming — greedy forward selection, pairs when no single term
+//!    passes, a backward pass, and every candidate at once when the search
+//!    ends far from the noise; its module documentation has the rules. Data
+//!    the nominal model already explains yields no findings;
 //! 4. **models** it: the improved plant is an ordinary plant file, loadable
 //!    with `--plant` by sim, eval, train and serve ([`report`] writes it with
 //!    a Markdown report, SVG figures and JSON).
