@@ -455,6 +455,9 @@ pub(crate) fn select(
                 trials.push(trial);
                 added.push((kept, before, pruned.clone()));
                 current = pruned;
+                // Their fits were on top of the model before: each candidate
+                // still out is fitted again on top of this one for its verdict.
+                left_out.clear();
             } else {
                 trials.push(trial);
             }
