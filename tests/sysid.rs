@@ -1019,6 +1019,7 @@ fn what_explains_the_recording_only_all_together_is_fitted_at_once_and_pruned() 
     let all = all_eight();
     let (a, _) = analyse_synth(&all, 1);
     let joint = kept_trial(&a, |n| n > 2);
+    assert!(joint.joint, "{joint:#?}");
     assert!(joint.delta_bic < 0.0, "{joint:#?}");
     assert!(joint.pinned.is_none(), "{joint:#?}");
     // The stepwise part kept fewer than six: the joint step did the work.

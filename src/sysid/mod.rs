@@ -438,20 +438,17 @@ pub fn analyse_with_progress(
         .iter()
         .flat_map(|(group, before, after)| group.iter().map(move |e| (e, group, before, after)))
         .map(|(effect, group, before, after)| {
+            let kept = kept_trial(&trials, *effect);
             let together = if opts.refit {
                 " (refitted from the plant file with all its effects, not searched for)".to_string()
+            } else if kept.is_some_and(|t| t.joint) {
+                " (fitted with every candidate at once after none passed alone or in a pair, and kept by the backward pass)".to_string()
             } else if group.len() > 1 {
                 let others: Vec<&str> = group.iter().filter(|g| *g != effect).map(|g| g.name()).collect();
-                let why = if group.len() == 2 {
-                    "neither passed alone"
-                } else {
-                    "fitted with every candidate at once after none passed alone or in a pair, and kept by the backward pass"
-                };
-                format!(" (named together with {}: {why})", others.join(", "))
+                format!(" (named together with {}: neither passed alone)", others.join(", "))
             } else {
                 String::new()
             };
-            let kept = kept_trial(&trials, *effect);
             // The ΔBIC the search judged the step on (a pair's is on its own
             // footing); a refit has no trials.
             let delta_bic = kept.map_or_else(|| select::delta_bic(before, after), |t| t.delta_bic);

@@ -123,6 +123,10 @@ pub struct CandidateTrial {
     /// decisively lower (`HOLDOUT_TIE`, `BIC_DECISIVE`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub kept_over: Option<Vec<EffectKind>>,
+    /// Set on the trial of every candidate fitted at once ([`JOINT_ABOVE_NOISE`])
+    /// and on the pruned model kept from it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub joint: bool,
 }
 
 /// What the search kept: each effect with the model before and after it was added.
@@ -160,31 +164,39 @@ fn score(
         delta_bic(current, fit)
     };
     let edge = effects.iter().find_map(|e| pinned_parameter(fit, *e));
+    let trial = CandidateTrial {
+        round,
+        effects: effects.to_vec(),
+        rmse_c: fit.rmse_c,
+        holdout_rmse_c: fit.holdout_rmse_c,
+        holdout_gain: gain,
+        delta_bic,
+        accepted: false,
+        pinned: edge,
+        kept_over: None,
+        joint: false,
+    };
+    let accepted = passes_but_for_pinning(gates, current, fit, &trial) && trial.pinned.is_none();
+    (trial, accepted)
+}
+
+/// Every gate of [`score`] but the pinned-parameter one.
+fn passes_but_for_pinning(
+    gates: &Gates,
+    current: &ModelFit,
+    fit: &ModelFit,
+    trial: &CandidateTrial,
+) -> bool {
     // The part of the held-out error the term explains, in quadrature: it must
     // stand above the measurement noise itself, or the term is fitting slow
     // sensor wander rather than physics.
     let explained_c = (current.holdout_rmse_c.powi(2) - fit.holdout_rmse_c.powi(2))
         .max(0.0)
         .sqrt();
-    let accepted = gain >= gates.min_holdout_gain
+    trial.holdout_gain >= gates.min_holdout_gain
         && explained_c >= EXPLAINED_OVER_NOISE * gates.noise_c
-        && delta_bic < -BIC_EVIDENCE
+        && trial.delta_bic < -BIC_EVIDENCE
         && fit.holdout_rmse_c.is_finite()
-        && edge.is_none();
-    (
-        CandidateTrial {
-            round,
-            effects: effects.to_vec(),
-            rmse_c: fit.rmse_c,
-            holdout_rmse_c: fit.holdout_rmse_c,
-            holdout_gain: gain,
-            delta_bic,
-            accepted: false,
-            pinned: edge,
-            kept_over: None,
-        },
-        accepted,
-    )
 }
 
 /// A start for `current` plus two new effects: each new effect's parameters as
@@ -418,7 +430,11 @@ pub(crate) fn select(
         current = fit;
     }
 
-    backward(fitter, gates, &mut current, &mut added, None, progress);
+    let dropped = backward(fitter, gates, &mut current, None, progress);
+    for (group, _, _) in &mut added {
+        group.retain(|e| !dropped.contains(e));
+    }
+    added.retain(|(group, _, _)| !group.is_empty());
     // Still far from the noise: what is left may explain the residual only all
     // together. Fit every candidate at once, then prune what it did not need.
     let left: Vec<EffectKind> = candidates
@@ -428,38 +444,29 @@ pub(crate) fn select(
         .collect();
     if current.holdout_rmse_c > JOINT_ABOVE_NOISE * gates.noise_c && left.len() >= 3 {
         round += 1;
-        let (trial, fit, promising) = joint(fitter, gates, round, &current, candidates, progress);
+        let (trial, mut fit) = joint(fitter, gates, round, &current, candidates, &left, progress);
+        let promising = passes_but_for_pinning(gates, &current, &fit, &trial);
         trials.push(trial);
         if promising {
-            let before = current.clone();
-            let mut pruned = fit.clone();
-            let mut group = vec![(left.clone(), before.clone(), fit)];
-            backward(
-                fitter,
-                gates,
-                &mut pruned,
-                &mut group,
-                Some(&left),
-                progress,
-            );
-            drop_pinned(fitter, &mut pruned, &left, progress);
+            backward(fitter, gates, &mut fit, Some(&left), progress);
+            drop_pinned(fitter, &mut fit, &left, progress);
             let kept: Vec<EffectKind> = left
                 .iter()
                 .copied()
-                .filter(|e| pruned.space.effects.contains(e))
+                .filter(|e| fit.space.effects.contains(e))
                 .collect();
             // What is left of it must pass every gate a pair passes.
-            let (mut trial, accepted) = score(gates, round, &before, &kept, &pruned);
-            if accepted && !kept.is_empty() {
-                trial.accepted = true;
-                trials.push(trial);
-                added.push((kept, before, pruned.clone()));
-                current = pruned;
+            let (mut trial, accepted) = score(gates, round, &current, &kept, &fit);
+            trial.joint = true;
+            trial.accepted = accepted && !kept.is_empty();
+            let keep = trial.accepted;
+            trials.push(trial);
+            if keep {
+                added.push((kept, current.clone(), fit.clone()));
+                current = fit;
                 // Their fits were on top of the model before: each candidate
                 // still out is fitted again on top of this one for its verdict.
                 left_out.clear();
-            } else {
-                trials.push(trial);
             }
         }
     }
@@ -475,7 +482,7 @@ pub(crate) fn select(
 /// many times the measurement noise held out, every candidate is fitted
 /// together ([`joint`]). Below it the single effects of docs/sysid.md's
 /// matrix end (the worst, an enclosure at seed 1, at 3.8×), and fitting all
-/// nine from two starts costs 1–16 s; all eight effects at seed 1 stopped at
+/// nine from two starts costs 1–10 s; all eight effects at seed 1 stopped at
 /// the delay and a room drift, 15× the noise: its latent heat, enclosure and
 /// the heater's falling power explain the recording only together (each alone,
 /// or in pairs, held out worse), and the joint fit names all eight.
@@ -488,31 +495,29 @@ const JOINT_ABOVE_NOISE: f64 = 4.0;
 const JOINT_ITERATIONS: usize = 20;
 
 /// Every candidate fitted at once on top of `current` (the round's number is
-/// `round`), from two starts, the lower fit kept: the plant file's values with
-/// every effect at its default (a greedy search can park the nominal
-/// parameters far from the truth: at seed 1 a 3.1 s delay and a room 4 °C
-/// warm), and `current` with what it lacks at its defaults. Returns its trial
-/// and whether it is worth pruning: it passes the gates a pair must pass
-/// except the pinned-parameter one (with every candidate in, a term that is
-/// not there runs to the edge of its range; the pruned model must pass all).
+/// `round`; `left` are the candidates it lacks), from two starts, the lower
+/// fit kept: the plant file's values with every effect at its default (a
+/// greedy search can park the nominal parameters far from the truth: at seed
+/// 1 a 3.1 s delay and a room 4 °C warm), and `current` with what it lacks at
+/// its defaults. It is worth pruning if it passes every gate but the pinned
+/// one (with every candidate in, a term that is not there runs to the edge of
+/// its range; the pruned model must pass all).
 fn joint(
     fitter: &Fitter<'_>,
     gates: &Gates,
     round: usize,
     current: &ModelFit,
     candidates: &[EffectKind],
+    left: &[EffectKind],
     progress: Progress<'_>,
-) -> (CandidateTrial, ModelFit, bool) {
+) -> (CandidateTrial, ModelFit) {
     let space = current.space.with_effects(candidates);
     let mut fresh = fitter.base.clone();
     fresh.effects = Default::default();
-    let mut from_current = current.plant.clone();
-    for e in candidates {
-        from_current.effects.enable_default(*e);
-    }
-    let starts: Vec<Vec<f64>> = [&fresh, &from_current]
+    let starts: Vec<Vec<f64>> = [&fresh, &current.plant]
         .iter()
         .map(|plant| {
+            // `theta_of` enables every effect of the space at its default.
             let mut theta = space.theta_of(plant);
             space.carry_room_offsets(&mut theta, &current.space, &current.theta);
             theta
@@ -533,20 +538,24 @@ fn joint(
         .into_iter()
         .min_by(|a, b| a.rmse_c.total_cmp(&b.rmse_c))
         .unwrap_or_else(|| current.clone());
-    let new: Vec<EffectKind> = candidates
+    let (mut trial, _) = score(gates, round, current, left, &fit);
+    trial.joint = true;
+    (trial, fit)
+}
+
+/// `fit` without `effect`, refitted from `fit`'s values.
+fn refit_without(fitter: &Fitter<'_>, fit: &ModelFit, effect: EffectKind) -> ModelFit {
+    let rest: Vec<EffectKind> = fit
+        .space
+        .effects
         .iter()
         .copied()
-        .filter(|e| !current.space.effects.contains(e))
+        .filter(|x| *x != effect)
         .collect();
-    let (trial, _) = score(gates, round, current, &new, &fit);
-    let explained_c = (current.holdout_rmse_c.powi(2) - fit.holdout_rmse_c.powi(2))
-        .max(0.0)
-        .sqrt();
-    let promising = trial.holdout_gain >= gates.min_holdout_gain
-        && explained_c >= EXPLAINED_OVER_NOISE * gates.noise_c
-        && trial.delta_bic < -BIC_EVIDENCE
-        && fit.holdout_rmse_c.is_finite();
-    (trial, fit, promising)
+    let space = fit.space.with_effects(&rest);
+    let mut theta = space.theta_of(&fit.plant);
+    space.carry_room_offsets(&mut theta, &fit.space, &fit.theta);
+    fitter.fit(&space, &theta)
 }
 
 /// Drops, one at a time and refitting after each, the effects of `group` that
@@ -562,17 +571,7 @@ fn drop_pinned(
         .copied()
         .find(|e| fit.space.effects.contains(e) && pinned_parameter(fit, *e).is_some())
     {
-        let rest: Vec<EffectKind> = fit
-            .space
-            .effects
-            .iter()
-            .copied()
-            .filter(|x| *x != e)
-            .collect();
-        let space = fit.space.with_effects(&rest);
-        let mut theta = space.theta_of(&fit.plant);
-        space.carry_room_offsets(&mut theta, &fit.space, &fit.theta);
-        let without = fitter.fit(&space, &theta);
+        let without = refit_without(fitter, fit, e);
         progress(&format!(
             "{} without {e} (pinned): held out {:.3} °C",
             describe(&fit.space.effects),
@@ -585,32 +584,27 @@ fn drop_pinned(
 /// The backward pass: an effect kept early may be redundant once a later one
 /// is in. Each pass refits the model without each effect (of `droppable`, or
 /// all) and drops the first in order whose absence costs less than half the
-/// held-out gain a term must bring; until none does.
+/// held-out gain a term must bring; until none does. Returns what it dropped.
 fn backward(
     fitter: &Fitter<'_>,
     gates: &Gates,
     current: &mut ModelFit,
-    added: &mut Vec<(Vec<EffectKind>, ModelFit, ModelFit)>,
     droppable: Option<&[EffectKind]>,
     progress: Progress<'_>,
-) {
+) -> Vec<EffectKind> {
+    let mut dropped = Vec::new();
     while current.space.effects.len() > 1 {
-        let effects = current.space.effects.clone();
-        let tried: Vec<EffectKind> = effects
+        let tried: Vec<EffectKind> = current
+            .space
+            .effects
             .iter()
             .copied()
             .filter(|e| droppable.is_none_or(|d| d.contains(e)))
             .collect();
-        let kept = describe(&effects);
+        let kept = describe(&current.space.effects);
         let withouts = fit_each(
             &tried,
-            |&e| {
-                let rest: Vec<EffectKind> = effects.iter().copied().filter(|x| *x != e).collect();
-                let space = current.space.with_effects(&rest);
-                let mut theta = space.theta_of(&current.plant);
-                space.carry_room_offsets(&mut theta, &current.space, &current.theta);
-                fitter.fit(&space, &theta)
-            },
+            |&e| refit_without(fitter, current, e),
             &mut |e, fit| {
                 progress(&format!(
                     "backward pass: {kept} without {e}: held out {:.3} °C",
@@ -619,18 +613,16 @@ fn backward(
             },
         );
         // The first in order that is redundant goes, as one at a time would.
-        let Some((e, without)) = tried.iter().zip(withouts).find(|(_, without)| {
+        let Some((&e, without)) = tried.iter().zip(withouts).find(|(_, without)| {
             1.0 - current.holdout_rmse_c / without.holdout_rmse_c < gates.min_holdout_gain / 2.0
         }) else {
             break;
         };
         tracing::info!(effect = %e, "dropping a redundant effect in the backward pass");
-        for (group, _, _) in added.iter_mut() {
-            group.retain(|a| a != e);
-        }
-        added.retain(|(group, _, _)| !group.is_empty());
+        dropped.push(e);
         *current = without;
     }
+    dropped
 }
 
 /// No search: `effects` (the base plant's own) refitted together from the
