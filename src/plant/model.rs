@@ -147,13 +147,127 @@ pub fn cooling_ramp(l: &LatentHeat, temp_c: f64) -> f64 {
 pub struct ThermalModel {
     params: PlantParams,
     substep_s: f64,
+    k: Coefficients,
+}
+
+/// The plant file's numbers folded into the constants the equations use.
+///
+/// Why: `smagrip sysid` replays a recording through the model hundreds of
+/// times per fit, and ~90 % of its time is [`ThermalModel::rate`]; looking up
+/// each effect's parameters and dividing by them on every call cost twice
+/// what the arithmetic of the heat balance does (`cargo bench --bench plant`,
+/// docs/benchmarks.md). Built once in [`ThermalModel::new`]; the parameters
+/// cannot change afterwards.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coefficients {
+    inv_heat_capacity_per_j_k: f64,
+    full_power_w: f64,
+    /// `power_dependence`: α of `R(T) = R₂₅·(1 + α·(T − 25))`.
+    resistance_temp_coeff_per_k: Option<f64>,
+    /// h·A with the fan off, and its rise from off to full speed.
+    conductance_natural_w_per_k: f64,
+    conductance_forced_rise_w_per_k: f64,
+    /// `sensor_lag` with τ > 0: 1/τ.
+    sensor_inv_tau_per_s: Option<f64>,
+    enclosure: Option<EnclosureCoefficients>,
+    /// `fan_dynamics` with τ > 0: 1/τ spinning up, 1/τ coasting down.
+    fan_inv_tau_per_s: Option<(f64, f64)>,
+    /// `radiation`: ε·σ·A.
+    radiation_w_per_k4: Option<f64>,
+    latent: Option<LatentCoefficients>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EnclosureCoefficients {
+    inv_heat_capacity_per_j_k: f64,
+    conductance_off_w_per_k: f64,
+    /// From fan off to full speed.
+    conductance_rise_w_per_k: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LatentCoefficients {
+    enthalpy_j: f64,
+    heating_start_c: f64,
+    inv_heating_width_per_k: f64,
+    cooling_end_c: f64,
+    inv_cooling_width_per_k: f64,
+    inv_kinetics_tau_per_s: f64,
+}
+
+impl Coefficients {
+    fn of(p: &PlantParams) -> Coefficients {
+        let e = &p.effects;
+        let area_m2 = p.spring.surface_area_m2;
+        Coefficients {
+            inv_heat_capacity_per_j_k: 1.0 / p.heat_capacity_j_per_k(),
+            full_power_w: p.heater.power_at_full_duty_w,
+            resistance_temp_coeff_per_k: e.power_dependence.map(|d| d.resistance_temp_coeff_per_k),
+            conductance_natural_w_per_k: p.convection.h_natural_w_per_m2_k * area_m2,
+            conductance_forced_rise_w_per_k: (p.convection.h_forced_w_per_m2_k
+                - p.convection.h_natural_w_per_m2_k)
+                * area_m2,
+            sensor_inv_tau_per_s: e
+                .sensor_lag
+                .filter(|s| s.tau_s > 0.0)
+                .map(|s| 1.0 / s.tau_s),
+            enclosure: e.enclosure_heating.map(|enc| {
+                let off = enc.conductance_at_w_per_k(0.0);
+                EnclosureCoefficients {
+                    inv_heat_capacity_per_j_k: 1.0 / enc.heat_capacity_j_per_k,
+                    conductance_off_w_per_k: off,
+                    conductance_rise_w_per_k: enc.conductance_at_w_per_k(1.0) - off,
+                }
+            }),
+            fan_inv_tau_per_s: e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0).map(|f| {
+                (
+                    1.0 / f.tau_towards_s(1.0, 0.0),
+                    1.0 / f.tau_towards_s(0.0, 1.0),
+                )
+            }),
+            radiation_w_per_k4: e
+                .radiation
+                .map(|r| r.emissivity * STEFAN_BOLTZMANN_W_PER_M2_K4 * area_m2),
+            latent: e.latent_heat.map(|l| LatentCoefficients {
+                enthalpy_j: l.enthalpy_j,
+                heating_start_c: l.heating_start_c,
+                inv_heating_width_per_k: 1.0 / (l.heating_end_c - l.heating_start_c),
+                cooling_end_c: l.cooling_end_c,
+                inv_cooling_width_per_k: 1.0 / (l.cooling_start_c - l.cooling_end_c),
+                inv_kinetics_tau_per_s: 1.0 / l.kinetics_tau_s,
+            }),
+        }
+    }
+}
+
+impl LatentCoefficients {
+    /// dξ/dt: ξ relaxes towards the heating ramp when below it, towards the
+    /// cooling ramp when above it, and stays put in between (the hysteresis).
+    #[inline]
+    fn phase_rate_per_s(&self, temp_c: f64, xi: f64) -> f64 {
+        let up = ((temp_c - self.heating_start_c) * self.inv_heating_width_per_k).clamp(0.0, 1.0);
+        let down = ((temp_c - self.cooling_end_c) * self.inv_cooling_width_per_k).clamp(0.0, 1.0);
+        let target = if up > xi {
+            up
+        } else if down < xi {
+            down
+        } else {
+            xi
+        };
+        (target - xi) * self.inv_kinetics_tau_per_s
+    }
 }
 
 impl ThermalModel {
     /// The model a plant file describes.
     pub fn new(params: PlantParams) -> ThermalModel {
         let substep_s = stable_substep_s(&params);
-        ThermalModel { params, substep_s }
+        let k = Coefficients::of(&params);
+        ThermalModel {
+            params,
+            substep_s,
+            k,
+        }
     }
 
     pub fn params(&self) -> &PlantParams {
@@ -167,67 +281,55 @@ impl ThermalModel {
 
     /// The temperature the thermistor element is at.
     pub fn sensed_c(&self, x: &PlantState) -> f64 {
-        if self.has_sensor_lag() {
+        if self.k.sensor_inv_tau_per_s.is_some() {
             x.sensor_c
         } else {
             x.spring_c
         }
     }
 
-    fn has_sensor_lag(&self) -> bool {
-        self.params
-            .effects
-            .sensor_lag
-            .is_some_and(|s| s.tau_s > 0.0)
-    }
-
     /// Effective fan speed 0–1: the command, or the spun-up fraction.
+    #[inline]
     fn fan_level(&self, x: &PlantState, u: &PlantInput) -> f64 {
-        match self.params.effects.fan_dynamics {
-            Some(f) if f.fastest_tau_s() > 0.0 => x.fan_speed.clamp(0.0, 1.0),
-            _ => f64::from(u8::from(u.actuation.fan)),
-        }
-    }
-
-    /// Target of the austenite fraction at a temperature, given where it is.
-    fn phase_target(l: &LatentHeat, temp_c: f64, xi: f64) -> f64 {
-        let up = heating_ramp(l, temp_c);
-        let down = cooling_ramp(l, temp_c);
-        if up > xi {
-            up
-        } else if down < xi {
-            down
+        if self.k.fan_inv_tau_per_s.is_some() {
+            x.fan_speed.clamp(0.0, 1.0)
         } else {
-            xi
+            f64::from(u8::from(u.actuation.fan))
         }
     }
 
     /// The spring's heat flows at a state and input.
     pub fn heat_flows(&self, x: &PlantState, u: &PlantInput) -> HeatFlows {
-        let p = &self.params;
-        let e = &p.effects;
-        let mut joule_w = u.actuation.duty_ratio() * p.heater.power_at_full_duty_w;
-        if let Some(pd) = e.power_dependence {
-            let r = 1.0 + pd.resistance_temp_coeff_per_k * (x.spring_c - RESISTANCE_REFERENCE_C);
+        let level = self.fan_level(x, u);
+        let phase_rate = self.k.latent.map_or(0.0, |l| {
+            l.phase_rate_per_s(x.spring_c, x.austenite_fraction)
+        });
+        self.flows(x, u, level, phase_rate)
+    }
+
+    /// [`Self::heat_flows`] at a fan level and transformation rate already known.
+    #[inline(always)]
+    fn flows(&self, x: &PlantState, u: &PlantInput, level: f64, phase_rate: f64) -> HeatFlows {
+        let k = &self.k;
+        let mut joule_w = u.actuation.duty_ratio() * k.full_power_w;
+        if let Some(alpha) = k.resistance_temp_coeff_per_k {
+            let r = 1.0 + alpha * (x.spring_c - RESISTANCE_REFERENCE_C);
             joule_w /= r.max(0.1);
         }
-        let sink_c = if e.enclosure_heating.is_some() {
+        let sink_c = if k.enclosure.is_some() {
             x.enclosure_c
         } else {
             u.ambient_c
         };
-        let convection_w = -self.spring_conductance_w_per_k(x, u) * (x.spring_c - sink_c);
-        let radiation_w = e.radiation.map_or(0.0, |r| {
+        let conductance_w_per_k =
+            k.conductance_natural_w_per_k + level * k.conductance_forced_rise_w_per_k;
+        let convection_w = -conductance_w_per_k * (x.spring_c - sink_c);
+        let radiation_w = k.radiation_w_per_k4.map_or(0.0, |c| {
             let t = x.spring_c + KELVIN_OFFSET;
             let a = u.ambient_c + KELVIN_OFFSET;
-            -r.emissivity
-                * STEFAN_BOLTZMANN_W_PER_M2_K4
-                * p.spring.surface_area_m2
-                * (t.powi(4) - a.powi(4))
+            -c * (t.powi(4) - a.powi(4))
         });
-        let latent_w = e
-            .latent_heat
-            .map_or(0.0, |l| -l.enthalpy_j * Self::phase_rate(&l, x));
+        let latent_w = k.latent.map_or(0.0, |l| -l.enthalpy_j * phase_rate);
         HeatFlows {
             joule_w,
             convection_w,
@@ -237,43 +339,37 @@ impl ThermalModel {
         }
     }
 
-    fn phase_rate(l: &LatentHeat, x: &PlantState) -> f64 {
-        let xi = x.austenite_fraction;
-        (Self::phase_target(l, x.spring_c, xi) - xi) / l.kinetics_tau_s
-    }
-
-    /// h·A between spring and air at the current fan speed.
-    fn spring_conductance_w_per_k(&self, x: &PlantState, u: &PlantInput) -> f64 {
-        let p = &self.params;
-        let level = self.fan_level(x, u);
-        let h = p.convection.h_natural_w_per_m2_k
-            + level * (p.convection.h_forced_w_per_m2_k - p.convection.h_natural_w_per_m2_k);
-        h * p.spring.surface_area_m2
-    }
-
     /// dx/dt at a state and input.
+    #[inline(always)]
     pub fn rate(&self, x: &PlantState, u: &PlantInput) -> PlantRate {
-        let e = &self.params.effects;
-        let flows = self.heat_flows(x, u);
+        let k = &self.k;
+        let level = self.fan_level(x, u);
+        let phase_rate = k.latent.map_or(0.0, |l| {
+            l.phase_rate_per_s(x.spring_c, x.austenite_fraction)
+        });
+        let flows = self.flows(x, u, level, phase_rate);
         let mut rate = PlantRate {
-            spring_c_per_s: flows.total_w() / self.params.heat_capacity_j_per_k(),
+            spring_c_per_s: flows.total_w() * k.inv_heat_capacity_per_j_k,
+            austenite_fraction_per_s: phase_rate,
             ..PlantRate::default()
         };
-        if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
-            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) / s.tau_s;
+        if let Some(inv_tau) = k.sensor_inv_tau_per_s {
+            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) * inv_tau;
         }
-        if let Some(enc) = e.enclosure_heating {
+        if let Some(enc) = k.enclosure {
             let from_spring_w = -flows.convection_w;
-            let g = enc.conductance_at_w_per_k(self.fan_level(x, u));
+            let g = enc.conductance_off_w_per_k + level * enc.conductance_rise_w_per_k;
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
-            rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
+            rate.enclosure_c_per_s = (from_spring_w - to_room_w) * enc.inv_heat_capacity_per_j_k;
         }
-        if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
+        if let Some((inv_up, inv_down)) = k.fan_inv_tau_per_s {
             let target = f64::from(u8::from(u.actuation.fan));
-            rate.fan_speed_per_s = (target - x.fan_speed) / f.tau_towards_s(target, x.fan_speed);
-        }
-        if let Some(l) = e.latent_heat {
-            rate.austenite_fraction_per_s = Self::phase_rate(&l, x);
+            let inv_tau = if target < x.fan_speed {
+                inv_down
+            } else {
+                inv_up
+            };
+            rate.fan_speed_per_s = (target - x.fan_speed) * inv_tau;
         }
         rate
     }
