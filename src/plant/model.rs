@@ -150,36 +150,39 @@ pub struct ThermalModel {
     k: Coefficients,
 }
 
-/// The plant file's numbers folded into the constants the equations use.
+/// The plant file's numbers gathered into the constants the equations use.
 ///
 /// Why: `smagrip sysid` replays a recording through the model hundreds of
 /// times per fit, and ~90 % of its time is [`ThermalModel::rate`]; looking up
-/// each effect's parameters and dividing by them on every call cost twice
-/// what the arithmetic of the heat balance does (`cargo bench --bench plant`,
-/// docs/benchmarks.md). Built once in [`ThermalModel::new`]; the parameters
-/// cannot change afterwards.
+/// each effect's parameters on every call cost more than the arithmetic of
+/// the heat balance (`cargo bench --bench plant`, docs/benchmarks.md). Built
+/// once in [`ThermalModel::new`]; the parameters cannot change afterwards.
+/// Every value is computed exactly as the equations computed it before, and
+/// each division stays a division: the model's output is the same to the
+/// last bit, so a training seed still reproduces the shipped models.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Coefficients {
-    inv_heat_capacity_per_j_k: f64,
+    heat_capacity_j_per_k: f64,
     full_power_w: f64,
     /// `power_dependence`: α of `R(T) = R₂₅·(1 + α·(T − 25))`.
     resistance_temp_coeff_per_k: Option<f64>,
-    /// h·A with the fan off, and its rise from off to full speed.
-    conductance_natural_w_per_k: f64,
-    conductance_forced_rise_w_per_k: f64,
-    /// `sensor_lag` with τ > 0: 1/τ.
-    sensor_inv_tau_per_s: Option<f64>,
+    h_natural_w_per_m2_k: f64,
+    /// h from fan off to full speed.
+    h_forced_rise_w_per_m2_k: f64,
+    surface_area_m2: f64,
+    /// `sensor_lag` with τ > 0.
+    sensor_tau_s: Option<f64>,
     enclosure: Option<EnclosureCoefficients>,
-    /// `fan_dynamics` with τ > 0: 1/τ spinning up, 1/τ coasting down.
-    fan_inv_tau_per_s: Option<(f64, f64)>,
-    /// `radiation`: ε·σ·A.
-    radiation_w_per_k4: Option<f64>,
+    /// `fan_dynamics` with τ > 0: τ spinning up, τ coasting down.
+    fan_tau_s: Option<(f64, f64)>,
+    /// `radiation`: ε.
+    emissivity: Option<f64>,
     latent: Option<LatentCoefficients>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct EnclosureCoefficients {
-    inv_heat_capacity_per_j_k: f64,
+    heat_capacity_j_per_k: f64,
     conductance_off_w_per_k: f64,
     /// From fan off to full speed.
     conductance_rise_w_per_k: f64,
@@ -189,52 +192,44 @@ struct EnclosureCoefficients {
 struct LatentCoefficients {
     enthalpy_j: f64,
     heating_start_c: f64,
-    inv_heating_width_per_k: f64,
+    heating_width_k: f64,
     cooling_end_c: f64,
-    inv_cooling_width_per_k: f64,
-    inv_kinetics_tau_per_s: f64,
+    cooling_width_k: f64,
+    kinetics_tau_s: f64,
 }
 
 impl Coefficients {
     fn of(p: &PlantParams) -> Coefficients {
         let e = &p.effects;
-        let area_m2 = p.spring.surface_area_m2;
         Coefficients {
-            inv_heat_capacity_per_j_k: 1.0 / p.heat_capacity_j_per_k(),
+            heat_capacity_j_per_k: p.heat_capacity_j_per_k(),
             full_power_w: p.heater.power_at_full_duty_w,
             resistance_temp_coeff_per_k: e.power_dependence.map(|d| d.resistance_temp_coeff_per_k),
-            conductance_natural_w_per_k: p.convection.h_natural_w_per_m2_k * area_m2,
-            conductance_forced_rise_w_per_k: (p.convection.h_forced_w_per_m2_k
-                - p.convection.h_natural_w_per_m2_k)
-                * area_m2,
-            sensor_inv_tau_per_s: e
-                .sensor_lag
-                .filter(|s| s.tau_s > 0.0)
-                .map(|s| 1.0 / s.tau_s),
+            h_natural_w_per_m2_k: p.convection.h_natural_w_per_m2_k,
+            h_forced_rise_w_per_m2_k: p.convection.h_forced_w_per_m2_k
+                - p.convection.h_natural_w_per_m2_k,
+            surface_area_m2: p.spring.surface_area_m2,
+            sensor_tau_s: e.sensor_lag.map(|s| s.tau_s).filter(|tau| *tau > 0.0),
             enclosure: e.enclosure_heating.map(|enc| {
-                let off = enc.conductance_at_w_per_k(0.0);
+                let off = enc.conductance_w_per_k;
                 EnclosureCoefficients {
-                    inv_heat_capacity_per_j_k: 1.0 / enc.heat_capacity_j_per_k,
+                    heat_capacity_j_per_k: enc.heat_capacity_j_per_k,
                     conductance_off_w_per_k: off,
-                    conductance_rise_w_per_k: enc.conductance_at_w_per_k(1.0) - off,
+                    conductance_rise_w_per_k: enc.conductance_fan_on_w_per_k.unwrap_or(off) - off,
                 }
             }),
-            fan_inv_tau_per_s: e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0).map(|f| {
-                (
-                    1.0 / f.tau_towards_s(1.0, 0.0),
-                    1.0 / f.tau_towards_s(0.0, 1.0),
-                )
-            }),
-            radiation_w_per_k4: e
-                .radiation
-                .map(|r| r.emissivity * STEFAN_BOLTZMANN_W_PER_M2_K4 * area_m2),
+            fan_tau_s: e
+                .fan_dynamics
+                .filter(|f| f.fastest_tau_s() > 0.0)
+                .map(|f| (f.tau_towards_s(1.0, 0.0), f.tau_towards_s(0.0, 1.0))),
+            emissivity: e.radiation.map(|r| r.emissivity),
             latent: e.latent_heat.map(|l| LatentCoefficients {
                 enthalpy_j: l.enthalpy_j,
                 heating_start_c: l.heating_start_c,
-                inv_heating_width_per_k: 1.0 / (l.heating_end_c - l.heating_start_c),
+                heating_width_k: l.heating_end_c - l.heating_start_c,
                 cooling_end_c: l.cooling_end_c,
-                inv_cooling_width_per_k: 1.0 / (l.cooling_start_c - l.cooling_end_c),
-                inv_kinetics_tau_per_s: 1.0 / l.kinetics_tau_s,
+                cooling_width_k: l.cooling_start_c - l.cooling_end_c,
+                kinetics_tau_s: l.kinetics_tau_s,
             }),
         }
     }
@@ -243,10 +238,10 @@ impl Coefficients {
 impl LatentCoefficients {
     /// dξ/dt: ξ relaxes towards the heating ramp when below it, towards the
     /// cooling ramp when above it, and stays put in between (the hysteresis).
-    #[inline]
+    #[inline(always)]
     fn phase_rate_per_s(&self, temp_c: f64, xi: f64) -> f64 {
-        let up = ((temp_c - self.heating_start_c) * self.inv_heating_width_per_k).clamp(0.0, 1.0);
-        let down = ((temp_c - self.cooling_end_c) * self.inv_cooling_width_per_k).clamp(0.0, 1.0);
+        let up = ((temp_c - self.heating_start_c) / self.heating_width_k).clamp(0.0, 1.0);
+        let down = ((temp_c - self.cooling_end_c) / self.cooling_width_k).clamp(0.0, 1.0);
         let target = if up > xi {
             up
         } else if down < xi {
@@ -254,7 +249,7 @@ impl LatentCoefficients {
         } else {
             xi
         };
-        (target - xi) * self.inv_kinetics_tau_per_s
+        (target - xi) / self.kinetics_tau_s
     }
 }
 
@@ -281,7 +276,7 @@ impl ThermalModel {
 
     /// The temperature the thermistor element is at.
     pub fn sensed_c(&self, x: &PlantState) -> f64 {
-        if self.k.sensor_inv_tau_per_s.is_some() {
+        if self.k.sensor_tau_s.is_some() {
             x.sensor_c
         } else {
             x.spring_c
@@ -291,7 +286,7 @@ impl ThermalModel {
     /// Effective fan speed 0–1: the command, or the spun-up fraction.
     #[inline]
     fn fan_level(&self, x: &PlantState, u: &PlantInput) -> f64 {
-        if self.k.fan_inv_tau_per_s.is_some() {
+        if self.k.fan_tau_s.is_some() {
             x.fan_speed.clamp(0.0, 1.0)
         } else {
             f64::from(u8::from(u.actuation.fan))
@@ -321,13 +316,12 @@ impl ThermalModel {
         } else {
             u.ambient_c
         };
-        let conductance_w_per_k =
-            k.conductance_natural_w_per_k + level * k.conductance_forced_rise_w_per_k;
-        let convection_w = -conductance_w_per_k * (x.spring_c - sink_c);
-        let radiation_w = k.radiation_w_per_k4.map_or(0.0, |c| {
+        let h = k.h_natural_w_per_m2_k + level * k.h_forced_rise_w_per_m2_k;
+        let convection_w = -(h * k.surface_area_m2) * (x.spring_c - sink_c);
+        let radiation_w = k.emissivity.map_or(0.0, |emissivity| {
             let t = x.spring_c + KELVIN_OFFSET;
             let a = u.ambient_c + KELVIN_OFFSET;
-            -c * (t.powi(4) - a.powi(4))
+            -emissivity * STEFAN_BOLTZMANN_W_PER_M2_K4 * k.surface_area_m2 * (t.powi(4) - a.powi(4))
         });
         let latent_w = k.latent.map_or(0.0, |l| -l.enthalpy_j * phase_rate);
         HeatFlows {
@@ -349,27 +343,23 @@ impl ThermalModel {
         });
         let flows = self.flows(x, u, level, phase_rate);
         let mut rate = PlantRate {
-            spring_c_per_s: flows.total_w() * k.inv_heat_capacity_per_j_k,
+            spring_c_per_s: flows.total_w() / k.heat_capacity_j_per_k,
             austenite_fraction_per_s: phase_rate,
             ..PlantRate::default()
         };
-        if let Some(inv_tau) = k.sensor_inv_tau_per_s {
-            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) * inv_tau;
+        if let Some(tau_s) = k.sensor_tau_s {
+            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) / tau_s;
         }
         if let Some(enc) = k.enclosure {
             let from_spring_w = -flows.convection_w;
             let g = enc.conductance_off_w_per_k + level * enc.conductance_rise_w_per_k;
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
-            rate.enclosure_c_per_s = (from_spring_w - to_room_w) * enc.inv_heat_capacity_per_j_k;
+            rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
         }
-        if let Some((inv_up, inv_down)) = k.fan_inv_tau_per_s {
+        if let Some((up_s, down_s)) = k.fan_tau_s {
             let target = f64::from(u8::from(u.actuation.fan));
-            let inv_tau = if target < x.fan_speed {
-                inv_down
-            } else {
-                inv_up
-            };
-            rate.fan_speed_per_s = (target - x.fan_speed) * inv_tau;
+            let tau_s = if target < x.fan_speed { down_s } else { up_s };
+            rate.fan_speed_per_s = (target - x.fan_speed) / tau_s;
         }
         rate
     }
@@ -482,5 +472,55 @@ mod tests {
         let still = model.step(x, &input(0.0, false, 25.0), 10.0);
         let fan = model.step(x, &input(0.0, true, 25.0), 10.0);
         assert!(fan.spring_c < still.spring_c - 10.0);
+    }
+
+    /// 400 steps of 0.5 s with every effect on, through heating, holding,
+    /// fan cooling and both transformation windows.
+    fn every_effect_trajectory() -> PlantState {
+        let mut p = PlantParams::nominal();
+        for kind in crate::plant::EffectKind::ALL {
+            p.effects.enable_default(kind);
+        }
+        p.integrator.max_substep_s = 0.25;
+        let model = ThermalModel::new(p.clone());
+        let mut x = PlantState::at_rest(25.0, 25.0, &p.effects);
+        for k in 0..400 {
+            let (duty, fan) = match k / 50 {
+                0 | 1 => (100.0, false),
+                2 => (40.0, false),
+                3 | 4 => (0.0, true),
+                5 => (70.0, false),
+                6 => (0.0, false),
+                _ => (20.0, true),
+            };
+            x = model.step(x, &input(duty, fan, 24.0 + 0.01 * k as f64), 0.5);
+        }
+        x
+    }
+
+    /// The equations' output is pinned to the bit: a training seed reproduces
+    /// the shipped models only while it is (docs/training.md, "Determinism").
+    /// A change that moves these numbers on purpose changes every trained
+    /// model and every figure measured on one; update them together.
+    #[test]
+    fn the_equations_output_is_the_same_to_the_bit() {
+        let x = every_effect_trajectory();
+        let bits = [
+            x.spring_c.to_bits(),
+            x.sensor_c.to_bits(),
+            x.enclosure_c.to_bits(),
+            x.fan_speed.to_bits(),
+            x.austenite_fraction.to_bits(),
+        ];
+        // Computed by the equations before their constants were gathered
+        // (`bb37c36`) and after: the same.
+        let expected: [u64; 5] = [
+            0x4041_8e7f_e72d_4e31,
+            0x4041_9dac_4660_1e81,
+            0x403e_145a_c929_4070,
+            0x3fef_ffff_fffe_1746,
+            0x3f87_2523_95e7_d473,
+        ];
+        assert_eq!(bits, expected, "{x:?}");
     }
 }

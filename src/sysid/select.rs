@@ -277,7 +277,7 @@ fn tie_break(scores: &[(f64, f64)]) -> Option<(usize, usize)> {
 }
 
 /// `fit` applied to every item, the items spread over the machine's cores
-/// (the fits of one round are independent; inside each, the Jacobian's
+/// as each core comes free (the fits of one round are independent; inside each, the Jacobian's
 /// columns are spread too, but the line-search replays and the starting
 /// grid are serial). `done` hears of each fit as it finishes, in any order;
 /// the fits come back in the items' order, so the search is the same on any
@@ -301,15 +301,21 @@ pub(crate) fn fit_each<T: Sync>(
             .collect();
     }
     let mut out: Vec<Option<ModelFit>> = vec![None; items.len()];
+    // Each worker takes the next item when it is free: the fits of a round
+    // differ in cost several-fold (a room cycle's against a delay's).
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let next = &next;
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::channel();
         let fit = &fit;
-        for t in 0..threads {
+        for _ in 0..threads {
             let tx = tx.clone();
             s.spawn(move || {
-                for k in (t..items.len()).step_by(threads) {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(item) = items.get(k) else { break };
                     // The receiver outlives the workers (same scope).
-                    let _ = tx.send((k, fit(&items[k])));
+                    let _ = tx.send((k, fit(item)));
                 }
             });
         }
