@@ -134,12 +134,22 @@ impl HeatFlows {
 
 /// Equilibrium austenite fraction on the heating branch: a ramp from A_s to A_f.
 pub fn heating_ramp(l: &LatentHeat, temp_c: f64) -> f64 {
-    ((temp_c - l.heating_start_c) / (l.heating_end_c - l.heating_start_c)).clamp(0.0, 1.0)
+    ramp(
+        temp_c,
+        l.heating_start_c,
+        l.heating_end_c - l.heating_start_c,
+    )
 }
 
 /// Equilibrium austenite fraction on the cooling branch: a ramp from M_f to M_s.
 pub fn cooling_ramp(l: &LatentHeat, temp_c: f64) -> f64 {
-    ((temp_c - l.cooling_end_c) / (l.cooling_start_c - l.cooling_end_c)).clamp(0.0, 1.0)
+    ramp(temp_c, l.cooling_end_c, l.cooling_start_c - l.cooling_end_c)
+}
+
+/// 0 below `from_c`, 1 above `from_c + width_k`, linear in between.
+#[inline(always)]
+fn ramp(temp_c: f64, from_c: f64, width_k: f64) -> f64 {
+    ((temp_c - from_c) / width_k).clamp(0.0, 1.0)
 }
 
 /// Parameters and effects: the equations of one plant.
@@ -240,8 +250,8 @@ impl LatentCoefficients {
     /// cooling ramp when above it, and stays put in between (the hysteresis).
     #[inline(always)]
     fn phase_rate_per_s(&self, temp_c: f64, xi: f64) -> f64 {
-        let up = ((temp_c - self.heating_start_c) / self.heating_width_k).clamp(0.0, 1.0);
-        let down = ((temp_c - self.cooling_end_c) / self.cooling_width_k).clamp(0.0, 1.0);
+        let up = ramp(temp_c, self.heating_start_c, self.heating_width_k);
+        let down = ramp(temp_c, self.cooling_end_c, self.cooling_width_k);
         let target = if up > xi {
             up
         } else if down < xi {
