@@ -134,22 +134,12 @@ impl HeatFlows {
 
 /// Equilibrium austenite fraction on the heating branch: a ramp from A_s to A_f.
 pub fn heating_ramp(l: &LatentHeat, temp_c: f64) -> f64 {
-    ramp(
-        temp_c,
-        l.heating_start_c,
-        l.heating_end_c - l.heating_start_c,
-    )
+    ((temp_c - l.heating_start_c) / (l.heating_end_c - l.heating_start_c)).clamp(0.0, 1.0)
 }
 
 /// Equilibrium austenite fraction on the cooling branch: a ramp from M_f to M_s.
 pub fn cooling_ramp(l: &LatentHeat, temp_c: f64) -> f64 {
-    ramp(temp_c, l.cooling_end_c, l.cooling_start_c - l.cooling_end_c)
-}
-
-/// 0 below `from_c`, 1 above `from_c + width_k`, linear in between.
-#[inline(always)]
-fn ramp(temp_c: f64, from_c: f64, width_k: f64) -> f64 {
-    ((temp_c - from_c) / width_k).clamp(0.0, 1.0)
+    ((temp_c - l.cooling_end_c) / (l.cooling_start_c - l.cooling_end_c)).clamp(0.0, 1.0)
 }
 
 /// Parameters and effects: the equations of one plant.
@@ -157,122 +147,13 @@ fn ramp(temp_c: f64, from_c: f64, width_k: f64) -> f64 {
 pub struct ThermalModel {
     params: PlantParams,
     substep_s: f64,
-    k: Coefficients,
-}
-
-/// The plant file's numbers gathered into the constants the equations use.
-///
-/// Why: `smagrip sysid` replays a recording through the model hundreds of
-/// times per fit, and ~90 % of its time is [`ThermalModel::rate`]; looking up
-/// each effect's parameters on every call cost more than the arithmetic of
-/// the heat balance (`cargo bench --bench plant`, docs/benchmarks.md). Built
-/// once in [`ThermalModel::new`]; the parameters cannot change afterwards.
-/// Every value is computed exactly as the equations computed it before, and
-/// each division stays a division: the model's output is the same to the
-/// last bit, so a training seed still reproduces the shipped models.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Coefficients {
-    heat_capacity_j_per_k: f64,
-    full_power_w: f64,
-    /// `power_dependence`: α of `R(T) = R₂₅·(1 + α·(T − 25))`.
-    resistance_temp_coeff_per_k: Option<f64>,
-    h_natural_w_per_m2_k: f64,
-    /// h from fan off to full speed.
-    h_forced_rise_w_per_m2_k: f64,
-    surface_area_m2: f64,
-    /// `sensor_lag` with τ > 0.
-    sensor_tau_s: Option<f64>,
-    enclosure: Option<EnclosureCoefficients>,
-    /// `fan_dynamics` with τ > 0: τ spinning up, τ coasting down.
-    fan_tau_s: Option<(f64, f64)>,
-    /// `radiation`: ε.
-    emissivity: Option<f64>,
-    latent: Option<LatentCoefficients>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct EnclosureCoefficients {
-    heat_capacity_j_per_k: f64,
-    conductance_off_w_per_k: f64,
-    /// From fan off to full speed.
-    conductance_rise_w_per_k: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct LatentCoefficients {
-    enthalpy_j: f64,
-    heating_start_c: f64,
-    heating_width_k: f64,
-    cooling_end_c: f64,
-    cooling_width_k: f64,
-    kinetics_tau_s: f64,
-}
-
-impl Coefficients {
-    fn of(p: &PlantParams) -> Coefficients {
-        let e = &p.effects;
-        Coefficients {
-            heat_capacity_j_per_k: p.heat_capacity_j_per_k(),
-            full_power_w: p.heater.power_at_full_duty_w,
-            resistance_temp_coeff_per_k: e.power_dependence.map(|d| d.resistance_temp_coeff_per_k),
-            h_natural_w_per_m2_k: p.convection.h_natural_w_per_m2_k,
-            h_forced_rise_w_per_m2_k: p.convection.h_forced_w_per_m2_k
-                - p.convection.h_natural_w_per_m2_k,
-            surface_area_m2: p.spring.surface_area_m2,
-            sensor_tau_s: e.sensor_lag.map(|s| s.tau_s).filter(|tau| *tau > 0.0),
-            enclosure: e.enclosure_heating.map(|enc| {
-                let off = enc.conductance_w_per_k;
-                EnclosureCoefficients {
-                    heat_capacity_j_per_k: enc.heat_capacity_j_per_k,
-                    conductance_off_w_per_k: off,
-                    conductance_rise_w_per_k: enc.conductance_fan_on_w_per_k.unwrap_or(off) - off,
-                }
-            }),
-            fan_tau_s: e
-                .fan_dynamics
-                .filter(|f| f.fastest_tau_s() > 0.0)
-                .map(|f| (f.tau_towards_s(1.0, 0.0), f.tau_towards_s(0.0, 1.0))),
-            emissivity: e.radiation.map(|r| r.emissivity),
-            latent: e.latent_heat.map(|l| LatentCoefficients {
-                enthalpy_j: l.enthalpy_j,
-                heating_start_c: l.heating_start_c,
-                heating_width_k: l.heating_end_c - l.heating_start_c,
-                cooling_end_c: l.cooling_end_c,
-                cooling_width_k: l.cooling_start_c - l.cooling_end_c,
-                kinetics_tau_s: l.kinetics_tau_s,
-            }),
-        }
-    }
-}
-
-impl LatentCoefficients {
-    /// dξ/dt: ξ relaxes towards the heating ramp when below it, towards the
-    /// cooling ramp when above it, and stays put in between (the hysteresis).
-    #[inline(always)]
-    fn phase_rate_per_s(&self, temp_c: f64, xi: f64) -> f64 {
-        let up = ramp(temp_c, self.heating_start_c, self.heating_width_k);
-        let down = ramp(temp_c, self.cooling_end_c, self.cooling_width_k);
-        let target = if up > xi {
-            up
-        } else if down < xi {
-            down
-        } else {
-            xi
-        };
-        (target - xi) / self.kinetics_tau_s
-    }
 }
 
 impl ThermalModel {
     /// The model a plant file describes.
     pub fn new(params: PlantParams) -> ThermalModel {
         let substep_s = stable_substep_s(&params);
-        let k = Coefficients::of(&params);
-        ThermalModel {
-            params,
-            substep_s,
-            k,
-        }
+        ThermalModel { params, substep_s }
     }
 
     pub fn params(&self) -> &PlantParams {
@@ -286,54 +167,71 @@ impl ThermalModel {
 
     /// The temperature the thermistor element is at.
     pub fn sensed_c(&self, x: &PlantState) -> f64 {
-        if self.k.sensor_tau_s.is_some() {
+        if self.has_sensor_lag() {
             x.sensor_c
         } else {
             x.spring_c
         }
     }
 
+    #[inline(always)]
+    fn has_sensor_lag(&self) -> bool {
+        self.params
+            .effects
+            .sensor_lag
+            .is_some_and(|s| s.tau_s > 0.0)
+    }
+
     /// Effective fan speed 0–1: the command, or the spun-up fraction.
-    #[inline]
+    #[inline(always)]
     fn fan_level(&self, x: &PlantState, u: &PlantInput) -> f64 {
-        if self.k.fan_tau_s.is_some() {
-            x.fan_speed.clamp(0.0, 1.0)
+        match self.params.effects.fan_dynamics {
+            Some(f) if f.fastest_tau_s() > 0.0 => x.fan_speed.clamp(0.0, 1.0),
+            _ => f64::from(u8::from(u.actuation.fan)),
+        }
+    }
+
+    /// Target of the austenite fraction at a temperature, given where it is.
+    #[inline(always)]
+    fn phase_target(l: &LatentHeat, temp_c: f64, xi: f64) -> f64 {
+        let up = heating_ramp(l, temp_c);
+        let down = cooling_ramp(l, temp_c);
+        if up > xi {
+            up
+        } else if down < xi {
+            down
         } else {
-            f64::from(u8::from(u.actuation.fan))
+            xi
         }
     }
 
     /// The spring's heat flows at a state and input.
-    pub fn heat_flows(&self, x: &PlantState, u: &PlantInput) -> HeatFlows {
-        let level = self.fan_level(x, u);
-        let phase_rate = self.k.latent.map_or(0.0, |l| {
-            l.phase_rate_per_s(x.spring_c, x.austenite_fraction)
-        });
-        self.flows(x, u, level, phase_rate)
-    }
-
-    /// [`Self::heat_flows`] at a fan level and transformation rate already known.
     #[inline(always)]
-    fn flows(&self, x: &PlantState, u: &PlantInput, level: f64, phase_rate: f64) -> HeatFlows {
-        let k = &self.k;
-        let mut joule_w = u.actuation.duty_ratio() * k.full_power_w;
-        if let Some(alpha) = k.resistance_temp_coeff_per_k {
-            let r = 1.0 + alpha * (x.spring_c - RESISTANCE_REFERENCE_C);
+    pub fn heat_flows(&self, x: &PlantState, u: &PlantInput) -> HeatFlows {
+        let p = &self.params;
+        let e = &p.effects;
+        let mut joule_w = u.actuation.duty_ratio() * p.heater.power_at_full_duty_w;
+        if let Some(pd) = e.power_dependence {
+            let r = 1.0 + pd.resistance_temp_coeff_per_k * (x.spring_c - RESISTANCE_REFERENCE_C);
             joule_w /= r.max(0.1);
         }
-        let sink_c = if k.enclosure.is_some() {
+        let sink_c = if e.enclosure_heating.is_some() {
             x.enclosure_c
         } else {
             u.ambient_c
         };
-        let h = k.h_natural_w_per_m2_k + level * k.h_forced_rise_w_per_m2_k;
-        let convection_w = -(h * k.surface_area_m2) * (x.spring_c - sink_c);
-        let radiation_w = k.emissivity.map_or(0.0, |emissivity| {
+        let convection_w = -self.spring_conductance_w_per_k(x, u) * (x.spring_c - sink_c);
+        let radiation_w = e.radiation.map_or(0.0, |r| {
             let t = x.spring_c + KELVIN_OFFSET;
             let a = u.ambient_c + KELVIN_OFFSET;
-            -emissivity * STEFAN_BOLTZMANN_W_PER_M2_K4 * k.surface_area_m2 * (t.powi(4) - a.powi(4))
+            -r.emissivity
+                * STEFAN_BOLTZMANN_W_PER_M2_K4
+                * p.spring.surface_area_m2
+                * (t.powi(4) - a.powi(4))
         });
-        let latent_w = k.latent.map_or(0.0, |l| -l.enthalpy_j * phase_rate);
+        let latent_w = e
+            .latent_heat
+            .map_or(0.0, |l| -l.enthalpy_j * Self::phase_rate(&l, x));
         HeatFlows {
             joule_w,
             convection_w,
@@ -343,33 +241,52 @@ impl ThermalModel {
         }
     }
 
+    #[inline(always)]
+    fn phase_rate(l: &LatentHeat, x: &PlantState) -> f64 {
+        let xi = x.austenite_fraction;
+        (Self::phase_target(l, x.spring_c, xi) - xi) / l.kinetics_tau_s
+    }
+
+    /// h·A between spring and air at the current fan speed.
+    #[inline(always)]
+    fn spring_conductance_w_per_k(&self, x: &PlantState, u: &PlantInput) -> f64 {
+        let p = &self.params;
+        let level = self.fan_level(x, u);
+        let h = p.convection.h_natural_w_per_m2_k
+            + level * (p.convection.h_forced_w_per_m2_k - p.convection.h_natural_w_per_m2_k);
+        h * p.spring.surface_area_m2
+    }
+
     /// dx/dt at a state and input.
+    ///
+    /// It and the helpers it calls are inlined into [`Self::step`]'s RK4
+    /// stages: a sysid replay is ~90 % calls of this, and as a call per stage
+    /// it took 1.6× as long (`cargo bench --bench plant -- sysid`,
+    /// docs/benchmarks.md). Inlined, the compiler also computes the fan level
+    /// and the transformation rate once per stage, not once per use.
     #[inline(always)]
     pub fn rate(&self, x: &PlantState, u: &PlantInput) -> PlantRate {
-        let k = &self.k;
-        let level = self.fan_level(x, u);
-        let phase_rate = k.latent.map_or(0.0, |l| {
-            l.phase_rate_per_s(x.spring_c, x.austenite_fraction)
-        });
-        let flows = self.flows(x, u, level, phase_rate);
+        let e = &self.params.effects;
+        let flows = self.heat_flows(x, u);
         let mut rate = PlantRate {
-            spring_c_per_s: flows.total_w() / k.heat_capacity_j_per_k,
-            austenite_fraction_per_s: phase_rate,
+            spring_c_per_s: flows.total_w() / self.params.heat_capacity_j_per_k(),
             ..PlantRate::default()
         };
-        if let Some(tau_s) = k.sensor_tau_s {
-            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) / tau_s;
+        if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
+            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) / s.tau_s;
         }
-        if let Some(enc) = k.enclosure {
+        if let Some(enc) = e.enclosure_heating {
             let from_spring_w = -flows.convection_w;
-            let g = enc.conductance_off_w_per_k + level * enc.conductance_rise_w_per_k;
+            let g = enc.conductance_at_w_per_k(self.fan_level(x, u));
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
             rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
         }
-        if let Some((up_s, down_s)) = k.fan_tau_s {
+        if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
             let target = f64::from(u8::from(u.actuation.fan));
-            let tau_s = if target < x.fan_speed { down_s } else { up_s };
-            rate.fan_speed_per_s = (target - x.fan_speed) / tau_s;
+            rate.fan_speed_per_s = (target - x.fan_speed) / f.tau_towards_s(target, x.fan_speed);
+        }
+        if let Some(l) = e.latent_heat {
+            rate.austenite_fraction_per_s = Self::phase_rate(&l, x);
         }
         rate
     }
@@ -483,7 +400,6 @@ mod tests {
         let fan = model.step(x, &input(0.0, true, 25.0), 10.0);
         assert!(fan.spring_c < still.spring_c - 10.0);
     }
-
     /// 400 steps of 0.5 s with every effect on, through heating, holding,
     /// fan cooling and both transformation windows.
     fn every_effect_trajectory() -> PlantState {
@@ -522,8 +438,7 @@ mod tests {
             x.fan_speed.to_bits(),
             x.austenite_fraction.to_bits(),
         ];
-        // Computed by the equations before their constants were gathered
-        // (`bb37c36`) and after: the same.
+        // Computed by the equations of `bb37c36` and of this code: the same.
         let expected: [u64; 5] = [
             0x4041_8e7f_e72d_4e31,
             0x4041_9dac_4660_1e81,
