@@ -261,9 +261,8 @@ impl ThermalModel {
     ///
     /// It and the helpers it calls are inlined into [`Self::step`]'s RK4
     /// stages: a sysid replay is ~90 % calls of this, and as a call per stage
-    /// it took 1.6× as long (`cargo bench --bench plant -- sysid`,
-    /// docs/benchmarks.md). Inlined, the compiler also computes the fan level
-    /// and the transformation rate once per stage, not once per use.
+    /// it took 1.3–1.6× as long (`cargo bench --bench plant -- sysid`,
+    /// docs/benchmarks.md).
     #[inline(always)]
     pub fn rate(&self, x: &PlantState, u: &PlantInput) -> PlantRate {
         let e = &self.params.effects;
