@@ -46,7 +46,7 @@ async fn run(n: usize) {
     .expect("inference");
     let mut dqn = DqnModel::embedded()
         .expect("model")
-        .controller(smagrip::control::TrimConfig::default())
+        .controller(smagrip::control::DqnConfig::default())
         .expect("controller");
     let mut port = tokio_serial::SerialStream::open(&tokio_serial::new(
         link_path.to_str().expect("path"),

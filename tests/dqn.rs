@@ -203,6 +203,47 @@ fn the_integral_trim_removes_the_networks_offset() {
     );
 }
 
+/// The reference path to a new setpoint: on a spring whose thermistor lags
+/// and whose heater acts late, the network aiming at the setpoint itself
+/// heats on until the reading arrives and overshoots; aiming at the default
+/// reference (from the reading to the setpoint, `dqn.reference_time_s`) it
+/// arrives slowly and overshoots far less.
+#[test]
+fn the_reference_path_lowers_the_overshoot_under_lag_and_delay() {
+    let dir = tempfile::tempdir().unwrap();
+    let stepped = dir.path().join("stepped.toml");
+    std::fs::write(&stepped, "[dqn]\nreference_time_s = 0.0\n").unwrap();
+    let stepped = stepped.to_str().unwrap();
+    let overshoot = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--controller",
+            "dqn",
+            "--json",
+            "--synth-effects",
+            "sensor_lag,actuation_delay",
+            "--synth-seed",
+            "2",
+        ];
+        args.extend_from_slice(extra);
+        let o = smagrip(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (
+            report["summary"]["max_overshoot_c"].as_f64().unwrap(),
+            report["summary"]["sse_50_to_70_c"].as_f64().unwrap(),
+        )
+    };
+    let (at_setpoint, _) = overshoot(&["--controller-config", stepped]);
+    let (on_the_path, sse) = overshoot(&[]);
+    assert!(at_setpoint > 0.7, "aiming at the setpoint: {at_setpoint}");
+    assert!(
+        on_the_path < 0.6,
+        "on the reference path: {on_the_path} (at the setpoint {at_setpoint})"
+    );
+    assert!(sse < 0.05, "and it still holds the setpoint: {sse}");
+}
+
 #[test]
 fn a_model_whose_observation_this_build_does_not_know_is_refused_by_name() {
     use smagrip::dqn::onnx::{export, read_weights};

@@ -19,9 +19,10 @@ fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     c.serial_port = Some(port.to_path_buf());
     c.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
     // These tests are about the link; they wait (in real time) for the spring to reach
-    // 35 °C. The paper DQN gets there in ≈ 4 s; the shipped history DQN approaches low
-    // setpoints slowly (settles in ≈ 58 s at 35 °C, docs/results.md).
+    // 35 °C. The paper DQN aiming at the setpoint itself gets there in ≈ 4 s; the default
+    // reference path to a new setpoint takes about a minute (docs/controllers.md).
     c.model = Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/dqn-paper.onnx"));
+    c.controllers.dqn.reference_time_s = 0.0;
     c
 }
 

@@ -284,6 +284,7 @@ fn api() -> String {
     smagrip::control::PidConfig,
     smagrip::control::BangBangConfig,
     smagrip::control::MpcConfig,
+    smagrip::control::DqnConfig,
     smagrip::control::ObserverConfig,
     smagrip::server::config::SpringConfig
 )))]

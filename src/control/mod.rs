@@ -14,18 +14,21 @@
 //!   spring behind a lagging sensor, commands in flight, unmodelled heat).
 //! - [`mpc`]: model-predictive control over the 12 actions on that observer.
 //! - [`trim`]: the integral trim of the setpoint around the MPC and the DQN.
+//! - [`reference`]: the path from the reading to a new setpoint the DQN aims at.
 //! - The DQN (ONNX through `ort`) implements the same trait.
 
 pub mod bangbang;
 pub mod mpc;
 pub mod observer;
 pub mod pid;
+pub mod reference;
 pub mod trim;
 
 pub use bangbang::{BangBang, BangBangConfig};
 pub use mpc::{Mpc, MpcConfig};
 pub use observer::{ObserverConfig, PlantObserver};
 pub use pid::{Pid, PidConfig};
+pub use reference::Reference;
 pub use trim::{SetpointTrim, TrimConfig};
 
 use crate::actions::Action;
@@ -157,16 +160,67 @@ pub struct ControllerSettings {
     pub pid: PidConfig,
     pub bangbang: BangBangConfig,
     pub mpc: MpcConfig,
-    /// The integral trim around the DQN's network (the network itself has no
-    /// tuning; `integral_time_s = 0` runs it alone, as the paper did).
-    pub dqn: TrimConfig,
+    pub dqn: DqnConfig,
+}
+
+/// What smagrip puts around the DQN's network (`[dqn]` in the controller
+/// config; the network itself has no tuning): the reference it aims at after
+/// a setpoint change and the integral trim of the setpoint.
+/// `reference_time_s = 0` and `integral_time_s = 0` run the network alone, as
+/// the paper did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct DqnConfig {
+    /// Time constant of the reference the network aims at, s: after a setpoint
+    /// change the target goes from the reading to the setpoint through two
+    /// first-order lags of this time constant each (a critically damped path,
+    /// about five time constants to the last 0.5 °C of a 15 °C step). 0: the
+    /// target steps with the setpoint.
+    pub reference_time_s: f64,
+    /// Integral trim of the target: time constant (0 turns it off).
+    pub integral_time_s: f64,
+    /// The trim integrates only while the reading is this close to the setpoint.
+    pub integral_band_c: f64,
+    /// The trim never moves the target further than this.
+    pub integral_limit_c: f64,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        DqnConfig {
+            reference_time_s: 15.0,
+            integral_time_s: TrimConfig::default().integral_time_s,
+            integral_band_c: TrimConfig::default().integral_band_c,
+            integral_limit_c: TrimConfig::default().integral_limit_c,
+        }
+    }
+}
+
+impl DqnConfig {
+    /// Reject values outside their ranges, naming the field (`dqn.reference_time_s = …`).
+    pub fn validate(&self) -> Result<(), String> {
+        let v = self.reference_time_s;
+        if !(v.is_finite() && (0.0..=600.0).contains(&v)) {
+            return Err(format!("dqn.reference_time_s = {v} (allowed 0–600)"));
+        }
+        self.trim().validate("dqn")
+    }
+
+    /// The integral trim's part of this table.
+    pub fn trim(&self) -> TrimConfig {
+        TrimConfig {
+            integral_time_s: self.integral_time_s,
+            integral_band_c: self.integral_band_c,
+            integral_limit_c: self.integral_limit_c,
+        }
+    }
 }
 
 impl ControllerSettings {
     /// Reject tuning outside its ranges, naming the field (`mpc.horizon_s = …`).
     pub fn validate(&self) -> Result<(), String> {
         self.mpc.validate()?;
-        self.dqn.validate("dqn")
+        self.dqn.validate()
     }
 }
 

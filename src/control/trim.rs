@@ -16,9 +16,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The integral trim of the setpoint: `[dqn]` in the controller config, the
-/// trim around the DQN's network (`integral_time_s = 0` runs the network
-/// alone, as the paper did); the MPC's trim has the same three keys in `[mpc]`.
+/// The integral trim of the setpoint: three keys of `[dqn]` and of `[mpc]` in
+/// the controller config (`integral_time_s = 0` turns it off).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrimConfig {

@@ -20,7 +20,7 @@ use super::network::greedy;
 use super::observation::{self, FeatureBuilder, ObservationSpec};
 use super::onnx::{INPUT_NAME, OUTPUT_NAME, read_input_width, read_metadata};
 use crate::actions::{ACTION_COUNT, Action};
-use crate::control::{Controller, ControllerKind, Observation, SetpointTrim, TrimConfig};
+use crate::control::{Controller, ControllerKind, DqnConfig, Observation, Reference, SetpointTrim};
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
@@ -369,14 +369,15 @@ impl DqnModel {
         self.card.observation
     }
 
-    /// A controller for the engine: the network, with the integral trim
-    /// `trim` around it (`integral_time_s = 0`: the network alone).
-    pub fn controller(&self, trim: TrimConfig) -> Result<DqnController, InferenceError> {
+    /// A controller for the engine: the network, with the reference and the
+    /// integral trim of `cfg` around it (both 0: the network alone).
+    pub fn controller(&self, cfg: DqnConfig) -> Result<DqnController, InferenceError> {
         Ok(DqnController {
             session: self.session()?,
             features: self.card.observation.builder(self.card.state_scaling),
             input: Vec::with_capacity(self.card.observation.dim()),
-            trim: SetpointTrim::new(trim),
+            reference: Reference::new(cfg.reference_time_s),
+            trim: SetpointTrim::new(cfg.trim()),
         })
     }
 }
@@ -440,15 +441,18 @@ impl DqnSession {
 }
 
 /// The DQN as a [`Controller`]: greedy on the network's Q-values, the error
-/// it sees taken against the setpoint plus the integral trim
-/// ([`SetpointTrim`]): the network's limit cycle holds the reading a few
-/// tenths of a degree off the setpoint, and the trim moves the target it
-/// aims at until the reading's mean sits on the setpoint.
+/// it sees taken against a target that is the setpoint moved by two things:
+/// after a setpoint change, the [`Reference`] path from the reading to the
+/// setpoint (so the network does not heat at full duty until a lagging
+/// reading arrives), and the integral trim ([`SetpointTrim`]): the network's
+/// limit cycle holds the reading a few tenths of a degree off the setpoint,
+/// and the trim moves the target until the reading's mean sits on it.
 pub struct DqnController {
     session: DqnSession,
     features: FeatureBuilder,
     /// Reused input buffer (no allocation per decision).
     input: Vec<f32>,
+    reference: Reference,
     trim: SetpointTrim,
 }
 
@@ -464,11 +468,12 @@ impl Controller for DqnController {
     }
 
     fn decide(&mut self, obs: &Observation) -> Action {
+        let reference_c = self.reference.update(obs.setpoint_c, obs.temp_c, obs.dt_s);
         let trim_c = self.trim.update(obs.setpoint_c, obs.temp_c, obs.dt_s);
         // Only the error moves: the setpoint input (and the observation's
         // reset of its integral on a setpoint change) stays the operator's.
         let aimed = Observation {
-            error_c: obs.error_c + trim_c,
+            error_c: obs.error_c + reference_c + trim_c,
             ..*obs
         };
         self.features.features_into(&aimed, &mut self.input);
@@ -484,11 +489,13 @@ impl Controller for DqnController {
 
     fn reset(&mut self) {
         self.features.reset();
+        self.reference.reset();
         self.trim.reset();
     }
 
     fn take_over(&mut self, _obs: &Observation, previous: Action) {
         self.features.seed(previous);
+        self.reference.reset();
         self.trim.reset();
     }
 }
