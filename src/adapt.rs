@@ -17,9 +17,11 @@
 //!
 //! 4. **Choose**: the DQN that scores better on the improved plant
 //!    ([`comparison_score`]) is the one written as `dqn.onnx` — the new one,
-//!    unless the previous model does better on the model of this gripper, in
-//!    which case the previous one is kept and the new one is written beside it
-//!    as `dqn-trained.onnx`. The choice is made on the improved plant only
+//!    unless the previous model does better on the model of this gripper, or
+//!    the new one better by less than that model's own held-out RMSE (a lead
+//!    inside what the model gets wrong ranks nothing), in which case the
+//!    previous one is kept and the new one is written beside it as
+//!    `dqn-trained.onnx`. The choice is made on the improved plant only
 //!    (the recording's model), never on anything adapt was not given — and
 //!    only when that plant predicts the held-out data to within
 //!    [`AdaptOptions::trusted_holdout_rmse_c`]: a model that misses the
@@ -165,18 +167,22 @@ impl Adapted {
     /// plant predicts the recording too poorly to judge by, or when it scores
     /// better than the trained one on it.
     pub fn chosen(&self) -> Chosen {
-        if self.previous.is_some() && !self.model_is_trusted() {
-            return Chosen::PreviousUntrusted;
-        }
-        match (
+        choose(
             self.previous
                 .as_ref()
                 .and(score_of(&self.compared, PREVIOUS_DQN)),
             score_of(&self.compared, ADAPTED_DQN),
-        ) {
-            (Some(previous), Some(trained)) if previous < trained => Chosen::Previous,
-            _ => Chosen::Trained,
-        }
+            self.previous.is_some() && !self.model_is_trusted(),
+            self.replacement_margin_c(),
+        )
+    }
+
+    /// How much better than the previous model the trained one must score to
+    /// replace it: the improved plant's held-out RMSE, °C. A smaller lead is
+    /// inside what the model of the gripper gets wrong, so it cannot say
+    /// which of two controllers is better on the gripper itself.
+    pub fn replacement_margin_c(&self) -> f64 {
+        self.model_holdout_rmse_c()
     }
 
     /// The improved plant's held-out RMSE, °C.
@@ -188,6 +194,27 @@ impl Adapted {
     /// the comparison on it to decide (a NaN error is not).
     pub fn model_is_trusted(&self) -> bool {
         self.model_holdout_rmse_c() <= self.trusted_holdout_rmse_c
+    }
+}
+
+/// The choice of [`Adapted::chosen`], from the two scores on the improved
+/// plant (`previous`: `None` when adapt started from no model), whether that
+/// plant is too poor a model to decide by, and the lead the trained model
+/// needs to replace the previous one.
+fn choose(
+    previous: Option<f64>,
+    trained: Option<f64>,
+    untrusted: bool,
+    replacement_margin_c: f64,
+) -> Chosen {
+    if untrusted {
+        return Chosen::PreviousUntrusted;
+    }
+    match (previous, trained) {
+        (Some(previous), Some(trained)) if trained > previous - replacement_margin_c => {
+            Chosen::Previous
+        }
+        _ => Chosen::Trained,
     }
 }
 
@@ -490,6 +517,11 @@ pub fn choice_sentence(a: &Adapted) -> String {
             rmse = a.model_holdout_rmse_c(),
             limit = a.trusted_holdout_rmse_c
         ),
+        (Chosen::Previous, _) if trained < previous => format!(
+            "**`dqn.onnx` is the previous model**: on the improved plant the newly trained model scores {trained:.3} against the previous model's {previous:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), a lead of {lead:.3} °C, less than the improved plant's own held-out RMSE ({margin:.3} °C) that a new model must beat the previous one by to replace it, so adapt keeps the previous one. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`).",
+            lead = previous - trained,
+            margin = a.replacement_margin_c()
+        ),
         (Chosen::Previous, _) => format!(
             "**`dqn.onnx` is the previous model**: on the improved plant it scores {previous:.3} against the newly trained model's {trained:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), so adapt keeps it. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`)."
         ),
@@ -558,4 +590,25 @@ pub fn write_all(a: &mut Adapted, dir: &Path, recording_name: &str) -> Result<()
         markdown(a, recording_name).as_bytes(),
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_trained_model_replaces_the_previous_one_only_by_more_than_the_margin() {
+        // Lower scores are better; the margin is the improved plant's held-out RMSE.
+        assert_eq!(choose(Some(2.0), Some(1.0), false, 0.1), Chosen::Trained);
+        assert_eq!(choose(Some(2.0), Some(1.95), false, 0.1), Chosen::Previous);
+        assert_eq!(choose(Some(1.0), Some(2.0), false, 0.1), Chosen::Previous);
+        assert_eq!(
+            choose(Some(2.0), Some(1.0), true, 0.1),
+            Chosen::PreviousUntrusted
+        );
+        // Nothing to keep: the trained model, whatever its score.
+        assert_eq!(choose(None, Some(5.0), false, 0.1), Chosen::Trained);
+        // A comparison that did not run for the trained model keeps nothing back.
+        assert_eq!(choose(Some(1.0), None, false, 0.1), Chosen::Trained);
+    }
 }
