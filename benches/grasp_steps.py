@@ -2,9 +2,11 @@
 """How the DQN's reference path changes the grasp procedure's 1 °C steps.
 
 Plays the setpoints of a grasp (35 °C for 150 s, then 36, 37, ... 45 °C, 60 s each) with
-`smagrip run --lockstep --schedule` and prints, per step, the time until five consecutive
-samples are within ±0.5 °C of the new setpoint (the grasp procedure's own settled test,
-src/grasp/procedure.rs) and the step's overshoot, for each controller config given.
+`smagrip run --lockstep --schedule` and prints, for each controller config given, one line:
+how many of the ten 1 °C steps settled (five consecutive samples within ±0.5 °C of the new
+setpoint, the grasp procedure's own test, src/grasp/procedure.rs), the range and median of the
+time that took (a step that never settles counts as its full 60 s in the median), and the worst
+overshoot of any step.
 
     python3 benches/grasp_steps.py [--bin target/release/smagrip] [--plant FILE] CONFIG...
     python3 benches/grasp_steps.py models/dqn-no-reference.toml none
@@ -13,6 +15,7 @@ src/grasp/procedure.rs) and the step's overshoot, for each controller config giv
 """
 import csv
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -28,7 +31,9 @@ def schedule():
 def per_step(path):
     """(seconds to settled or None, overshoot °C) for every step after the first."""
     out, prev = [], None
-    for row in csv.DictReader(open(path)):
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
         sp, temp_c, t_s = float(row["setpoint_c"]), float(row["temp_c"]), float(row["t_s"])
         if sp != prev:
             out.append([None, 0.0, t_s, 0])
@@ -45,6 +50,8 @@ def per_step(path):
 def main(argv):
     binary, plant = "target/release/smagrip", []
     while argv[:1] in (["--bin"], ["--plant"]):
+        if len(argv) < 2:
+            sys.exit(f"{argv[0]} needs a value")
         if argv[0] == "--bin":
             binary = argv[1]
         else:
@@ -52,17 +59,23 @@ def main(argv):
         argv = argv[2:]
     with tempfile.TemporaryDirectory() as d:
         sched = os.path.join(d, "grasp.toml")
-        open(sched, "w").write(schedule())
+        with open(sched, "w") as f:
+            f.write(schedule())
         for cfg in argv or ["none"]:
             rec = os.path.join(d, "run.csv")
             extra = [] if cfg == "none" else ["--controller-config", cfg]
-            subprocess.run([binary, "run", "--lockstep", "--schedule", sched, "--record", rec,
-                            *plant, *extra], check=True, capture_output=True)
+            run = subprocess.run([binary, "run", "--lockstep", "--schedule", sched, "--record",
+                                  rec, *plant, *extra], capture_output=True, text=True)
+            if run.returncode != 0:
+                sys.exit(f"{cfg}: smagrip run failed:\n{run.stderr}")
             steps = per_step(rec)
+            if not steps:
+                sys.exit(f"{cfg}: the run ended before the 1 °C steps (a fault?)")
             times = [t for t, _ in steps if t is not None]
-            print(f"{cfg}: settled {len(times)}/{len(steps)} steps, "
-                  f"{min(times):.1f}-{max(times):.1f} s (median {sorted(times)[len(times) // 2]:.1f}); "
-                  f"worst overshoot {max(o for _, o in steps):.2f} °C")
+            spread = f"{min(times):.1f}-{max(times):.1f} s" if times else "none"
+            median = statistics.median([60.0 if t is None else t for t, _ in steps])
+            print(f"{cfg}: settled {len(times)}/{len(steps)} steps, {spread} "
+                  f"(median {median:.1f} s); worst overshoot {max(o for _, o in steps):.2f} °C")
 
 
 if __name__ == "__main__":

@@ -137,7 +137,8 @@ fn score_of(compared: &[Compared], name: &str) -> Option<f64> {
 pub enum Chosen {
     /// The model trained on the improved plant.
     Trained,
-    /// The model adapt started from: it scored better on the improved plant.
+    /// The model adapt started from: it scored better on the improved plant,
+    /// or the trained one better by no more than the replacement margin.
     Previous,
     /// The model adapt started from: the improved plant predicts the recording
     /// too poorly for the comparison on it to replace it.
@@ -164,8 +165,9 @@ pub struct Adapted {
 
 impl Adapted {
     /// Which DQN is written as `dqn.onnx`: the previous one when the improved
-    /// plant predicts the recording too poorly to judge by, or when it scores
-    /// better than the trained one on it.
+    /// plant predicts the recording too poorly to judge by, or when the
+    /// trained one does not score better on it by more than
+    /// [`Adapted::replacement_margin_c`].
     pub fn chosen(&self) -> Chosen {
         choose(
             self.previous
@@ -517,7 +519,7 @@ pub fn choice_sentence(a: &Adapted) -> String {
             rmse = a.model_holdout_rmse_c(),
             limit = a.trusted_holdout_rmse_c
         ),
-        (Chosen::Previous, _) if trained < previous => format!(
+        (Chosen::Previous, _) if trained <= previous => format!(
             "**`dqn.onnx` is the previous model**: on the improved plant the newly trained model scores {trained:.3} against the previous model's {previous:.3} (score: both steady-state errors + worst overshoot + tracking MAE + 1 per unsettled step, °C; lower is better), a lead of {lead:.3} °C, less than the improved plant's own held-out RMSE ({margin:.3} °C) that a new model must beat the previous one by to replace it, so adapt keeps the previous one. The newly trained model is `dqn-trained.onnx` (card `dqn-trained.card.json`).",
             lead = previous - trained,
             margin = a.replacement_margin_c()

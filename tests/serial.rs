@@ -20,7 +20,7 @@ fn serial_config(dir: &Path, port: &Path) -> smagrip::server::ServeConfig {
     c.grasp_verdicts = smagrip::server::VerdictChoice::Observer;
     // These tests are about the link; they wait (in real time) for the spring to reach
     // 35 °C. The paper DQN aiming at the setpoint itself gets there in ≈ 4 s; the default
-    // reference path to a new setpoint takes about a minute (docs/controllers.md).
+    // reference path to a new setpoint takes about a minute and a half (docs/controllers.md).
     c.model = Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/dqn-paper.onnx"));
     c.controllers.dqn.reference_time_s = 0.0;
     c

@@ -52,7 +52,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchKind::Inference { model, iterations } => {
             let model = model.load()?;
-            // The controller as the daemon runs it, the integral trim included.
+            // The controller as the daemon runs it, reference path and integral trim included.
             let mut controller = model.controller(smagrip::control::DqnConfig::default())?;
             let backend = controller.backend();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);

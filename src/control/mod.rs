@@ -171,11 +171,12 @@ pub struct ControllerSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DqnConfig {
-    /// Time constant of the reference the network aims at, s: after a setpoint
-    /// change the target goes from the reading to the setpoint through two
-    /// first-order lags of this time constant each (a critically damped path,
-    /// about five time constants to the last 0.5 °C of a 15 °C step). 0: the
-    /// target steps with the setpoint.
+    /// Time constant of the reference the network aims at, s: the target goes
+    /// to the setpoint through two first-order lags of this time constant each
+    /// (a critically damped path, about five time constants to the last 0.5 °C
+    /// of a 15 °C step), starting at the reading when regulation starts and
+    /// redirected from wherever it is when the setpoint changes. 0: the target
+    /// steps with the setpoint.
     pub reference_time_s: f64,
     /// Integral trim of the target: time constant (0 turns it off).
     pub integral_time_s: f64,

@@ -14,14 +14,18 @@
 //! takes about five time constants instead of the heater's fastest rise.
 
 /// Two first-order lags in series, each of time constant `time_s`, started at
-/// the reading whenever the setpoint changes.
+/// the reading when regulation starts (or the controller takes over); a new
+/// setpoint then redirects them from wherever they are, so a step after the
+/// path has arrived starts from the old setpoint, a change in mid-approach
+/// bends the path without a jump, and a ramp of setpoints is followed about
+/// two time constants late (instead of the path restarting at every tick).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reference {
     time_s: f64,
     /// The two lags' outputs (°C); the second is the reference.
     lags_c: [f64; 2],
-    /// The setpoint the path leads to (`None`: start afresh at the next update).
-    towards_c: Option<f64>,
+    /// Whether the lags hold a path (`false`: start at the next finite reading).
+    started: bool,
 }
 
 impl Reference {
@@ -30,25 +34,24 @@ impl Reference {
         Reference {
             time_s,
             lags_c: [0.0; 2],
-            towards_c: None,
+            started: false,
         }
     }
 
-    /// Advance one period of `dt_s` towards `setpoint_c`, restarting at the
-    /// reading `measured_c` if the setpoint changed; returns how far the
-    /// reference sits from the setpoint (°C; negative on the way up).
+    /// Advance one period of `dt_s` towards `setpoint_c` (starting at the
+    /// reading `measured_c` if no path is under way); returns how far the
+    /// reference sits from the setpoint (°C; negative on the way up). Until a
+    /// finite reading arrives there is no path and the target is the setpoint.
     pub fn update(&mut self, setpoint_c: f64, measured_c: f64, dt_s: f64) -> f64 {
         if self.time_s.is_nan() || self.time_s <= 0.0 || !setpoint_c.is_finite() {
             return 0.0;
         }
-        if self.towards_c != Some(setpoint_c) {
-            self.towards_c = Some(setpoint_c);
-            let start_c = if measured_c.is_finite() {
-                measured_c
-            } else {
-                setpoint_c
-            };
-            self.lags_c = [start_c; 2];
+        if !self.started {
+            if !measured_c.is_finite() {
+                return 0.0;
+            }
+            self.lags_c = [measured_c; 2];
+            self.started = true;
         }
         if dt_s.is_finite() && dt_s > 0.0 {
             let a = 1.0 - (-dt_s / self.time_s).exp();
@@ -58,9 +61,10 @@ impl Reference {
         self.lags_c[1] - setpoint_c
     }
 
-    /// Start afresh at the next update (a new regulation, a controller switch).
+    /// Start afresh at the reading of the next update (a new regulation, a
+    /// controller switch).
     pub fn reset(&mut self) {
-        self.towards_c = None;
+        self.started = false;
     }
 }
 
@@ -103,25 +107,43 @@ mod tests {
     }
 
     #[test]
-    fn a_setpoint_change_or_a_reset_restarts_at_the_reading() {
+    fn a_new_setpoint_redirects_the_path_and_a_reset_restarts_it_at_the_reading() {
         let mut r = Reference::new(10.0);
         for _ in 0..400 {
             r.update(40.0, 30.0, 0.5);
         }
         assert!(r.update(40.0, 39.9, 0.5).abs() < 1e-6, "converged");
-        // Down to 35 °C from a reading of 39.9: starts at the reading.
-        let first = r.update(35.0, 39.9, 0.5);
-        assert!((first - 4.9).abs() < 0.05, "{first}");
+        // Down to 35 °C: the path leaves from where it was (40 °C), not from the reading.
+        let first = r.update(35.0, 39.0, 0.5);
+        assert!((first - 5.0).abs() < 0.05, "{first}");
         r.reset();
         let again = r.update(35.0, 37.0, 0.5);
         assert!((again - 2.0).abs() < 0.05, "{again}");
     }
 
     #[test]
+    fn a_ramp_of_setpoints_is_followed_two_time_constants_late() {
+        // 0.1 °C/s for 600 s from 30 °C, the reading elsewhere: a setpoint
+        // that changes at every tick must not restart the path each time.
+        let mut r = Reference::new(10.0);
+        let mut lag_s = 0.0;
+        for k in 0..1200 {
+            let setpoint_c = 30.0 + 0.1 * 0.5 * k as f64;
+            let offset_c = r.update(setpoint_c, 30.0, 0.5);
+            lag_s = -offset_c / 0.1;
+        }
+        assert!((lag_s - 20.0).abs() < 1.0, "{lag_s} s behind");
+    }
+
+    #[test]
     fn a_reading_that_is_not_a_number_does_not_poison_it() {
         let mut r = Reference::new(10.0);
+        // No finite reading yet: no path, the target is the setpoint.
         assert_eq!(r.update(40.0, f64::NAN, 0.5), 0.0);
+        // The first finite reading starts it.
+        assert!(r.update(40.0, 30.0, 0.5) < -9.9);
         assert!(r.update(40.0, 30.0, f64::NAN).is_finite());
+        assert!(r.update(40.0, f64::NAN, 0.5).is_finite());
         assert_eq!(r.update(f64::NAN, 30.0, 0.5), 0.0);
     }
 }

@@ -10,9 +10,15 @@
 //! much, within a limit: a classical integral action around the policy,
 //! which the policy itself does not need to know about. It starts afresh at
 //! every setpoint change and integrates only near the setpoint, so it does
-//! not act on a step's approach; at steady state the limit cycle's mean moves
-//! onto the setpoint, and its peaks with it. The MPC aims its plans at the
-//! trimmed target; the DQN controller hands its network the error against it.
+//! not act on most of a step's approach; at steady state the limit cycle's
+//! mean moves onto the setpoint, and its peaks with it. The MPC aims its plans
+//! at the trimmed target; the DQN controller hands its network the error
+//! against it plus its reference path ([`super::reference`]). Behind that
+//! path the reading spends the last tens of seconds of an approach inside the
+//! band but below the setpoint, and the trim learns a positive offset there
+//! that it unlearns at steady state; the DQN's figures are measured with it,
+//! and holding the trim until the path has arrived was tried and not kept
+//! (docs/results.md).
 
 use serde::{Deserialize, Serialize};
 
