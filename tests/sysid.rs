@@ -189,10 +189,22 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
                 e.air_heat_capacity_j_per_k,
                 e.air_heat_capacity_j_per_k + e.wall_heat_capacity_j_per_k,
             );
-            assert!(
-                (lo..=hi).contains(&c),
-                "heat_capacity_j_per_k {c:.2} outside air {lo:.2} … air + wall {hi:.2}"
-            );
+            // With walls of its own the node is the air; the walls' store,
+            // one node for the generator's three, holds part of theirs.
+            let walls = p.get("wall_heat_capacity_j_per_k").copied();
+            if let Some(c_wall) = walls {
+                assert_within("heat_capacity_j_per_k (the air)", c, lo, 0.35);
+                assert!(
+                    (lo..=hi).contains(&(c + c_wall)),
+                    "air + walls {:.2} J/K outside air {lo:.2} … air + wall {hi:.2}",
+                    c + c_wall
+                );
+            } else {
+                assert!(
+                    (lo..=hi).contains(&c),
+                    "heat_capacity_j_per_k {c:.2} outside air {lo:.2} … air + wall {hi:.2}"
+                );
+            }
         }
         EffectKind::FanDynamics => {
             // h ∝ speed^0.8 rises faster than the speed on spin-up and falls slower

@@ -51,14 +51,15 @@ impl Default for ObserverConfig {
 }
 
 /// Number of estimated quantities: spring, sensor, enclosure, fan speed,
-/// austenite fraction, unmodelled heat.
-const N: usize = 6;
+/// austenite fraction, unmodelled heat, the enclosure's walls.
+const N: usize = 7;
 const SPRING: usize = 0;
 const SENSOR: usize = 1;
 const ENCLOSURE: usize = 2;
 const FAN: usize = 3;
 const PHASE: usize = 4;
 const HEAT: usize = 5;
+const WALL: usize = 6;
 // Small dense matrices; the filter's algebra reads best with explicit
 // indices (hence `needless_range_loop` allowed on its three functions).
 type Mat = [[f64; N]; N];
@@ -96,6 +97,7 @@ fn to_vec(x: &PlantState, heat_w: f64) -> [f64; N] {
         x.fan_speed,
         x.austenite_fraction,
         heat_w,
+        x.wall_c,
     ]
 }
 
@@ -105,6 +107,7 @@ fn from_vec(v: &[f64; N]) -> (PlantState, f64) {
             spring_c: v[SPRING],
             sensor_c: v[SENSOR],
             enclosure_c: v[ENCLOSURE],
+            wall_c: v[WALL],
             fan_speed: v[FAN].clamp(0.0, 1.0),
             austenite_fraction: v[PHASE].clamp(0.0, 1.0),
         },
@@ -123,6 +126,7 @@ impl PlantObserver {
             e.fan_dynamics.is_some_and(|f| f.tau_s > 0.0),
             e.latent_heat.is_some(),
             true,
+            e.enclosure_heating.is_some_and(|c| c.wall().is_some()),
         ];
         let sensor_std = params.sensor.noise_std_c;
         // One ADC count is ≈ 0.03–0.1 °C over the range; uniform quantisation error.
@@ -186,7 +190,7 @@ impl PlantObserver {
         self.plant.set_temperature(measured_c);
         self.heat_w = 0.0;
         self.plant.set_unmodelled_heat_w(0.0);
-        let init_std = [1.0, 0.5, 3.0, 0.5, 0.3, self.cfg.initial_disturbance_w];
+        let init_std = [1.0, 0.5, 3.0, 0.5, 0.3, self.cfg.initial_disturbance_w, 3.0];
         self.p = [[0.0; N]; N];
         for i in 0..N {
             if self.active[i] {
@@ -211,7 +215,7 @@ impl PlantObserver {
         let x = to_vec(&self.plant.state(), self.heat_w);
         // Jacobian by forward differences of the model's own step.
         let base = self.step_from(&x, actuation, dt_s);
-        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4];
+        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-3];
         let mut f = [[0.0; N]; N];
         for j in 0..N {
             if !self.active[j] {
@@ -244,6 +248,7 @@ impl PlantObserver {
             0.01,
             0.01,
             self.cfg.disturbance_noise_w,
+            self.cfg.enclosure_noise_c,
         ];
         for i in 0..N {
             if self.active[i] {

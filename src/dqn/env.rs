@@ -144,6 +144,8 @@ impl EffectRandomization {
             conductance_w_per_k: u(self.enclosure_conductance_w_per_k),
             // Randomised plants keep one conductance (training stays as it was).
             conductance_fan_on_w_per_k: None,
+            wall_heat_capacity_j_per_k: None,
+            wall_conductance_w_per_k: None,
         };
         let fan = FanDynamics {
             tau_s: u(self.fan_tau_s),
@@ -247,6 +249,8 @@ fn jitter_base_effects<R: Rng>(
             heat_capacity_j_per_k: e.heat_capacity_j_per_k * scaled[3],
             conductance_w_per_k: e.conductance_w_per_k * scaled[4],
             conductance_fan_on_w_per_k: e.conductance_fan_on_w_per_k.map(|g| g * scaled[4]),
+            wall_heat_capacity_j_per_k: e.wall_heat_capacity_j_per_k.map(|c| c * scaled[3]),
+            wall_conductance_w_per_k: e.wall_conductance_w_per_k.map(|g| g * scaled[4]),
         });
     }
     if let Some(e) = base.fan_dynamics {

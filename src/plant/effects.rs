@@ -13,7 +13,7 @@
 //! | `sensor_lag` | the thermistor bead and its glue are a thermal mass of their own: the sensed temperature follows the spring's with a first-order lag | `tau_s` |
 //! | `actuation_delay` | commands take effect late (USB latency, firmware queue, MOSFET gate driver) | `delay_s` |
 //! | `latent_heat` | the martensite ↔ austenite transformation absorbs enthalpy while heating through one window and releases it while cooling through a lower one (hysteresis) | `enthalpy_j`, `heating_start_c`, `heating_end_c`, `cooling_start_c`, `cooling_end_c` |
-//! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional) |
+//! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs — and, optionally, to the chamber's walls, a heat store of their own | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional), `wall_heat_capacity_j_per_k` and `wall_conductance_w_per_k` (optional, together) |
 //! | `fan_dynamics` | the fan spins up and down over seconds (a motor drives the spin-up, only drag the coast), so forced convection ramps | `tau_s`, `coast_down_tau_s` (optional) |
 //! | `ambient_drift` | the room warms or cools during a session | `rate_c_per_h` |
 //! | `room_cycle` | the room's air conditioning cycles: its thermostat switches heating and cooling at the edges of a band, so the room ramps up and down (a triangle wave) every tens of minutes | `amplitude_c`, `period_s`, `phase_s` |
@@ -94,8 +94,10 @@ fn default_kinetics_tau_s() -> f64 {
 
 /// Chamber air between the spring and the room.
 ///
-/// `C_e · dT_e/dt = h·A·(T − T_e) − G·(T_e − T_amb)`; the spring then
-/// convects to `T_e` instead of to the room.
+/// `C_e · dT_e/dt = h·A·(T − T_e) − G·(T_e − T_amb) − G_w·(T_e − T_w)`, and
+/// with walls `C_w · dT_w/dt = G_w·(T_e − T_w)`; the spring then convects to
+/// `T_e` instead of to the room. The walls make the chamber warm on two time
+/// scales: its air in tens of seconds, its walls over minutes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnclosureHeating {
@@ -106,9 +108,25 @@ pub struct EnclosureHeating {
     /// in between it follows the fan's level. Default: the same as fan off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub conductance_fan_on_w_per_k: Option<f64>,
+    /// The chamber's walls and fittings: a heat store the air exchanges with
+    /// (`wall_conductance_w_per_k`), so the chamber warms on two time scales.
+    /// Default: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_heat_capacity_j_per_k: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_conductance_w_per_k: Option<f64>,
 }
 
 impl EnclosureHeating {
+    /// The wall node, if it has one: (heat capacity, conductance to the air).
+    #[inline(always)]
+    pub fn wall(&self) -> Option<(f64, f64)> {
+        match (self.wall_heat_capacity_j_per_k, self.wall_conductance_w_per_k) {
+            (Some(c), Some(g)) if c > 0.0 && g > 0.0 => Some((c, g)),
+            _ => None,
+        }
+    }
+
     /// The exchange with the room at fan level `level` (0 off, 1 full speed).
     pub fn conductance_at_w_per_k(&self, level: f64) -> f64 {
         let on = self
@@ -318,6 +336,8 @@ impl Effects {
                     heat_capacity_j_per_k: 20.0,
                     conductance_w_per_k: 0.1,
                     conductance_fan_on_w_per_k: None,
+                    wall_heat_capacity_j_per_k: None,
+                    wall_conductance_w_per_k: None,
                 });
             }
             EffectKind::FanDynamics => {
@@ -405,6 +425,32 @@ impl Effects {
                     1e-6,
                     1e3,
                 )?;
+            }
+            if let Some(c) = e.wall_heat_capacity_j_per_k {
+                range(
+                    "effects.enclosure_heating.wall_heat_capacity_j_per_k",
+                    c,
+                    0.0,
+                    1e6,
+                )?;
+            }
+            if let Some(g) = e.wall_conductance_w_per_k {
+                range(
+                    "effects.enclosure_heating.wall_conductance_w_per_k",
+                    g,
+                    0.0,
+                    1e3,
+                )?;
+            }
+            if e.wall_heat_capacity_j_per_k.is_some() != e.wall_conductance_w_per_k.is_some() {
+                return Err(PlantFileError::Invalid {
+                    field: if e.wall_heat_capacity_j_per_k.is_some() {
+                        "effects.enclosure_heating.wall_conductance_w_per_k"
+                    } else {
+                        "effects.enclosure_heating.wall_heat_capacity_j_per_k"
+                    },
+                    reason: "walls need both a heat capacity and a conductance to the air".into(),
+                });
             }
         }
         if let Some(e) = &self.fan_dynamics {

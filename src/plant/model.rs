@@ -43,6 +43,8 @@ pub struct PlantState {
     pub sensor_c: f64,
     /// Chamber air temperature (`enclosure_heating`).
     pub enclosure_c: f64,
+    /// Temperature of the chamber's walls (`enclosure_heating` with a wall).
+    pub wall_c: f64,
     /// Fan speed as a fraction of full speed (`fan_dynamics`).
     pub fan_speed: f64,
     /// Austenite volume fraction ξ (`latent_heat`).
@@ -59,6 +61,7 @@ impl PlantState {
             spring_c: temp_c,
             sensor_c: temp_c,
             enclosure_c: ambient_c,
+            wall_c: ambient_c,
             fan_speed: 0.0,
             austenite_fraction: effects
                 .latent_heat
@@ -73,6 +76,7 @@ impl PlantState {
             spring_c: self.spring_c + k * r.spring_c_per_s,
             sensor_c: self.sensor_c + k * r.sensor_c_per_s,
             enclosure_c: self.enclosure_c + k * r.enclosure_c_per_s,
+            wall_c: self.wall_c + k * r.wall_c_per_s,
             fan_speed: self.fan_speed + k * r.fan_speed_per_s,
             austenite_fraction: self.austenite_fraction + k * r.austenite_fraction_per_s,
         }
@@ -85,6 +89,7 @@ pub struct PlantRate {
     pub spring_c_per_s: f64,
     pub sensor_c_per_s: f64,
     pub enclosure_c_per_s: f64,
+    pub wall_c_per_s: f64,
     pub fan_speed_per_s: f64,
     pub austenite_fraction_per_s: f64,
 }
@@ -97,6 +102,7 @@ impl PlantRate {
             spring_c_per_s: mix(|r| r.spring_c_per_s),
             sensor_c_per_s: mix(|r| r.sensor_c_per_s),
             enclosure_c_per_s: mix(|r| r.enclosure_c_per_s),
+            wall_c_per_s: mix(|r| r.wall_c_per_s),
             fan_speed_per_s: mix(|r| r.fan_speed_per_s),
             austenite_fraction_per_s: mix(|r| r.austenite_fraction_per_s),
         }
@@ -278,7 +284,14 @@ impl ThermalModel {
             let from_spring_w = -flows.convection_w;
             let g = enc.conductance_at_w_per_k(self.fan_level(x, u));
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
-            rate.enclosure_c_per_s = (from_spring_w - to_room_w) / enc.heat_capacity_j_per_k;
+            let to_wall_w = enc
+                .wall()
+                .map_or(0.0, |(_, g_wall)| g_wall * (x.enclosure_c - x.wall_c));
+            rate.enclosure_c_per_s =
+                (from_spring_w - to_room_w - to_wall_w) / enc.heat_capacity_j_per_k;
+            if let Some((c_wall, _)) = enc.wall() {
+                rate.wall_c_per_s = to_wall_w / c_wall;
+            }
         }
         if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
             let target = f64::from(u8::from(u.actuation.fan));
@@ -330,7 +343,11 @@ fn stable_substep_s(p: &PlantParams) -> f64 {
             + enc
                 .conductance_at_w_per_k(0.0)
                 .max(enc.conductance_at_w_per_k(1.0));
-        fastest_s = fastest_s.min(enc.heat_capacity_j_per_k / g);
+        let g_wall = enc.wall().map_or(0.0, |(_, g)| g);
+        fastest_s = fastest_s.min(enc.heat_capacity_j_per_k / (g + g_wall));
+        if let Some((c_wall, g_wall)) = enc.wall() {
+            fastest_s = fastest_s.min(c_wall / g_wall);
+        }
     }
     p.integrator.max_substep_s.min(0.4 * fastest_s).max(1e-4)
 }
@@ -389,6 +406,48 @@ mod tests {
             - p.convection.h_natural_w_per_m2_k * p.spring.surface_area_m2 * 25.0)
             / (p.spring.mass_kg * p.spring.specific_heat_j_per_kg_k);
         assert!((model.rate(&x, &u).spring_c_per_s - expected).abs() < 1e-12);
+    }
+
+    /// Walls store heat and give it back: at steady state they are at the air's
+    /// temperature (the same equilibrium as without them); on the way there
+    /// the chamber air warms more slowly, so the spring is cooler.
+    #[test]
+    fn walls_slow_the_chamber_but_leave_its_steady_state() {
+        use crate::plant::effects::EnclosureHeating;
+        let plain = EnclosureHeating {
+            heat_capacity_j_per_k: 8.0,
+            conductance_w_per_k: 0.1,
+            conductance_fan_on_w_per_k: None,
+            wall_heat_capacity_j_per_k: None,
+            wall_conductance_w_per_k: None,
+        };
+        let walled = EnclosureHeating {
+            wall_heat_capacity_j_per_k: Some(20.0),
+            wall_conductance_w_per_k: Some(0.3),
+            ..plain
+        };
+        let run = |e: EnclosureHeating, seconds: usize| {
+            let mut p = PlantParams::nominal();
+            p.effects.enclosure_heating = Some(e);
+            let model = ThermalModel::new(p.clone());
+            let mut x = PlantState::at_rest(25.0, 25.0, &p.effects);
+            let u = input(40.0, false, 25.0);
+            for _ in 0..seconds * 2 {
+                x = model.step(x, &u, 0.5);
+            }
+            x
+        };
+        let (a, b) = (run(plain, 120), run(walled, 120));
+        assert!(
+            b.enclosure_c < a.enclosure_c - 0.3,
+            "after 2 min: air {:.2} with walls, {:.2} without",
+            b.enclosure_c,
+            a.enclosure_c
+        );
+        assert!(b.wall_c > 25.0 && b.wall_c < b.enclosure_c);
+        let (a, b) = (run(plain, 4 * 3600), run(walled, 4 * 3600));
+        assert!((a.spring_c - b.spring_c).abs() < 1e-3, "{a:?} vs {b:?}");
+        assert!((b.wall_c - b.enclosure_c).abs() < 1e-3, "{b:?}");
     }
 
     #[test]

@@ -54,6 +54,30 @@ pub struct Candidate {
     pub apply: fn(&mut PlantParams, &[f64], &PlantParams),
     /// (name, value, standard error) under the plant file's names, from `params` order.
     pub report: fn(&[(f64, f64)]) -> Vec<Named>,
+    /// A richer form of the term, tried only once the term is named
+    /// ([`crate::sysid::select`]): more parameters than a search over every
+    /// candidate can afford to carry, nested so that the plain term is its edge.
+    pub extension: Option<Extension>,
+}
+
+/// A richer form of a candidate: extra parameters on top of its own.
+pub struct Extension {
+    /// What the richer form adds, for the report ("walls").
+    pub name: &'static str,
+    pub mechanism: &'static str,
+    /// The extra parameters, after the candidate's own in θ.
+    pub params: &'static [Param],
+    /// Starting points for the extra parameters, the rest from the current fit.
+    pub grid: fn() -> Vec<Vec<f64>>,
+    /// Their values where the effect has the richer form (`None`: it has not).
+    pub values: fn(&Effects) -> Option<Vec<f64>>,
+    /// Their values where it has not: the plain term, or next to it.
+    pub plain: fn() -> Vec<f64>,
+    /// Add them to the effect (already switched on with its own values).
+    pub apply: fn(&mut PlantParams, &[f64]),
+    /// (name, value, standard error) under the plant file's names, from the
+    /// candidate's own values and the extra ones.
+    pub report: fn(&[(f64, f64)], &[(f64, f64)]) -> Vec<Named>,
 }
 
 /// The experiment that excites `effects`: each one's steps in turn, tagged with its name.
@@ -86,6 +110,65 @@ const fn param(name: &'static str, transform: Transform) -> Param {
         floor_ok: false,
     }
 }
+
+/// The chamber's walls and fittings as a heat store of the air: a chamber
+/// warms on two time scales, its air in tens of seconds and its walls over
+/// minutes (`synth`'s chamber has a wall of three conducting nodes). Tried on
+/// a named enclosure only: in the search, its two more parameters changed
+/// which term the greedy path took first at all eight effects (seeds 1 and 2
+/// held out 0.51 / 0.85 °C instead of 0.14 / 0.34; docs/sysid.md).
+const WALLS: Extension = Extension {
+    name: "walls",
+    mechanism: "the chamber's walls store heat the air gives them, so the chamber warms on two time scales",
+    params: &[
+        // The air's exchange with the wall over the air's heat capacity (1/s):
+        // the floor is no wall to speak of; the ceiling keeps the air node's
+        // exchange time ≥ 2 s, as for the room.
+        Param {
+            name: "wall_exchange_per_s",
+            transform: Transform::LogBounded {
+                min: 1e-5,
+                max: 0.5,
+            },
+            floor_ok: true,
+        },
+        // The wall's own time constant C_wall / G_wall; at the floor the wall
+        // follows the air and the two are one node.
+        Param {
+            name: "wall_time_constant_s",
+            transform: Transform::LogBounded {
+                min: 10.0,
+                max: 20_000.0,
+            },
+            floor_ok: true,
+        },
+    ],
+    grid: || vec![vec![0.01, 300.0], vec![0.03, 60.0], vec![0.15, 30.0]],
+    values: |e| {
+        let c = e.enclosure_heating?;
+        let (c_wall, g_wall) = c.wall()?;
+        Some(vec![g_wall / c.heat_capacity_j_per_k, c_wall / g_wall])
+    },
+    plain: || vec![2e-5, 600.0],
+    apply: |p, v| {
+        if let Some(c) = p.effects.enclosure_heating.as_mut() {
+            let g_wall = c.heat_capacity_j_per_k * v[0];
+            c.wall_conductance_w_per_k = Some(g_wall);
+            c.wall_heat_capacity_j_per_k = Some(g_wall * v[1]);
+        }
+    },
+    report: |own, ext| {
+        let ((c, sc), (k, sk), (tau, st)) = (own[0], ext[0], ext[1]);
+        let g = c * k;
+        let sg = g * ((sc / c).powi(2) + (sk / k).powi(2)).sqrt();
+        let cw = g * tau;
+        let scw = cw * ((sg / g).powi(2) + (st / tau).powi(2)).sqrt();
+        vec![
+            ("wall_heat_capacity_j_per_k", cw, scw),
+            ("wall_conductance_w_per_k", g, sg),
+        ]
+    },
+};
 
 /// The row for `kind`.
 pub fn candidate(kind: EffectKind) -> &'static Candidate {
@@ -125,6 +208,7 @@ static TABLE: [Candidate; 9] = [
         refine_start: false,
         values: |e| vec![e.sensor_lag.map_or(1.0, |s| s.tau_s)],
         apply: |p, v, _| p.effects.sensor_lag = Some(SensorLag { tau_s: v[0] }),
+        extension: None,
         report: |r| as_named(candidate(EffectKind::SensorLag).params, r),
     },
     Candidate {
@@ -148,6 +232,7 @@ static TABLE: [Candidate; 9] = [
         refine_start: false,
         values: |e| vec![e.actuation_delay.map_or(0.5, |d| d.delay_s)],
         apply: |p, v, _| p.effects.actuation_delay = Some(ActuationDelay { delay_s: v[0] }),
+        extension: None,
         report: |r| as_named(candidate(EffectKind::ActuationDelay).params, r),
     },
     Candidate {
@@ -205,6 +290,7 @@ static TABLE: [Candidate; 9] = [
                 kinetics_tau_s: base.effects.latent_heat.map_or(0.5, |l| l.kinetics_tau_s),
             })
         },
+        extension: None,
         report: |r| {
             let combine = |a: f64, b: f64| (a * a + b * b).sqrt();
             let (l, hs, hw, ce, cw) = (r[0], r[1], r[2], r[3], r[4]);
@@ -291,8 +377,11 @@ static TABLE: [Candidate; 9] = [
                 heat_capacity_j_per_k: v[0],
                 conductance_w_per_k: g,
                 conductance_fan_on_w_per_k: Some(g * v[2]),
+                wall_heat_capacity_j_per_k: None,
+                wall_conductance_w_per_k: None,
             })
         },
+        extension: Some(WALLS),
         report: |r| {
             let ((c, sc), (tau, st), (ratio, sr)) = (r[0], r[1], r[2]);
             let g = c / tau;
@@ -350,6 +439,7 @@ static TABLE: [Candidate; 9] = [
                 coast_down_tau_s: Some(v[0] * v[1]),
             })
         },
+        extension: None,
         report: |r| {
             let ((tau, st), (ratio, sr)) = (r[0], r[1]);
             let coast = tau * ratio;
@@ -381,6 +471,7 @@ static TABLE: [Candidate; 9] = [
         refine_start: false,
         values: |e| vec![e.ambient_drift.map_or(0.0, |d| d.rate_c_per_h)],
         apply: |p, v, _| p.effects.ambient_drift = Some(AmbientDrift { rate_c_per_h: v[0] }),
+        extension: None,
         report: |r| as_named(candidate(EffectKind::AmbientDrift).params, r),
     },
     Candidate {
@@ -408,6 +499,7 @@ static TABLE: [Candidate; 9] = [
         refine_start: false,
         values: |e| vec![e.radiation.map_or(0.3, |r| r.emissivity)],
         apply: |p, v, _| p.effects.radiation = Some(Radiation { emissivity: v[0] }),
+        extension: None,
         report: |r| as_named(candidate(EffectKind::Radiation).params, r),
     },
     Candidate {
@@ -441,6 +533,7 @@ static TABLE: [Candidate; 9] = [
                 resistance_temp_coeff_per_k: v[0],
             })
         },
+        extension: None,
         report: |r| as_named(candidate(EffectKind::PowerDependence).params, r),
     },
     Candidate {
@@ -499,6 +592,7 @@ static TABLE: [Candidate; 9] = [
                 phase_s: v[2] * v[1],
             })
         },
+        extension: None,
         report: |r| {
             let ((a, sa), (period, sp), (phase, sf)) = (r[0], r[1], r[2]);
             vec![
@@ -537,6 +631,63 @@ mod tests {
             assert_eq!(again.effects.active(), vec![kind]);
             let rows: Vec<(f64, f64)> = values.iter().map(|v| (*v, 0.0)).collect();
             assert!(!(c.report)(&rows).is_empty());
+        }
+    }
+
+    #[test]
+    fn a_richer_form_round_trips_and_its_plain_values_are_next_to_the_plain_term() {
+        for kind in EffectKind::ALL {
+            let c = candidate(kind);
+            let Some(x) = c.extension.as_ref() else {
+                continue;
+            };
+            let mut plant = PlantParams::nominal();
+            plant.effects.enable_default(kind);
+            assert_eq!((x.values)(&plant.effects), None, "{kind}: plain by default");
+            let own = (c.values)(&plant.effects);
+            for start in (x.grid)() {
+                assert_eq!(start.len(), x.params.len(), "{kind}");
+                let mut richer = PlantParams::nominal();
+                (c.apply)(&mut richer, &own, &plant);
+                (x.apply)(&mut richer, &start);
+                richer.validate().unwrap();
+                let back = (x.values)(&richer.effects).expect("the richer form is on");
+                for (a, b) in start.iter().zip(&back) {
+                    assert!((a - b).abs() < 1e-9 * a.abs().max(1.0), "{kind}: {a} vs {b}");
+                }
+                // Its own parameters are untouched by the extra ones.
+                let again = (c.values)(&richer.effects);
+                for (a, b) in own.iter().zip(&again) {
+                    assert!((a - b).abs() < 1e-9, "{kind}: {a} vs {b}");
+                }
+                let rows = |v: &[f64]| v.iter().map(|v| (*v, 0.0)).collect::<Vec<_>>();
+                assert_eq!(
+                    (x.report)(&rows(&own), &rows(&start)).len(),
+                    x.params.len()
+                );
+            }
+            // The plain values are a form that changes the model by almost
+            // nothing: 500 s of heating differ by < 0.05 °C.
+            let model = |p: &PlantParams| crate::plant::ThermalModel::new(p.clone());
+            let mut near = plant.clone();
+            (x.apply)(&mut near, &(x.plain)());
+            let u = crate::plant::PlantInput {
+                actuation: crate::actions::Actuation {
+                    duty_pct: 40.0,
+                    fan: false,
+                },
+                ambient_c: 25.0,
+                unmodelled_w: 0.0,
+            };
+            let (mut a, mut b) = (
+                crate::plant::PlantState::at_rest(30.0, 25.0, &plant.effects),
+                crate::plant::PlantState::at_rest(30.0, 25.0, &near.effects),
+            );
+            for _ in 0..1000 {
+                a = model(&plant).step(a, &u, 0.5);
+                b = model(&near).step(b, &u, 0.5);
+            }
+            assert!((a.spring_c - b.spring_c).abs() < 0.05, "{kind}: {a:?} vs {b:?}");
         }
     }
 

@@ -235,6 +235,32 @@ impl Fitter<'_> {
         }
     }
 
+    /// A start for `current` with `effect` (already in it) in its richer
+    /// form: the extra parameters at each point of the extension's grid, the
+    /// rest where the current fit left them; the cheapest.
+    pub fn start_refined(&self, current: &ModelFit, effect: EffectKind) -> (Space, Vec<f64>) {
+        let space = current.space.with_refined(effect);
+        let mut theta = space.theta_of(&current.plant);
+        space.carry_room_offsets(&mut theta, &current.space, &current.theta);
+        let c = candidate(effect);
+        let (Some(x), Some(range)) = (c.extension.as_ref(), space.range_of(effect)) else {
+            return (space, theta);
+        };
+        let extra = range.start + c.params.len()..range.end;
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        for start in (x.grid)() {
+            let mut t = theta.clone();
+            for ((t, v), p) in t[extra.clone()].iter_mut().zip(&start).zip(x.params) {
+                *t = p.transform.to_theta(*v);
+            }
+            let cost = self.cost(&space, &t);
+            if cost.is_finite() && best.as_ref().is_none_or(|(b, _)| cost < *b) {
+                best = Some((cost, t));
+            }
+        }
+        (space, best.map_or(theta, |(_, t)| t))
+    }
+
     /// θ for `current` plus `effect`, with the effect's parameters started from
     /// a coarse grid (the cost is multi-modal in e.g. the transformation
     /// windows, so one starting point is not enough). Each grid point is taken

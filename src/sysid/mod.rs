@@ -51,6 +51,7 @@ pub use verdict::{Verdict, VerdictKind};
 
 use crate::plant::{EffectKind, PlantParams};
 use crate::recording::Recording;
+use candidates::candidate;
 use fit::{Data, Fitter};
 use regimes::RegimeStat;
 use replay::Trace;
@@ -452,7 +453,8 @@ pub fn analyse_with_progress(
             // The ΔBIC the search judged the step on (a pair's is on its own
             // footing); a refit has no trials.
             let delta_bic = kept.map_or_else(|| select::delta_bic(before, after), |t| t.delta_bic);
-            let tie = kept.map(|t| tie_sentence(&trials, t)).unwrap_or_default();
+            let tie = kept.map(|t| tie_sentence(&trials, t)).unwrap_or_default()
+                + &form_sentence(&trials, *effect);
             let (params, uncertainty) = effect_params(&current, *effect);
             let helped = most_improved_regime(&data.fit, &before.residuals, &after.residuals);
             let gain = 100.0 * (1.0 - after.holdout_rmse_c / before.holdout_rmse_c);
@@ -599,7 +601,38 @@ fn most_improved_regime(trace: &Trace, before: &[f64], after: &[f64]) -> (String
 fn kept_trial(trials: &[CandidateTrial], effect: EffectKind) -> Option<&CandidateTrial> {
     trials
         .iter()
-        .find(|t| t.accepted && t.effects.contains(&effect))
+        .find(|t| t.accepted && t.form.is_none() && t.effects.contains(&effect))
+}
+
+/// The finding's sentence about `effect`'s richer form, if it was tried.
+fn form_sentence(trials: &[CandidateTrial], effect: EffectKind) -> String {
+    let Some(t) = trials
+        .iter()
+        .find(|t| t.form.is_some() && t.effects == [effect])
+    else {
+        return String::new();
+    };
+    let (form, before) = (
+        t.form.unwrap_or_default(),
+        t.holdout_rmse_c / (1.0 - t.holdout_gain),
+    );
+    let mechanism = candidate(effect)
+        .extension
+        .as_ref()
+        .map_or("", |x| x.mechanism);
+    if t.accepted {
+        format!(
+            " In its richer form ({form}: {mechanism}) it lowers the held-out RMSE further, {before:.3} → {:.3} °C, ΔBIC {:.0}; the parameters are that form's.",
+            t.holdout_rmse_c, t.delta_bic
+        )
+    } else {
+        format!(
+            " Its richer form ({form}) was tried and not kept: held out {before:.3} → {:.3} °C, ΔBIC {:.0}{}.",
+            t.holdout_rmse_c,
+            t.delta_bic,
+            t.pinned.as_ref().map_or(String::new(), |p| format!(", {p}"))
+        )
+    }
 }
 
 /// The finding's sentence when the held-out tie of the round of `kept` was

@@ -292,7 +292,10 @@ fn candidates_table(out: &mut String, candidates: &[super::CandidateTrial]) {
             out,
             "| {} | {} | {:.3} | {:.3} | {:+.0} % | {:.0} | {} |",
             t.round,
-            super::select::describe(&t.effects),
+            match t.form {
+                Some(form) => format!("{} ({form})", super::select::describe(&t.effects)),
+                None => super::select::describe(&t.effects),
+            },
             t.rmse_c,
             t.holdout_rmse_c,
             100.0 * t.holdout_gain,

@@ -20,6 +20,7 @@
 //! ones (judged on the same gates as a pair) and the backward pass prunes
 //! what that joint model did not need.
 
+use super::candidates::candidate;
 use super::fit::{Fitter, ModelFit};
 use super::regimes;
 use super::space::{Space, Transform};
@@ -127,6 +128,10 @@ pub struct CandidateTrial {
     /// and on the pruned model kept from it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub joint: bool,
+    /// Set on the trial of a named effect's richer form (its candidate's
+    /// `extension`, e.g. "walls"), tried once the search has ended.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub form: Option<&'static str>,
 }
 
 /// What the search kept: each effect with the model before and after it was added.
@@ -175,6 +180,7 @@ fn score(
         pinned: edge,
         kept_over: None,
         joint: false,
+        form: None,
     };
     let accepted = passes_but_for_pinning(gates, current, fit, &trial) && trial.pinned.is_none();
     (trial, accepted)
@@ -476,12 +482,57 @@ pub(crate) fn select(
             }
         }
     }
+    // A named term with a richer form (the chamber's walls) is tried in it
+    // now: nested in the plain term, judged on the same gates against the
+    // model as it stands.
+    let richer: Vec<EffectKind> = current
+        .space
+        .effects
+        .iter()
+        .copied()
+        .filter(|e| candidate(*e).extension.is_some() && !current.space.refined.contains(e))
+        .collect();
+    for effect in richer {
+        round += 1;
+        let (trial, fit) = refine(fitter, gates, round, &current, effect, progress);
+        let keep = trial.accepted;
+        trials.push(trial);
+        if keep {
+            current = fit;
+            left_out.clear();
+        }
+    }
     Selection {
         current,
         added,
         trials,
         left_out,
     }
+}
+
+/// `effect`, already in `current`, fitted in its richer form from the
+/// current model, and its trial (accepted if it passes every gate).
+fn refine(
+    fitter: &Fitter<'_>,
+    gates: &Gates,
+    round: usize,
+    current: &ModelFit,
+    effect: EffectKind,
+    progress: Progress<'_>,
+) -> (CandidateTrial, ModelFit) {
+    let form = candidate(effect).extension.as_ref().map(|x| x.name);
+    let (space, theta) = fitter.start_refined(current, effect);
+    let fit = fitter.fit(&space, &theta);
+    progress(&format!(
+        "round {round}: {} with {effect} in its richer form ({}): held out {:.3} °C",
+        describe(&current.space.effects),
+        form.unwrap_or("-"),
+        fit.holdout_rmse_c
+    ));
+    let (mut trial, accepted) = score(gates, round, current, &[effect], &fit);
+    trial.form = form;
+    trial.accepted = accepted;
+    (trial, fit)
 }
 
 /// When the stepwise search (and its backward pass) leaves more than this
@@ -644,7 +695,10 @@ pub(crate) fn refit(
         "refitting the plant file's {} effects",
         effects.len()
     ));
-    let space = nominal.space.with_effects(effects);
+    let mut space = nominal.space.with_effects(effects);
+    for e in Space::of_plant(base).refined {
+        space = space.with_refined(e);
+    }
     let mut theta = space.theta_of(base);
     space.carry_room_offsets(&mut theta, &nominal.space, &nominal.theta);
     let fit = fitter.fit(&space, &theta);

@@ -109,11 +109,14 @@ pub const NOMINAL: [FreeParam; 4] = [
     p(None, "ambient_c", Transform::Linear { scale: 1.0 }),
 ];
 
-/// An effect's fitted parameters, in θ order ([`super::candidates`] has them).
-pub fn effect_params(kind: EffectKind) -> Vec<FreeParam> {
-    candidate(kind)
-        .params
+/// An effect's fitted parameters, in θ order ([`super::candidates`] has them),
+/// with its richer form's after them if `refined`.
+pub fn effect_params(kind: EffectKind, refined: bool) -> Vec<FreeParam> {
+    let c = candidate(kind);
+    let extra = c.extension.as_ref().filter(|_| refined).map(|x| x.params);
+    c.params
         .iter()
+        .chain(extra.into_iter().flatten())
         .map(|c| FreeParam {
             floor_ok: c.floor_ok,
             ..p(Some(kind), c.name, c.transform)
@@ -126,6 +129,8 @@ pub fn effect_params(kind: EffectKind) -> Vec<FreeParam> {
 #[derive(Debug, Clone)]
 pub struct Space {
     pub effects: Vec<EffectKind>,
+    /// Effects fitted in their richer form (the candidate's `extension`).
+    pub refined: Vec<EffectKind>,
     pub params: Vec<FreeParam>,
     /// How many recordings after the first have a room of their own: θ ends
     /// with that many offsets (°C) of their room from the first recording's
@@ -136,18 +141,53 @@ pub struct Space {
 
 impl Space {
     pub fn new(effects: &[EffectKind]) -> Space {
+        Space::refined(effects, &[])
+    }
+
+    /// Like [`Space::new`], with the effects of `refined` that are in
+    /// `effects` and have a richer form fitted in it.
+    pub fn refined(effects: &[EffectKind], refined: &[EffectKind]) -> Space {
         let mut effects = effects.to_vec();
         effects.sort();
         effects.dedup();
+        let refined: Vec<EffectKind> = effects
+            .iter()
+            .copied()
+            .filter(|e| refined.contains(e) && candidate(*e).extension.is_some())
+            .collect();
         let mut params = NOMINAL.to_vec();
         for e in &effects {
-            params.extend(effect_params(*e));
+            params.extend(effect_params(*e, refined.contains(e)));
         }
         Space {
             effects,
+            refined,
             params,
             room_offsets: 0,
         }
+    }
+
+    /// The space a plant file's effects describe, each in the form it has.
+    pub fn of_plant(plant: &PlantParams) -> Space {
+        let effects = plant.effects.active();
+        let refined: Vec<EffectKind> = effects
+            .iter()
+            .copied()
+            .filter(|e| {
+                candidate(*e)
+                    .extension
+                    .as_ref()
+                    .is_some_and(|x| (x.values)(&plant.effects).is_some())
+            })
+            .collect();
+        Space::refined(&effects, &refined)
+    }
+
+    /// This space with `effect` in its richer form.
+    pub fn with_refined(&self, effect: EffectKind) -> Space {
+        let mut refined = self.refined.clone();
+        refined.push(effect);
+        Space::refined(&self.effects, &refined).with_room_offsets(self.room_offsets)
     }
 
     /// The same space with `n` room offsets (one per recording after the first).
@@ -158,7 +198,7 @@ impl Space {
 
     /// Another model structure over the same recordings (the same room offsets).
     pub fn with_effects(&self, effects: &[EffectKind]) -> Space {
-        Space::new(effects).with_room_offsets(self.room_offsets)
+        Space::refined(effects, &self.refined).with_room_offsets(self.room_offsets)
     }
 
     /// Free parameters, the room offsets included.
@@ -219,7 +259,11 @@ impl Space {
             plant.environment.ambient_c,
         ];
         for kind in &self.effects {
-            v.extend((candidate(*kind).values)(&plant.effects));
+            let c = candidate(*kind);
+            v.extend((c.values)(&plant.effects));
+            if let Some(x) = c.extension.as_ref().filter(|_| self.refined.contains(kind)) {
+                v.extend((x.values)(&plant.effects).unwrap_or_else(x.plain));
+            }
         }
         v
     }
@@ -245,6 +289,11 @@ impl Space {
             let n = c.params.len();
             (c.apply)(&mut plant, &v[i..i + n], base);
             i += n;
+            if let Some(x) = c.extension.as_ref().filter(|_| self.refined.contains(kind)) {
+                let m = x.params.len();
+                (x.apply)(&mut plant, &v[i..i + m]);
+                i += m;
+            }
         }
         plant
     }
@@ -252,7 +301,8 @@ impl Space {
     /// The θ range of `effect`'s parameters, if it is in this space.
     pub fn range_of(&self, effect: EffectKind) -> Option<std::ops::Range<usize>> {
         let start = self.params.iter().position(|p| p.effect == Some(effect))?;
-        Some(start..start + candidate(effect).params.len())
+        let n = self.params.iter().filter(|p| p.effect == Some(effect)).count();
+        Some(start..start + n)
     }
 
     /// Named physical values with standard errors (`std_theta` in θ units),
@@ -278,8 +328,14 @@ impl Space {
             .collect();
         let rows = match effect {
             Some(kind) if !rows.is_empty() => {
+                let c = candidate(kind);
                 let pairs: Vec<(f64, f64)> = rows.iter().map(|(_, v, s)| (*v, *s)).collect();
-                (candidate(kind).report)(&pairs)
+                let (own, extra) = pairs.split_at(c.params.len().min(pairs.len()));
+                let mut named = (c.report)(own);
+                if let Some(x) = c.extension.as_ref().filter(|_| !extra.is_empty()) {
+                    named.extend((x.report)(own, extra));
+                }
+                named
             }
             _ => rows,
         };
@@ -306,6 +362,39 @@ mod tests {
         }
         plant.validate().unwrap();
         assert!((plant.heat_capacity_j_per_k() - base.heat_capacity_j_per_k()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_refined_effect_carries_its_extra_parameters_through_theta_and_the_plant_file() {
+        let base = PlantParams::nominal();
+        let plain = Space::new(&[EffectKind::EnclosureHeating, EffectKind::SensorLag]);
+        let richer = plain.with_refined(EffectKind::EnclosureHeating);
+        assert_eq!(richer.params.len(), plain.params.len() + 2);
+        assert_eq!(richer.refined, [EffectKind::EnclosureHeating]);
+        // A candidate without a richer form is not refined.
+        assert!(plain.with_refined(EffectKind::SensorLag).refined.is_empty());
+        let mut theta = richer.theta_of(&base);
+        let walls = richer.range_of(EffectKind::EnclosureHeating).unwrap();
+        assert_eq!(walls.len(), 5);
+        theta[walls.end - 2] = 0.5;
+        let plant = richer.plant(&base, &theta);
+        let e = plant.effects.enclosure_heating.unwrap();
+        assert!(e.wall().is_some());
+        // The plant file's space is the refined one, and θ comes back.
+        let again = Space::of_plant(&plant);
+        assert_eq!(again.refined, [EffectKind::EnclosureHeating]);
+        for (a, b) in theta.iter().zip(again.theta_of(&plant)) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        // Other structures of the same fit keep the form.
+        let wider = richer.with_effects(&[EffectKind::EnclosureHeating, EffectKind::Radiation]);
+        assert_eq!(wider.refined, [EffectKind::EnclosureHeating]);
+        let names: Vec<String> = richer
+            .params_of(Some(EffectKind::EnclosureHeating), &theta, &vec![0.0; theta.len()])
+            .into_iter()
+            .map(|(n, _, _)| n)
+            .collect();
+        assert!(names.contains(&"wall_heat_capacity_j_per_k".to_string()), "{names:?}");
     }
 
     #[test]
