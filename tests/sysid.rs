@@ -1100,3 +1100,40 @@ fn a_chamber_the_fan_ventilates_is_named_with_both_conductances() {
         "the fan ventilates: {p:?}"
     );
 }
+
+/// The generator's chamber has air and a wall of three conducting nodes; the
+/// plain term is one air node. On enclosure alone, seed 1, the plain term
+/// leaves 0.21 °C held out (3.7× the noise) and reads the air as 23 J/K, air
+/// and wall lumped; with walls, tried once the enclosure is named, the held-out
+/// error falls to the noise and the air node is the air's 7.6 J/K.
+#[test]
+fn the_chambers_walls_are_kept_when_they_explain_its_slow_warming() {
+    let (a, truth) = analyse_synth(&[EffectKind::EnclosureHeating], 1);
+    assert_named_alone_and_recovered(&a, &truth, EffectKind::EnclosureHeating);
+    let p = params(&a, EffectKind::EnclosureHeating);
+    assert!(p.contains_key("wall_heat_capacity_j_per_k"), "{p:?}");
+    let richer: Vec<_> = a
+        .report
+        .candidates
+        .iter()
+        .filter(|t| t.form.is_some())
+        .collect();
+    assert_eq!(richer.len(), 1, "{richer:?}");
+    assert!(richer[0].accepted && richer[0].effects == [EffectKind::EnclosureHeating]);
+    let plain_held_out = richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain);
+    assert!(
+        plain_held_out > 2.5 * a.report.noise_c,
+        "the plain term held out {plain_held_out:.3} °C"
+    );
+    assert_held_out_below(&a, 1.5);
+    assert_a_finding_says(&a, "In its richer form (walls");
+    // The plant file has them, and loads.
+    let text = smagrip::sysid::report::plant_file_text(&a);
+    let plant = PlantParams::from_toml_str(&text, "improved").expect("improved plant parses");
+    assert!(
+        plant
+            .effects
+            .enclosure_heating
+            .is_some_and(|e| e.wall().is_some())
+    );
+}

@@ -121,7 +121,10 @@ impl EnclosureHeating {
     /// The wall node, if it has one: (heat capacity, conductance to the air).
     #[inline(always)]
     pub fn wall(&self) -> Option<(f64, f64)> {
-        match (self.wall_heat_capacity_j_per_k, self.wall_conductance_w_per_k) {
+        match (
+            self.wall_heat_capacity_j_per_k,
+            self.wall_conductance_w_per_k,
+        ) {
             (Some(c), Some(g)) if c > 0.0 && g > 0.0 => Some((c, g)),
             _ => None,
         }

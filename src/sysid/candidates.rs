@@ -27,6 +27,9 @@ pub struct Param {
 /// A parameter under its plant-file name: (name, value, standard error).
 pub type Named = (&'static str, f64, f64);
 
+/// Fitted values with their standard errors, in `params` order.
+pub type Fitted<'a> = &'a [(f64, f64)];
+
 /// A candidate term.
 pub struct Candidate {
     pub kind: EffectKind,
@@ -77,7 +80,7 @@ pub struct Extension {
     pub apply: fn(&mut PlantParams, &[f64]),
     /// (name, value, standard error) under the plant file's names, from the
     /// candidate's own values and the extra ones.
-    pub report: fn(&[(f64, f64)], &[(f64, f64)]) -> Vec<Named>,
+    pub report: fn(Fitted<'_>, Fitted<'_>) -> Vec<Named>,
 }
 
 /// The experiment that excites `effects`: each one's steps in turn, tagged with its name.
@@ -653,7 +656,10 @@ mod tests {
                 richer.validate().unwrap();
                 let back = (x.values)(&richer.effects).expect("the richer form is on");
                 for (a, b) in start.iter().zip(&back) {
-                    assert!((a - b).abs() < 1e-9 * a.abs().max(1.0), "{kind}: {a} vs {b}");
+                    assert!(
+                        (a - b).abs() < 1e-9 * a.abs().max(1.0),
+                        "{kind}: {a} vs {b}"
+                    );
                 }
                 // Its own parameters are untouched by the extra ones.
                 let again = (c.values)(&richer.effects);
@@ -661,10 +667,7 @@ mod tests {
                     assert!((a - b).abs() < 1e-9, "{kind}: {a} vs {b}");
                 }
                 let rows = |v: &[f64]| v.iter().map(|v| (*v, 0.0)).collect::<Vec<_>>();
-                assert_eq!(
-                    (x.report)(&rows(&own), &rows(&start)).len(),
-                    x.params.len()
-                );
+                assert_eq!((x.report)(&rows(&own), &rows(&start)).len(), x.params.len());
             }
             // The plain values are a form that changes the model by almost
             // nothing: 500 s of heating differ by < 0.05 °C.
@@ -687,7 +690,10 @@ mod tests {
                 a = model(&plant).step(a, &u, 0.5);
                 b = model(&near).step(b, &u, 0.5);
             }
-            assert!((a.spring_c - b.spring_c).abs() < 0.05, "{kind}: {a:?} vs {b:?}");
+            assert!(
+                (a.spring_c - b.spring_c).abs() < 0.05,
+                "{kind}: {a:?} vs {b:?}"
+            );
         }
     }
 

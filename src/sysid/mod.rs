@@ -630,7 +630,9 @@ fn form_sentence(trials: &[CandidateTrial], effect: EffectKind) -> String {
             " Its richer form ({form}) was tried and not kept: held out {before:.3} → {:.3} °C, ΔBIC {:.0}{}.",
             t.holdout_rmse_c,
             t.delta_bic,
-            t.pinned.as_ref().map_or(String::new(), |p| format!(", {p}"))
+            t.pinned
+                .as_ref()
+                .map_or(String::new(), |p| format!(", {p}"))
         )
     }
 }

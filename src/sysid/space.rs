@@ -301,7 +301,11 @@ impl Space {
     /// The θ range of `effect`'s parameters, if it is in this space.
     pub fn range_of(&self, effect: EffectKind) -> Option<std::ops::Range<usize>> {
         let start = self.params.iter().position(|p| p.effect == Some(effect))?;
-        let n = self.params.iter().filter(|p| p.effect == Some(effect)).count();
+        let n = self
+            .params
+            .iter()
+            .filter(|p| p.effect == Some(effect))
+            .count();
         Some(start..start + n)
     }
 
@@ -390,11 +394,18 @@ mod tests {
         let wider = richer.with_effects(&[EffectKind::EnclosureHeating, EffectKind::Radiation]);
         assert_eq!(wider.refined, [EffectKind::EnclosureHeating]);
         let names: Vec<String> = richer
-            .params_of(Some(EffectKind::EnclosureHeating), &theta, &vec![0.0; theta.len()])
+            .params_of(
+                Some(EffectKind::EnclosureHeating),
+                &theta,
+                &vec![0.0; theta.len()],
+            )
             .into_iter()
             .map(|(n, _, _)| n)
             .collect();
-        assert!(names.contains(&"wall_heat_capacity_j_per_k".to_string()), "{names:?}");
+        assert!(
+            names.contains(&"wall_heat_capacity_j_per_k".to_string()),
+            "{names:?}"
+        );
     }
 
     #[test]
