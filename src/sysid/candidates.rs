@@ -163,9 +163,9 @@ const WALLS: Extension = Extension {
     report: |own, ext| {
         let ((c, sc), (k, sk), (tau, st)) = (own[0], ext[0], ext[1]);
         let g = c * k;
-        let sg = g * ((sc / c).powi(2) + (sk / k).powi(2)).sqrt();
+        let sg = relative_quadrature(g, &[(c, sc), (k, sk)]);
         let cw = g * tau;
-        let scw = cw * ((sg / g).powi(2) + (st / tau).powi(2)).sqrt();
+        let scw = relative_quadrature(cw, &[(g, sg), (tau, st)]);
         vec![
             ("wall_heat_capacity_j_per_k", cw, scw),
             ("wall_conductance_w_per_k", g, sg),
@@ -179,6 +179,17 @@ pub fn candidate(kind: EffectKind) -> &'static Candidate {
         .iter()
         .find(|c| c.kind == kind)
         .expect("every effect kind has a row (checked by a unit test)")
+}
+
+/// The standard error of a product or quotient `value` of the `factors`
+/// (value, standard error): relative errors added in quadrature.
+fn relative_quadrature(value: f64, factors: &[(f64, f64)]) -> f64 {
+    value
+        * factors
+            .iter()
+            .map(|(x, s)| (s / x).powi(2))
+            .sum::<f64>()
+            .sqrt()
 }
 
 fn singles(values: &[f64]) -> Vec<Vec<f64>> {
@@ -388,9 +399,9 @@ static TABLE: [Candidate; 9] = [
         report: |r| {
             let ((c, sc), (tau, st), (ratio, sr)) = (r[0], r[1], r[2]);
             let g = c / tau;
-            let sg = g * ((sc / c).powi(2) + (st / tau).powi(2)).sqrt();
+            let sg = relative_quadrature(g, &[(c, sc), (tau, st)]);
             let g_on = g * ratio;
-            let sg_on = g_on * ((sg / g).powi(2) + (sr / ratio).powi(2)).sqrt();
+            let sg_on = relative_quadrature(g_on, &[(g, sg), (ratio, sr)]);
             vec![
                 ("heat_capacity_j_per_k", c, sc),
                 ("conductance_w_per_k", g, sg),
