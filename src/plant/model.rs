@@ -284,14 +284,13 @@ impl ThermalModel {
             let from_spring_w = -flows.convection_w;
             let g = enc.conductance_at_w_per_k(self.fan_level(x, u));
             let to_room_w = g * (x.enclosure_c - u.ambient_c);
-            let to_wall_w = enc
-                .wall()
-                .map_or(0.0, |(_, g_wall)| g_wall * (x.enclosure_c - x.wall_c));
-            rate.enclosure_c_per_s =
-                (from_spring_w - to_room_w - to_wall_w) / enc.heat_capacity_j_per_k;
-            if let Some((c_wall, _)) = enc.wall() {
+            let mut to_wall_w = 0.0;
+            if let Some((c_wall, g_wall)) = enc.wall() {
+                to_wall_w = g_wall * (x.enclosure_c - x.wall_c);
                 rate.wall_c_per_s = to_wall_w / c_wall;
             }
+            rate.enclosure_c_per_s =
+                (from_spring_w - to_room_w - to_wall_w) / enc.heat_capacity_j_per_k;
         }
         if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
             let target = f64::from(u8::from(u.actuation.fan));
@@ -343,11 +342,10 @@ fn stable_substep_s(p: &PlantParams) -> f64 {
             + enc
                 .conductance_at_w_per_k(0.0)
                 .max(enc.conductance_at_w_per_k(1.0));
-        let g_wall = enc.wall().map_or(0.0, |(_, g)| g);
-        fastest_s = fastest_s.min(enc.heat_capacity_j_per_k / (g + g_wall));
-        if let Some((c_wall, g_wall)) = enc.wall() {
-            fastest_s = fastest_s.min(c_wall / g_wall);
-        }
+        let (c_wall, g_wall) = enc.wall().unwrap_or((f64::INFINITY, 0.0));
+        fastest_s = fastest_s
+            .min(enc.heat_capacity_j_per_k / (g + g_wall))
+            .min(c_wall / g_wall.max(1e-12));
     }
     p.integrator.max_substep_s.min(0.4 * fastest_s).max(1e-4)
 }

@@ -3,7 +3,7 @@
 //! with the residuals' effective sample size), and the starting points a new
 //! candidate is fitted from.
 
-use super::candidates::candidate;
+use super::candidates::{Param, candidate};
 use super::replay::{Trace, replay_into};
 use super::space::Space;
 use super::{lm, regimes};
@@ -91,6 +91,13 @@ impl Data {
             })
             .collect();
         rms(&r)
+    }
+}
+
+/// Write physical `values` of `params` into their slice of θ.
+fn set_values(theta: &mut [f64], params: &[Param], values: &[f64]) {
+    for ((t, v), p) in theta.iter_mut().zip(values).zip(params) {
+        *t = p.transform.to_theta(*v);
     }
 }
 
@@ -250,9 +257,7 @@ impl Fitter<'_> {
         let mut best: Option<(f64, Vec<f64>)> = None;
         for start in (x.grid)() {
             let mut t = theta.clone();
-            for ((t, v), p) in t[extra.clone()].iter_mut().zip(&start).zip(x.params) {
-                *t = p.transform.to_theta(*v);
-            }
+            set_values(&mut t[extra.clone()], x.params, &start);
             let cost = self.cost(&space, &t);
             if cost.is_finite() && best.as_ref().is_none_or(|(b, _)| cost < *b) {
                 best = Some((cost, t));
@@ -310,9 +315,7 @@ impl Fitter<'_> {
             let mut best: Option<(f64, Vec<f64>)> = None;
             for origin_theta in &origins {
                 let mut theta = origin_theta.clone();
-                for ((t, v), p) in theta[range.clone()].iter_mut().zip(&start).zip(c.params) {
-                    *t = p.transform.to_theta(*v);
-                }
+                set_values(&mut theta[range.clone()], c.params, &start);
                 let cost = self.cost(&space, &theta);
                 if cost.is_finite() && best.as_ref().is_none_or(|(b, _)| cost < *b) {
                     best = Some((cost, theta));

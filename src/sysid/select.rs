@@ -695,10 +695,9 @@ pub(crate) fn refit(
         "refitting the plant file's {} effects",
         effects.len()
     ));
-    let mut space = nominal.space.with_effects(effects);
-    for e in Space::of_plant(base).refined {
-        space = space.with_refined(e);
-    }
+    // Each effect in the form the plant file has it (walls and all).
+    let space = Space::refined(effects, &Space::of_plant(base).refined)
+        .with_room_offsets(nominal.space.room_offsets);
     let mut theta = space.theta_of(base);
     space.carry_room_offsets(&mut theta, &nominal.space, &nominal.theta);
     let fit = fitter.fit(&space, &theta);
