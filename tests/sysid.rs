@@ -904,6 +904,48 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.csv"));
 }
 
+/// `--refit` of a plant file whose chamber the fan does not ventilate (its
+/// fan-on conductance equals its fan-off one: the exchange ratio sits at the
+/// floor of its range) on a second session of the same gripper. The fit must
+/// move from the file's values: with the ratio started at that floor, the
+/// first step was refused at every damping and the refit kept the file's
+/// values, fitting the second session 0.227 °C (held out 0.474) where a fit
+/// that moves reaches 0.140 (0.326).
+#[test]
+fn refit_moves_from_a_chamber_the_fan_does_not_ventilate() {
+    let effects = all_eight();
+    let (first, _) = analyse_synth(&effects, 2);
+    let chamber = first
+        .improved
+        .plant
+        .effects
+        .enclosure_heating
+        .expect("the chamber is named at seed 2");
+    let ratio = chamber
+        .conductance_fan_on_w_per_k
+        .unwrap_or(chamber.conductance_w_per_k)
+        / chamber.conductance_w_per_k;
+    assert!(ratio < 1.001, "not ventilated: fan-on / fan-off {ratio}");
+    let (second, _) = generate(&SynthConfig {
+        session: 2,
+        ..SynthConfig::new(effects, 2, 40.0)
+    });
+    let opts = SysidOptions {
+        refit: true,
+        ..SysidOptions::default()
+    };
+    let refit = analyse(&second, None, &first.improved.plant, &opts).expect("refit runs");
+    let (before, after) = (&first.report.improved, &refit.report.improved);
+    assert!(
+        after.rmse_c < 1.25 * before.rmse_c && after.holdout_rmse_c < 1.25 * before.holdout_rmse_c,
+        "the refit fits the second session {:.3} °C (held out {:.3}), the search the first {:.3} ({:.3})",
+        after.rmse_c,
+        after.holdout_rmse_c,
+        before.rmse_c,
+        before.holdout_rmse_c
+    );
+}
+
 /// `--refit`: the same gripper's model on a new recording. A plant file sysid
 /// wrote for one session is refitted, effects and all, on a second session of
 /// the same gripper, without a search; every other candidate still gets its

@@ -500,6 +500,21 @@ pub(crate) fn select(
         if keep {
             current = fit;
             left_out.clear();
+            // A term kept only to cover for the plain form may be redundant
+            // now (the enclosure alone at seed 4: radiation stood in for the
+            // walls' slow warming): the backward pass again, over the others.
+            let others: Vec<EffectKind> = current
+                .space
+                .effects
+                .iter()
+                .copied()
+                .filter(|e| *e != effect)
+                .collect();
+            let dropped = backward(fitter, gates, &mut current, Some(&others), progress);
+            for (group, _, _) in &mut added {
+                group.retain(|e| !dropped.contains(e));
+            }
+            added.retain(|(group, _, _)| !group.is_empty());
         }
     }
     Selection {

@@ -30,6 +30,16 @@ pub enum Transform {
     LogBounded { min: f64, max: f64 },
 }
 
+/// Where a bounded value at the edge of its range starts, as a fraction of
+/// the range in the logistic's argument: a hair inside (a fan-exchange ratio
+/// of 1 starts at 1.005). At the 10⁻⁶ the logistic was clamped to before, the
+/// value's slope is 10⁻⁶ of its slope inside, the Jacobian's column nearly
+/// zero and its Marquardt damping with it: the first step in it was ~10⁴ in θ,
+/// every trial step was refused and the fit stopped where it started
+/// (`sysid --refit` of a plant file with a chamber the fan does not ventilate,
+/// docs/sysid.md).
+const EDGE_START: f64 = 1e-3;
+
 impl Transform {
     pub fn to_value(self, theta: f64) -> f64 {
         match self {
@@ -53,7 +63,7 @@ impl Transform {
                 (v / (1.0 - v)).ln()
             }
             Transform::LogBounded { min, max } => {
-                let u = ((value / min).ln() / (max / min).ln()).clamp(1e-6, 1.0 - 1e-6);
+                let u = ((value / min).ln() / (max / min).ln()).clamp(EDGE_START, 1.0 - EDGE_START);
                 (u / (1.0 - u)).ln()
             }
         }
@@ -352,6 +362,26 @@ impl Space {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_at_its_ranges_edge_starts_where_the_fit_can_feel_it() {
+        let t = Transform::LogBounded {
+            min: 1.0,
+            max: 200.0,
+        };
+        let (floor, inside) = (t.to_theta(1.0), t.to_theta(10.0));
+        assert!(
+            t.slope(floor) > 1e-4 * t.slope(inside),
+            "{}",
+            t.slope(floor)
+        );
+        assert!(
+            (t.to_value(floor) - 1.0).abs() < 0.01,
+            "{}",
+            t.to_value(floor)
+        );
+        assert!((t.to_value(t.to_theta(200.0)) - 200.0).abs() < 2.0);
+    }
 
     #[test]
     fn theta_round_trips_through_a_plant() {
