@@ -911,10 +911,16 @@ fn cli_writes_report_plant_file_and_json_and_the_plant_loads_everywhere() {
 /// first step was refused at every damping and the refit kept the file's
 /// values, fitting the second session 0.227 °C (held out 0.474) where a fit
 /// that moves reaches 0.140 (0.326).
+/// All eight effects at seed 2, analysed once for the tests that read it.
+fn all_eight_seed_2() -> &'static Analysis {
+    static ANALYSIS: std::sync::OnceLock<Analysis> = std::sync::OnceLock::new();
+    ANALYSIS.get_or_init(|| analyse_synth(&all_eight(), 2).0)
+}
+
 #[test]
 fn refit_moves_from_a_chamber_the_fan_does_not_ventilate() {
     let effects = all_eight();
-    let (first, _) = analyse_synth(&effects, 2);
+    let first = all_eight_seed_2();
     let chamber = first
         .improved
         .plant
@@ -1125,6 +1131,31 @@ fn the_report_says_what_the_recording_cannot_tell_and_how_to_find_out() {
     let lag = verdict(EffectKind::SensorLag);
     assert_eq!(lag.verdict, VerdictKind::NotNeeded, "{lag:?}");
     assert!(lag.experiment.is_none());
+}
+
+/// A term that explains a real residual, is refused by the gates and trades
+/// off against a kept one is one the recording cannot tell, not one it does
+/// not need: all eight at seed 2 keeps the delay (3.3 s, the generator's delay
+/// and lag together) and not the lag, whose time constant correlates −0.92
+/// with it while it would explain 0.13 °C of the held-out error.
+#[test]
+fn a_lag_the_delay_stands_in_for_is_not_identifiable_not_unneeded() {
+    use smagrip::sysid::VerdictKind;
+    let a = all_eight_seed_2();
+    assert!(!named(a).contains(&EffectKind::SensorLag), "{:?}", named(a));
+    let lag = a
+        .report
+        .verdicts
+        .iter()
+        .find(|v| v.effect == EffectKind::SensorLag)
+        .expect("a verdict on the lag");
+    assert_eq!(lag.verdict, VerdictKind::NotIdentifiable, "{lag:?}");
+    let (with, r) = lag.correlated_with.clone().expect("a correlation");
+    assert!(
+        with.contains("actuation_delay") && r.abs() > 0.9,
+        "{with} {r}"
+    );
+    assert!(lag.experiment.is_some(), "{lag:?}");
 }
 
 #[test]

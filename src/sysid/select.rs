@@ -64,7 +64,7 @@ pub(crate) const NOISE_FLOOR: f64 = 1.15;
 /// power pair explaining 1.26× on an enclosure recording, were accepted —
 /// both spurious (seeds 2 and 3 of docs/sysid.md); 1.5 was chosen on seeds
 /// 1–3 and checked on seeds 4–5.
-const EXPLAINED_OVER_NOISE: f64 = 1.5;
+pub(crate) const EXPLAINED_OVER_NOISE: f64 = 1.5;
 
 /// BIC(larger) − BIC(smaller) on one footing: both with the effective sample
 /// size of the smaller model's residuals (autocorrelated residuals carry fewer

@@ -38,6 +38,14 @@ pub struct Verdict {
 /// A correlation beyond which two estimates are one direction the data cannot split.
 const UNIDENTIFIABLE_CORRELATION: f64 = 0.95;
 
+/// The same for a candidate that explains a real residual (more than the
+/// explained-error gate asks) and was still not kept: its estimate shares over
+/// 80 % of its variance with another (variance inflation > 5). That is a term
+/// the recording cannot tell from the other, not one it does not need (all
+/// eight seed 2: the lag explains 0.127 °C, 2.4× the noise, with its time
+/// constant at −0.92 against the delay).
+const TRADED_WHILE_EXPLAINING_CORRELATION: f64 = 0.9;
+
 /// The verdict on `effect`, from its fit on top of the final model (`None`: not tried, the model was at the noise).
 pub(crate) fn verdict(
     effect: EffectKind,
@@ -103,9 +111,11 @@ pub(crate) fn verdict(
             }
         })
         .collect();
-    let traded = worst
-        .as_ref()
-        .filter(|(_, r)| r.abs() > UNIDENTIFIABLE_CORRELATION);
+    let explains = explained_c >= select::EXPLAINED_OVER_NOISE * noise_c;
+    let traded = worst.as_ref().filter(|(_, r)| {
+        r.abs() > UNIDENTIFIABLE_CORRELATION
+            || (explains && r.abs() > TRADED_WHILE_EXPLAINING_CORRELATION)
+    });
     // A term pinned at the edge while explaining nothing at all has collapsed onto
     // "absent" (e.g. an enclosure so large and so coupled that it is the room).
     let collapsed = pinned.is_some() && traded.is_none() && explained_c < 0.1 * noise_c;
