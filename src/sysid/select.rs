@@ -443,10 +443,7 @@ pub(crate) fn select(
     }
 
     let dropped = backward(fitter, gates, &mut current, None, progress);
-    for (group, _, _) in &mut added {
-        group.retain(|e| !dropped.contains(e));
-    }
-    added.retain(|(group, _, _)| !group.is_empty());
+    forget_dropped(&mut added, &dropped);
     // Still far from the noise: what is left may explain the residual only all
     // together. Fit every candidate at once, then prune what it did not need.
     let left: Vec<EffectKind> = candidates
@@ -503,18 +500,9 @@ pub(crate) fn select(
             // A term kept only to cover for the plain form may be redundant
             // now (the enclosure alone at seed 4: radiation stood in for the
             // walls' slow warming): the backward pass again, over the others.
-            let others: Vec<EffectKind> = current
-                .space
-                .effects
-                .iter()
-                .copied()
-                .filter(|e| *e != effect)
-                .collect();
+            let others = all_but(&current.space.effects, effect);
             let dropped = backward(fitter, gates, &mut current, Some(&others), progress);
-            for (group, _, _) in &mut added {
-                group.retain(|e| !dropped.contains(e));
-            }
-            added.retain(|(group, _, _)| !group.is_empty());
+            forget_dropped(&mut added, &dropped);
         }
     }
     Selection {
@@ -615,16 +603,23 @@ fn joint(
     (trial, fit)
 }
 
+/// `effects` but `effect`.
+fn all_but(effects: &[EffectKind], effect: EffectKind) -> Vec<EffectKind> {
+    effects.iter().copied().filter(|e| *e != effect).collect()
+}
+
+/// Takes what a backward pass `dropped` out of the groups the search `added`
+/// (a group left empty goes).
+fn forget_dropped(added: &mut Vec<(Vec<EffectKind>, ModelFit, ModelFit)>, dropped: &[EffectKind]) {
+    for (group, _, _) in added.iter_mut() {
+        group.retain(|e| !dropped.contains(e));
+    }
+    added.retain(|(group, _, _)| !group.is_empty());
+}
+
 /// `fit` without `effect`, refitted from `fit`'s values.
 fn refit_without(fitter: &Fitter<'_>, fit: &ModelFit, effect: EffectKind) -> ModelFit {
-    let rest: Vec<EffectKind> = fit
-        .space
-        .effects
-        .iter()
-        .copied()
-        .filter(|x| *x != effect)
-        .collect();
-    let space = fit.space.with_effects(&rest);
+    let space = fit.space.with_effects(&all_but(&fit.space.effects, effect));
     let mut theta = space.theta_of(&fit.plant);
     space.carry_room_offsets(&mut theta, &fit.space, &fit.theta);
     fitter.fit(&space, &theta)
