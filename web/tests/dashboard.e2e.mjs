@@ -304,13 +304,15 @@ async function springsScenario(page, base) {
     return Object.entries(targets).every(([n, t]) => s[n]?.setpoint_c === t && Math.abs(s[n].temp_c - t) < 0.6);
   };
   await waitFor(page, 'each spring at its own setpoint', reached, { left: 40, right: 52 });
-  // Both traces drawn, each at its own temperature.
-  const drawn = await page.evaluate(() => {
+  // Both traces drawn, each at its own temperature. Waited for, like the samples: a spring
+  // held at its setpoint still wanders by a few tenths (CI once read the right trace 0.603 °C
+  // off 52 just after its sample was inside the band).
+  const drawn = await waitFor(page, 'each trace at its own setpoint', (targets) => {
     const c = window.__smagrip.columns();
     const last = (n) => c.springs[n].temp.filter((v) => v !== null).at(-1);
-    return { left: last('left'), right: last('right'), rowTemp: document.querySelector('#springs tr[data-spring="right"] .temp').textContent };
-  });
-  if (!(Math.abs(drawn.left - 40) < 0.6 && Math.abs(drawn.right - 52) < 0.6)) throw new Error(`traces: ${JSON.stringify(drawn)}`);
+    const d = { left: last('left'), right: last('right'), rowTemp: document.querySelector('#springs tr[data-spring="right"] .temp').textContent };
+    return Object.entries(targets).every(([n, t]) => Math.abs(d[n] - t) < 0.6) && d;
+  }, { left: 40, right: 52 });
   await referee('own setpoints', drawn);
   // A preset is the all-springs setpoint.
   await page.click('#presets button[data-preset="45"]');
