@@ -328,8 +328,14 @@ for cfg in deploy/systemd/smagrip.toml "$work/k8s.toml"; do
   "$work/smagrip" serve --config "$cfg" --listen "127.0.0.1:$(free_port)" \
     --data-dir "$work/cfg-data" >"$work/cfg.log" 2>&1 &
   cfg_pid=$!
-  for _ in $(seq 50); do grep -qs "smagrip serving" "$work/cfg.log" && break; sleep 0.1; done
+  # It waits 3 s for the absent MCU first, and loads the model before that.
+  for _ in $(seq 300); do grep -qs "smagrip serving" "$work/cfg.log" && break; sleep 0.1; done
   kill -INT "$cfg_pid" 2>/dev/null || true
+  # A stop that is not acted on fails the step instead of hanging CI.
+  for _ in $(seq 300); do kill -0 "$cfg_pid" 2>/dev/null || break; sleep 0.1; done
+  if kill -0 "$cfg_pid" 2>/dev/null; then
+    kill -KILL "$cfg_pid"; tail "$work/cfg.log"; fail "$cfg: the daemon ignored SIGINT for 30 s"
+  fi
   wait "$cfg_pid" 2>/dev/null || true
   grep -q "smagrip serving" "$work/cfg.log" || { tail "$work/cfg.log"; fail "$cfg does not start the daemon"; }
   echo "$cfg: accepted"

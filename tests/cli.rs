@@ -342,6 +342,80 @@ fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
 
 /// `serve --check-config` says whether the daemon would start, and with what;
 /// `--listen` takes host names.
+/// A stop asked for while the daemon is still starting (here in its 3 s wait
+/// for an MCU that is not plugged in) stops it once it has started. It is
+/// started as a script starts a background job, with SIGINT ignored: until the
+/// daemon installs its handler a SIGINT is lost, and CI's check of the shipped
+/// configurations once hung on that (`kill -INT`, then `wait` for ever).
+#[test]
+fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
+    use std::io::{BufRead, BufReader};
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut daemon = std::process::Command::new("sh")
+        .args([
+            "-c",
+            "trap '' INT; exec \"$0\" serve --listen \"$1\" --data-dir \"$2\" --serial-port /nonexistent/ttyMCU",
+            env!("CARGO_BIN_EXE_smagrip"),
+            &format!("127.0.0.1:{port}"),
+            dir.path().to_str().unwrap(),
+        ])
+        .env("SMAGRIP_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(daemon.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    // The model is loaded once the handlers are in place, before the MCU's probe.
+    let mut log = Vec::new();
+    while !log
+        .iter()
+        .any(|l: &String| l.contains("DQN inference backend ready"))
+    {
+        match rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(line) => log.push(line),
+            Err(e) => panic!("no model loaded ({e}): {log:#?}"),
+        }
+    }
+    assert!(
+        !log.iter().any(|l| l.contains("smagrip serving")),
+        "signalled while starting: {log:#?}"
+    );
+    // SAFETY: signalling our own child.
+    unsafe {
+        libc::kill(daemon.id() as i32, libc::SIGINT);
+    }
+    // A bound on liveness, not a speed figure: it waits 3 s for the MCU first.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = daemon.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = daemon.kill();
+            panic!("the SIGINT sent while starting was lost: {log:#?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    log.extend(rx.try_iter());
+    assert!(status.success(), "{status}: {log:#?}");
+    let said = |text: &str| log.iter().any(|l| l.contains(text));
+    assert!(
+        said("smagrip serving") && said("shutting down: heater off, fan on"),
+        "{log:#?}"
+    );
+}
+
 #[test]
 fn serve_check_config_prints_the_effective_configuration_or_the_reason() {
     let out = smagrip(&[

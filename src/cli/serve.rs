@@ -152,44 +152,66 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     if args.check_config {
         return check(&config, &model_arg);
     }
-    let dqn = match model_arg.load() {
-        Ok(m) => Some(m),
-        Err(e) => {
-            tracing::error!("DQN model unavailable: {e:#}");
-            None
-        }
-    };
-    let factory = ControllerFactory::new(config.controllers, dqn);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
     runtime.block_on(async move {
+        // Before anything slow (the model, the MCU's 3 s probe): a stop asked
+        // for while the daemon starts is acted on once it has started, not lost.
+        let stop = StopSignals::listen();
+        let dqn = match model_arg.load() {
+            Ok(m) => Some(m),
+            Err(e) => {
+                tracing::error!("DQN model unavailable: {e:#}");
+                None
+            }
+        };
+        let factory = ControllerFactory::new(config.controllers, dqn);
         let daemon = Daemon::start(config, factory).await?;
-        wait_for_signal().await;
+        stop.recv().await;
         tracing::info!("shutting down: heater off, fan on, flushing recordings");
         daemon.stop().await;
         Ok(())
     })
 }
 
-async fn wait_for_signal() {
+/// SIGTERM and SIGINT, caught from the moment this is made. Until a handler
+/// is installed a signal takes its inherited disposition, and a script's
+/// background job starts with SIGINT *ignored*: a `kill -INT` during start-up
+/// was lost and the daemon ran on (CI's shipped-configuration check hung on it).
+struct StopSignals {
     #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut term), Ok(mut int)) = (
-            signal(SignalKind::terminate()),
-            signal(SignalKind::interrupt()),
-        ) else {
-            let _ = tokio::signal::ctrl_c().await;
-            return;
-        };
-        tokio::select! {
-            _ = term.recv() => {}
-            _ = int.recv() => {}
+    streams: Option<(tokio::signal::unix::Signal, tokio::signal::unix::Signal)>,
+}
+
+impl StopSignals {
+    fn listen() -> StopSignals {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{SignalKind, signal};
+            let streams = match (
+                signal(SignalKind::terminate()),
+                signal(SignalKind::interrupt()),
+            ) {
+                (Ok(term), Ok(int)) => Some((term, int)),
+                _ => None,
+            };
+            StopSignals { streams }
         }
+        #[cfg(not(unix))]
+        StopSignals {}
     }
-    #[cfg(not(unix))]
-    {
+
+    /// The first stop signal since [`StopSignals::listen`].
+    async fn recv(self) {
+        #[cfg(unix)]
+        if let Some((mut term, mut int)) = self.streams {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+            }
+            return;
+        }
         let _ = tokio::signal::ctrl_c().await;
     }
 }
