@@ -1174,6 +1174,57 @@ fn a_chamber_the_fan_ventilates_is_named_with_both_conductances() {
     );
 }
 
+/// The generator's bead is pulled towards the air while the fan runs (time
+/// constants of 40–60 s fan on, 150–250 s off, against a 1.5–3 s contact); the
+/// plain lag reads the spring only. On the lag alone at seed 3 the plain term
+/// leaves 0.129 °C held out (2.5× the noise); the fan's air coupling, tried
+/// once the lag is named, takes it to 0.096 °C. What a recording can see of
+/// the generator's law is the fan's part: the still air's scales the reading
+/// with the fan on and off alike, and h and the heat capacity take it up.
+#[test]
+fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
+    let (a, truth) = analyse_synth(&[EffectKind::SensorLag], 3);
+    assert_named_alone_and_recovered(&a, &truth, EffectKind::SensorLag);
+    let s = truth.hidden.sensor_lag.expect("hidden sensor lag");
+    // The share of the reading that is air, fan off and on; the fan's part of it.
+    let share = |air_tau_s: f64| s.bead_tau_s / (s.bead_tau_s + air_tau_s);
+    let (off, on) = (share(s.air_tau_fan_off_s), share(s.air_tau_fan_on_s));
+    let fans = (on - off) / (1.0 - off);
+    let p = params(&a, EffectKind::SensorLag);
+    assert_within(
+        "air_coupling_fan_on_ratio",
+        p.get("air_coupling_fan_on_ratio")
+            .copied()
+            .unwrap_or(f64::NAN),
+        fans / (1.0 - fans),
+        0.5,
+    );
+    let richer: Vec<_> = a
+        .report
+        .candidates
+        .iter()
+        .filter(|t| t.form.is_some())
+        .collect();
+    assert_eq!(richer.len(), 1, "{richer:?}");
+    assert!(richer[0].accepted && richer[0].form == Some("air coupling"));
+    let plain_held_out = richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain);
+    assert!(
+        plain_held_out > 2.2 * a.report.noise_c && richer[0].holdout_gain > 0.2,
+        "the plain lag held out {plain_held_out:.3} °C, the richer {:.3} °C",
+        richer[0].holdout_rmse_c
+    );
+    assert_held_out_below(&a, 2.0);
+    assert_a_finding_says(&a, "In its richer form (air coupling");
+    let text = smagrip::sysid::report::plant_file_text(&a);
+    let plant = PlantParams::from_toml_str(&text, "improved").expect("improved plant parses");
+    assert!(
+        plant
+            .effects
+            .sensor_lag
+            .is_some_and(|l| l.air_coupling().is_some())
+    );
+}
+
 /// The generator's chamber has air and a wall of three conducting nodes; the
 /// plain term is one air node. On enclosure alone, seed 1, the plain term
 /// leaves 0.21 °C held out (3.7× the noise) and reads the air as 23 J/K, air

@@ -427,7 +427,7 @@ resistance_temp_coeff_per_k = 0.00295
     #[test]
     fn holds_a_lagging_late_spring_without_overshoot_or_offset() {
         let mut p = PlantParams::nominal();
-        p.effects.sensor_lag = Some(SensorLag { tau_s: 2.5 });
+        p.effects.sensor_lag = Some(SensorLag::plain(2.5));
         p.effects.actuation_delay = Some(ActuationDelay { delay_s: 1.0 });
         // The real spring loses 10 % more heat than the model says.
         let mut truth = p.clone();
@@ -449,10 +449,10 @@ resistance_temp_coeff_per_k = 0.00295
     #[test]
     fn the_reference_trajectory_tempers_an_approach_the_model_gets_wrong() {
         let mut truth = PlantParams::nominal();
-        truth.effects.sensor_lag = Some(SensorLag { tau_s: 2.5 });
+        truth.effects.sensor_lag = Some(SensorLag::plain(2.5));
         truth.effects.actuation_delay = Some(ActuationDelay { delay_s: 1.0 });
         let mut model = PlantParams::nominal();
-        model.effects.sensor_lag = Some(SensorLag { tau_s: 1.0 });
+        model.effects.sensor_lag = Some(SensorLag::plain(1.0));
         let peak = |reference_time_s: f64| {
             let cfg = MpcConfig {
                 reference_time_s,

@@ -321,7 +321,7 @@ mod tests {
 
     fn lagged() -> PlantParams {
         let mut p = PlantParams::nominal();
-        p.effects.sensor_lag = Some(SensorLag { tau_s: 2.5 });
+        p.effects.sensor_lag = Some(SensorLag::plain(2.5));
         p.effects.actuation_delay = Some(ActuationDelay { delay_s: 1.0 });
         p
     }

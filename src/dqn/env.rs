@@ -122,7 +122,7 @@ impl EffectRandomization {
         };
         let e = &mut p.effects;
         let tau_s = u(self.sensor_lag_tau_s);
-        e.sensor_lag = (tau_s > 0.05).then_some(SensorLag { tau_s });
+        e.sensor_lag = (tau_s > 0.05).then_some(SensorLag::plain(tau_s));
         let delay_s = u(self.actuation_delay_s);
         e.actuation_delay = (delay_s > 0.01).then_some(ActuationDelay { delay_s });
         // Draw every parameter whether or not its effect is on, so the
@@ -227,6 +227,7 @@ fn jitter_base_effects<R: Rng>(
     if let Some(e) = base.sensor_lag {
         out.sensor_lag = Some(SensorLag {
             tau_s: e.tau_s * scaled[0],
+            ..e
         });
     }
     if let Some(e) = base.actuation_delay {
@@ -472,7 +473,7 @@ mod tests {
     #[test]
     fn identified_effects_are_kept_and_jittered() {
         let mut base = PlantParams::nominal();
-        base.effects.sensor_lag = Some(SensorLag { tau_s: 3.0 });
+        base.effects.sensor_lag = Some(SensorLag::plain(3.0));
         let r = EffectRandomization {
             base_jitter_rel: Some(0.2),
             probability: 0.0,

@@ -10,7 +10,7 @@
 //!
 //! | effect | mechanism | parameters |
 //! |---|---|---|
-//! | `sensor_lag` | the thermistor bead and its glue are a thermal mass of their own: the sensed temperature follows the spring's with a first-order lag | `tau_s` |
+//! | `sensor_lag` | the thermistor bead and its glue are a thermal mass of their own: the sensed temperature follows the spring's with a first-order lag, and, optionally, the fan blowing over the bead pulls it towards the air, so with the fan on it reads a hot spring a little low | `tau_s`, `air_coupling_fan_on_ratio` (optional) |
 //! | `actuation_delay` | commands take effect late (USB latency, firmware queue, MOSFET gate driver) | `delay_s` |
 //! | `latent_heat` | the martensite ↔ austenite transformation absorbs enthalpy while heating through one window and releases it while cooling through a lower one (hysteresis) | `enthalpy_j`, `heating_start_c`, `heating_end_c`, `cooling_start_c`, `cooling_end_c` |
 //! | `enclosure_heating` | the spring convects to the air of its chamber, which is a second thermal mass coupled to the room — more strongly while the fan runs — and, optionally, to the chamber's walls, a heat store of their own | `heat_capacity_j_per_k`, `conductance_w_per_k`, `conductance_fan_on_w_per_k` (optional), `wall_heat_capacity_j_per_k` and `wall_conductance_w_per_k` (optional, together) |
@@ -49,11 +49,40 @@ pub struct Effects {
     pub room_cycle: Option<RoomCycle>,
 }
 
-/// `dT_sensor/dt = (T_spring − T_sensor) / tau_s`.
+/// `dT_sensor/dt = [(T_spring − T_sensor) + s·a·(T_air − T_sensor)] / tau_s`,
+/// `s` the fan's level.
+///
+/// The bead is glued to the spring but sits in the air: the fan blowing over
+/// it pulls it towards the air, `a` times as strongly as its contact pulls it
+/// to the spring, so with the fan on it reads `(T + a·T_air) / (1 + a)`, a
+/// little below a hot spring. (Its exchange with still air is there too, but a
+/// recording cannot tell it from the spring's own h and heat capacity — it
+/// scales the reading's rise and fall alike — so they carry it.) `a` is 0
+/// unless the plant file gives it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorLag {
     pub tau_s: f64,
+    /// `a` above: the bead's exchange with the air while the fan runs, over
+    /// its exchange with the spring. Default: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub air_coupling_fan_on_ratio: Option<f64>,
+}
+
+impl SensorLag {
+    /// A bead that exchanges heat with the spring only.
+    pub fn plain(tau_s: f64) -> SensorLag {
+        SensorLag {
+            tau_s,
+            air_coupling_fan_on_ratio: None,
+        }
+    }
+
+    /// `a` if the fan pulls the bead towards the air at all.
+    #[inline(always)]
+    pub fn air_coupling(&self) -> Option<f64> {
+        self.air_coupling_fan_on_ratio.filter(|a| *a > 0.0)
+    }
 }
 
 /// The actuation commanded at `t` acts from `t + delay_s`.
@@ -318,7 +347,7 @@ impl Effects {
     pub fn enable_default(&mut self, kind: EffectKind) {
         match kind {
             EffectKind::SensorLag => {
-                self.sensor_lag.get_or_insert(SensorLag { tau_s: 1.0 });
+                self.sensor_lag.get_or_insert(SensorLag::plain(1.0));
             }
             EffectKind::ActuationDelay => {
                 self.actuation_delay
@@ -375,6 +404,10 @@ impl Effects {
     pub fn validate(&self) -> Result<(), PlantFileError> {
         if let Some(e) = &self.sensor_lag {
             range("effects.sensor_lag.tau_s", e.tau_s, 0.0, 600.0)?;
+            if let Some(a) = e.air_coupling_fan_on_ratio {
+                // Beyond 1 the "sensor" reads the air more than the spring.
+                range("effects.sensor_lag.air_coupling_fan_on_ratio", a, 0.0, 1.0)?;
+            }
         }
         if let Some(e) = &self.actuation_delay {
             range("effects.actuation_delay.delay_s", e.delay_s, 0.0, 60.0)?;

@@ -259,12 +259,41 @@ mod tests {
     #[test]
     fn sensor_lag_makes_the_reading_trail_the_spring() {
         let mut params = PlantParams::nominal();
-        params.effects.sensor_lag = Some(effects::SensorLag { tau_s: 3.0 });
+        params.effects.sensor_lag = Some(effects::SensorLag::plain(3.0));
         let mut p = Plant::new(params, 0);
         let trace = heat(&mut p, 20);
         let (truth, sensed) = trace[19];
         // While heating at ~1.5 °C/s the reading trails by ≈ rate · τ.
         assert!(truth - sensed > 2.0, "{truth} vs {sensed}");
+    }
+
+    /// The fan blowing over the bead pulls it towards the air: with the fan on
+    /// it settles at `(T + a·T_air) / (1 + a)`; with it off it reads the spring.
+    #[test]
+    fn a_fan_over_the_bead_makes_it_read_a_hot_spring_low() {
+        let hold = |fan: bool| {
+            let mut params = PlantParams::nominal();
+            params.effects.sensor_lag = Some(effects::SensorLag {
+                air_coupling_fan_on_ratio: Some(0.05),
+                ..effects::SensorLag::plain(2.0)
+            });
+            let ambient = params.environment.ambient_c;
+            let mut p = Plant::new(params, 0);
+            let duty_pct = if fan { 100.0 } else { 30.0 };
+            for _ in 0..2400 {
+                p.step(Actuation { duty_pct, fan }, 0.5);
+            }
+            (p.true_temp_c(), p.sensed_temp_c(), ambient)
+        };
+        for (fan, a) in [(false, 0.0), (true, 0.05)] {
+            let (spring, sensed, air) = hold(fan);
+            assert!(spring > air + 10.0, "fan {fan}: {spring} °C");
+            let expected = (spring + a * air) / (1.0 + a);
+            assert!(
+                (sensed - expected).abs() < 1e-6,
+                "fan {fan}: {sensed} vs {expected}"
+            );
+        }
     }
 
     #[test]

@@ -278,7 +278,16 @@ impl ThermalModel {
             ..PlantRate::default()
         };
         if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
-            rate.sensor_c_per_s = (x.spring_c - x.sensor_c) / s.tau_s;
+            let mut drive_c = x.spring_c - x.sensor_c;
+            if let Some(a) = s.air_coupling() {
+                let air_c = if e.enclosure_heating.is_some() {
+                    x.enclosure_c
+                } else {
+                    u.ambient_c
+                };
+                drive_c += self.fan_level(x, u) * a * (air_c - x.sensor_c);
+            }
+            rate.sensor_c_per_s = drive_c / s.tau_s;
         }
         if let Some(enc) = e.enclosure_heating {
             let from_spring_w = -flows.convection_w;
@@ -329,7 +338,7 @@ fn stable_substep_s(p: &PlantParams) -> f64 {
     let c = p.heat_capacity_j_per_k();
     fastest_s = fastest_s.min(c / p.conductance_w_per_k(true).max(1e-12));
     if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
-        fastest_s = fastest_s.min(s.tau_s);
+        fastest_s = fastest_s.min(s.tau_s / (1.0 + s.air_coupling().unwrap_or(0.0)));
     }
     if let Some(f) = e.fan_dynamics.filter(|f| f.fastest_tau_s() > 0.0) {
         fastest_s = fastest_s.min(f.fastest_tau_s());

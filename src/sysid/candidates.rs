@@ -173,6 +173,44 @@ const WALLS: Extension = Extension {
     },
 };
 
+/// A thermistor bead the fan blows over: the moving air pulls it towards the
+/// air's temperature, so with the fan on it reads a hot spring a little low
+/// (`synth`'s bead couples to the air with time constants of 40–60 s fan on,
+/// 150–250 s off, against a 1.5–3 s contact). Only the fan's part: the still
+/// air's was a second parameter at first, and it trades off exactly with h
+/// and the heat capacity (a reading a fixed fraction nearer the air is a
+/// slower, cooler spring), so its standard error was 140× its value and the
+/// lag's own τ took ±50 % from it. Tried on a named lag only, like the walls.
+const AIR_COUPLING: Extension = Extension {
+    name: "air coupling",
+    mechanism: "the fan blowing over the thermistor bead pulls it towards the air, so with the fan on it reads a hot spring a little low",
+    params: &[
+        // The bead's exchange with the air while the fan runs over its exchange
+        // with the spring: at the floor the fan does not reach it; at the
+        // ceiling a third of what it reads is the air, no sensor on the spring.
+        Param {
+            name: "air_coupling_fan_on_ratio",
+            transform: Transform::LogBounded {
+                min: 1e-4,
+                max: 0.5,
+            },
+            floor_ok: true,
+        },
+    ],
+    grid: || singles(&[0.01, 0.03, 0.1]),
+    values: |e| {
+        let a = e.sensor_lag?.air_coupling()?;
+        Some(vec![a])
+    },
+    plain: || vec![1.2e-4],
+    apply: |p, v| {
+        if let Some(s) = p.effects.sensor_lag.as_mut() {
+            s.air_coupling_fan_on_ratio = Some(v[0]);
+        }
+    },
+    report: |_own, ext| as_named(AIR_COUPLING.params, ext),
+};
+
 /// The row for `kind`.
 pub fn candidate(kind: EffectKind) -> &'static Candidate {
     TABLE
@@ -221,8 +259,8 @@ static TABLE: [Candidate; 9] = [
         grid: || singles(&[0.5, 1.5, 4.0, 10.0]),
         refine_start: false,
         values: |e| vec![e.sensor_lag.map_or(1.0, |s| s.tau_s)],
-        apply: |p, v, _| p.effects.sensor_lag = Some(SensorLag { tau_s: v[0] }),
-        extension: None,
+        apply: |p, v, _| p.effects.sensor_lag = Some(SensorLag::plain(v[0])),
+        extension: Some(AIR_COUPLING),
         report: |r| as_named(candidate(EffectKind::SensorLag).params, r),
     },
     Candidate {

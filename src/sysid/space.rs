@@ -401,12 +401,12 @@ mod tests {
     #[test]
     fn a_refined_effect_carries_its_extra_parameters_through_theta_and_the_plant_file() {
         let base = PlantParams::nominal();
-        let plain = Space::new(&[EffectKind::EnclosureHeating, EffectKind::SensorLag]);
+        let plain = Space::new(&[EffectKind::EnclosureHeating, EffectKind::Radiation]);
         let richer = plain.with_refined(EffectKind::EnclosureHeating);
         assert_eq!(richer.params.len(), plain.params.len() + 2);
         assert_eq!(richer.refined, [EffectKind::EnclosureHeating]);
         // A candidate without a richer form is not refined.
-        assert!(plain.with_refined(EffectKind::SensorLag).refined.is_empty());
+        assert!(plain.with_refined(EffectKind::Radiation).refined.is_empty());
         let mut theta = richer.theta_of(&base);
         let walls = richer.range_of(EffectKind::EnclosureHeating).unwrap();
         assert_eq!(walls.len(), 5);
