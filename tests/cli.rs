@@ -352,17 +352,13 @@ fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
     use std::io::{BufRead, BufReader};
     use std::time::{Duration, Instant};
     let dir = tempfile::tempdir().unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
     let mut daemon = std::process::Command::new("sh")
         .args([
             "-c",
             "trap '' INT; exec \"$0\" serve --listen \"$1\" --data-dir \"$2\" --serial-port /nonexistent/ttyMCU",
             env!("CARGO_BIN_EXE_smagrip"),
-            &format!("127.0.0.1:{port}"),
+            // Any free port: the test never connects.
+            "127.0.0.1:0",
             dir.path().to_str().unwrap(),
         ])
         .env("SMAGRIP_LOG", "info")

@@ -1199,6 +1199,25 @@ fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
         fans / (1.0 - fans),
         0.5,
     );
+    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::SensorLag, "air coupling");
+    assert!(
+        plain_held_out > 2.2 * a.report.noise_c
+            && a.report.improved.holdout_rmse_c < 0.8 * plain_held_out,
+        "the plain lag held out {plain_held_out:.3} °C, the richer {:.3} °C",
+        a.report.improved.holdout_rmse_c
+    );
+    assert_held_out_below(&a, 2.0);
+    assert!(
+        improved_plant(&a)
+            .effects
+            .sensor_lag
+            .is_some_and(|l| l.air_coupling().is_some())
+    );
+}
+
+/// The one richer form tried is `form` of `effect`, kept, and its finding
+/// says so; the held-out RMSE of the plain form it was judged against.
+fn the_richer_form_is_kept(a: &Analysis, effect: EffectKind, form: &str) -> f64 {
     let richer: Vec<_> = a
         .report
         .candidates
@@ -1206,23 +1225,15 @@ fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
         .filter(|t| t.form.is_some())
         .collect();
     assert_eq!(richer.len(), 1, "{richer:?}");
-    assert!(richer[0].accepted && richer[0].form == Some("air coupling"));
-    let plain_held_out = richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain);
-    assert!(
-        plain_held_out > 2.2 * a.report.noise_c && richer[0].holdout_gain > 0.2,
-        "the plain lag held out {plain_held_out:.3} °C, the richer {:.3} °C",
-        richer[0].holdout_rmse_c
-    );
-    assert_held_out_below(&a, 2.0);
-    assert_a_finding_says(&a, "In its richer form (air coupling");
-    let text = smagrip::sysid::report::plant_file_text(&a);
-    let plant = PlantParams::from_toml_str(&text, "improved").expect("improved plant parses");
-    assert!(
-        plant
-            .effects
-            .sensor_lag
-            .is_some_and(|l| l.air_coupling().is_some())
-    );
+    assert!(richer[0].accepted && richer[0].effects == [effect] && richer[0].form == Some(form));
+    assert_a_finding_says(a, &format!("In its richer form ({form}"));
+    richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain)
+}
+
+/// The improved plant file, loaded as every consumer loads it.
+fn improved_plant(a: &Analysis) -> PlantParams {
+    let text = smagrip::sysid::report::plant_file_text(a);
+    PlantParams::from_toml_str(&text, "improved").expect("improved plant parses")
 }
 
 /// The generator's chamber has air and a wall of three conducting nodes; the
@@ -1236,26 +1247,15 @@ fn the_chambers_walls_are_kept_when_they_explain_its_slow_warming() {
     assert_named_alone_and_recovered(&a, &truth, EffectKind::EnclosureHeating);
     let p = params(&a, EffectKind::EnclosureHeating);
     assert!(p.contains_key("wall_heat_capacity_j_per_k"), "{p:?}");
-    let richer: Vec<_> = a
-        .report
-        .candidates
-        .iter()
-        .filter(|t| t.form.is_some())
-        .collect();
-    assert_eq!(richer.len(), 1, "{richer:?}");
-    assert!(richer[0].accepted && richer[0].effects == [EffectKind::EnclosureHeating]);
-    let plain_held_out = richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain);
+    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::EnclosureHeating, "walls");
     assert!(
         plain_held_out > 2.5 * a.report.noise_c,
         "the plain term held out {plain_held_out:.3} °C"
     );
     assert_held_out_below(&a, 1.5);
-    assert_a_finding_says(&a, "In its richer form (walls");
     // The plant file has them, and loads.
-    let text = smagrip::sysid::report::plant_file_text(&a);
-    let plant = PlantParams::from_toml_str(&text, "improved").expect("improved plant parses");
     assert!(
-        plant
+        improved_plant(&a)
             .effects
             .enclosure_heating
             .is_some_and(|e| e.wall().is_some())
