@@ -178,9 +178,10 @@ const WALLS: Extension = Extension {
 /// (`synth`'s bead couples to the air with time constants of 40–60 s fan on,
 /// 150–250 s off, against a 1.5–3 s contact). Only the fan's part: the still
 /// air's was a second parameter at first, and it trades off exactly with h
-/// and the heat capacity (a reading a fixed fraction nearer the air is a
-/// slower, cooler spring), so its standard error was 140× its value and the
-/// lag's own τ took ±50 % from it. Tried on a named lag only, like the walls.
+/// and the heat capacity (to a heat balance, a reading a fixed fraction nearer
+/// the air is a spring of larger heat capacity and h), so its standard error
+/// was 140× its value and the lag's own τ's ±50 %. Tried on a named lag only,
+/// like the walls.
 const AIR_COUPLING: Extension = Extension {
     name: "air coupling",
     mechanism: "the fan blowing over the thermistor bead pulls it towards the air, so with the fan on it reads a hot spring a little low",
