@@ -319,25 +319,29 @@ kill "$emu_pid" 2>/dev/null || true
 wait "$emu_pid" 2>/dev/null || true
 
 step "the shipped configurations start the daemon (systemd smagrip.toml, k8s ConfigMap)"
-# No --check-config exists: each must get the daemon to "smagrip serving" (on loopback; the
+# Not only --check-config: each must get the daemon to "smagrip serving" (on loopback; the
 # serial device is absent here, so it latches a backend fault, as on a PC without the board).
 python3 -c 'import sys, yaml; d = list(yaml.safe_load_all(open(sys.argv[1])))[0]; open(sys.argv[2], "w").write(d["data"]["smagrip.toml"])' \
   deploy/k8s/configmap.yaml "$work/k8s.toml"
 for cfg in deploy/systemd/smagrip.toml "$work/k8s.toml"; do
   mkdir -p "$work/cfg-data"
+  # A log of its own: with one log for both, the second daemon's wait could read the first's
+  # "smagrip serving" before its own start had emptied the file, and send SIGINT at once,
+  # while SIGINT was still ignored (a background job's) — the daemon ran on and CI hung.
+  log="$work/cfg-$(basename "$cfg" .toml).log"
   "$work/smagrip" serve --config "$cfg" --listen "127.0.0.1:$(free_port)" \
-    --data-dir "$work/cfg-data" >"$work/cfg.log" 2>&1 &
+    --data-dir "$work/cfg-data" >"$log" 2>&1 &
   cfg_pid=$!
   # It waits 3 s for the absent MCU first, and loads the model before that.
-  for _ in $(seq 300); do grep -qs "smagrip serving" "$work/cfg.log" && break; sleep 0.1; done
+  for _ in $(seq 300); do grep -qs "smagrip serving" "$log" && break; sleep 0.1; done
   kill -INT "$cfg_pid" 2>/dev/null || true
   # A stop that is not acted on fails the step instead of hanging CI.
   for _ in $(seq 300); do kill -0 "$cfg_pid" 2>/dev/null || break; sleep 0.1; done
   if kill -0 "$cfg_pid" 2>/dev/null; then
-    kill -KILL "$cfg_pid"; tail "$work/cfg.log"; fail "$cfg: the daemon ignored SIGINT for 30 s"
+    kill -KILL "$cfg_pid" 2>/dev/null || true; tail "$log"; fail "$cfg: the daemon ignored SIGINT for 30 s"
   fi
   wait "$cfg_pid" 2>/dev/null || true
-  grep -q "smagrip serving" "$work/cfg.log" || { tail "$work/cfg.log"; fail "$cfg does not start the daemon"; }
+  grep -q "smagrip serving" "$log" || { tail "$log"; fail "$cfg does not start the daemon"; }
   echo "$cfg: accepted"
 done
 

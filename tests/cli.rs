@@ -340,8 +340,6 @@ fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
     );
 }
 
-/// `serve --check-config` says whether the daemon would start, and with what;
-/// `--listen` takes host names.
 /// A stop asked for while the daemon is still starting (here in its 3 s wait
 /// for an MCU that is not plugged in) stops it once it has started. It is
 /// started as a script starts a background job, with SIGINT ignored: until the
@@ -351,59 +349,72 @@ fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
 fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
     use std::io::{BufRead, BufReader};
     use std::time::{Duration, Instant};
+    /// Kills the daemon if the test fails before it has stopped.
+    struct Reap(std::process::Child);
+    impl Drop for Reap {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
     let dir = tempfile::tempdir().unwrap();
-    let mut daemon = std::process::Command::new("sh")
-        .args([
-            "-c",
-            "trap '' INT; exec \"$0\" serve --listen \"$1\" --data-dir \"$2\" --serial-port /nonexistent/ttyMCU",
-            env!("CARGO_BIN_EXE_smagrip"),
-            // Any free port: the test never connects.
-            "127.0.0.1:0",
-            dir.path().to_str().unwrap(),
-        ])
-        .env("SMAGRIP_LOG", "info")
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = BufReader::new(daemon.stderr.take().unwrap());
+    let mut daemon = Reap(
+        std::process::Command::new("sh")
+            .args([
+                "-c",
+                "trap '' INT; exec \"$0\" serve --listen \"$1\" --data-dir \"$2\" --serial-port /nonexistent/ttyMCU",
+                env!("CARGO_BIN_EXE_smagrip"),
+                // Any free port: the test never connects.
+                "127.0.0.1:0",
+                dir.path().to_str().unwrap(),
+            ])
+            .env("SMAGRIP_LOG", "info")
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let stderr = BufReader::new(daemon.0.stderr.take().unwrap());
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in stderr.lines().map_while(Result::ok) {
             let _ = tx.send(line);
         }
     });
+    // One bound on the whole test's liveness, not a speed figure.
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let left = || deadline.saturating_duration_since(Instant::now());
     // The model is loaded once the handlers are in place, before the MCU's probe.
     let mut log = Vec::new();
     while !log
         .iter()
         .any(|l: &String| l.contains("DQN inference backend ready"))
     {
-        match rx.recv_timeout(Duration::from_secs(60)) {
+        match rx.recv_timeout(left()) {
             Ok(line) => log.push(line),
             Err(e) => panic!("no model loaded ({e}): {log:#?}"),
         }
     }
+    log.extend(rx.try_iter());
     assert!(
         !log.iter().any(|l| l.contains("smagrip serving")),
         "signalled while starting: {log:#?}"
     );
     // SAFETY: signalling our own child.
     unsafe {
-        libc::kill(daemon.id() as i32, libc::SIGINT);
+        libc::kill(daemon.0.id() as i32, libc::SIGINT);
     }
-    // A bound on liveness, not a speed figure: it waits 3 s for the MCU first.
-    let deadline = Instant::now() + Duration::from_secs(60);
     let status = loop {
-        if let Some(status) = daemon.try_wait().unwrap() {
+        if let Some(status) = daemon.0.try_wait().unwrap() {
             break status;
         }
-        if Instant::now() > deadline {
-            let _ = daemon.kill();
-            panic!("the SIGINT sent while starting was lost: {log:#?}");
-        }
+        assert!(
+            !left().is_zero(),
+            "the SIGINT sent while starting was lost: {log:#?}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
-    log.extend(rx.try_iter());
+    // The reader ends at the daemon's end of its stderr.
+    log.extend(rx.iter());
     assert!(status.success(), "{status}: {log:#?}");
     let said = |text: &str| log.iter().any(|l| l.contains(text));
     assert!(
@@ -412,6 +423,8 @@ fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
     );
 }
 
+/// `serve --check-config` says whether the daemon would start, and with what;
+/// `--listen` takes host names.
 #[test]
 fn serve_check_config_prints_the_effective_configuration_or_the_reason() {
     let out = smagrip(&[

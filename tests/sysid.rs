@@ -113,6 +113,17 @@ fn assert_halves_holdout_error(a: &Analysis) {
     );
 }
 
+/// The generator's bead with the fan on, as the lag's air coupling sees it:
+/// the share of air in its reading fan off and on, and the fan's part of it
+/// (the still air's scales the reading with the fan on and off alike, and h
+/// and the heat capacity take it up), as a coupling ratio.
+fn fans_part(s: &smagrip::synth::truth::TwoStageSensor) -> f64 {
+    let share = |air_tau_s: f64| s.bead_tau_s / (s.bead_tau_s + air_tau_s);
+    let (off, on) = (share(s.air_tau_fan_off_s), share(s.air_tau_fan_on_s));
+    let fans = (on - off) / (1.0 - off);
+    fans / (1.0 - fans)
+}
+
 /// The tolerances of docs/sysid.md, against what the generator's own law implies.
 fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
     let p = params(a, effect);
@@ -122,6 +133,9 @@ fn check_recovery(a: &Analysis, truth: &TruthSpec, effect: EffectKind) {
         EffectKind::SensorLag => {
             let s = h.sensor_lag.expect("hidden sensor lag");
             assert_within("tau_s", get("tau_s"), s.bead_tau_s + s.housing_tau_s, 0.25);
+            if let Some(a) = p.get("air_coupling_fan_on_ratio") {
+                assert_within("air_coupling_fan_on_ratio", *a, fans_part(&s), 0.5);
+            }
         }
         EffectKind::ActuationDelay => {
             let d = h.actuation_delay.expect("hidden delay");
@@ -1184,21 +1198,9 @@ fn a_chamber_the_fan_ventilates_is_named_with_both_conductances() {
 #[test]
 fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
     let (a, truth) = analyse_synth(&[EffectKind::SensorLag], 3);
+    // With the coupling kept, check_recovery holds it to the generator's fan part.
     assert_named_alone_and_recovered(&a, &truth, EffectKind::SensorLag);
-    let s = truth.hidden.sensor_lag.expect("hidden sensor lag");
-    // The share of the reading that is air, fan off and on; the fan's part of it.
-    let share = |air_tau_s: f64| s.bead_tau_s / (s.bead_tau_s + air_tau_s);
-    let (off, on) = (share(s.air_tau_fan_off_s), share(s.air_tau_fan_on_s));
-    let fans = (on - off) / (1.0 - off);
-    let p = params(&a, EffectKind::SensorLag);
-    assert_within(
-        "air_coupling_fan_on_ratio",
-        p.get("air_coupling_fan_on_ratio")
-            .copied()
-            .unwrap_or(f64::NAN),
-        fans / (1.0 - fans),
-        0.5,
-    );
+    assert!(params(&a, EffectKind::SensorLag).contains_key("air_coupling_fan_on_ratio"));
     let plain_held_out = the_richer_form_is_kept(&a, EffectKind::SensorLag, "air coupling");
     assert!(
         plain_held_out > 2.2 * a.report.noise_c

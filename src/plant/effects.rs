@@ -405,8 +405,9 @@ impl Effects {
         if let Some(e) = &self.sensor_lag {
             range("effects.sensor_lag.tau_s", e.tau_s, 0.0, 600.0)?;
             if let Some(a) = e.air_coupling_fan_on_ratio {
-                // Beyond 1 the "sensor" reads the air more than the spring.
-                range("effects.sensor_lag.air_coupling_fan_on_ratio", a, 0.0, 1.0)?;
+                // At 0.5 a third of what the bead reads is the air: beyond it
+                // it is no sensor on the spring (and sysid's range ends there).
+                range("effects.sensor_lag.air_coupling_fan_on_ratio", a, 0.0, 0.5)?;
             }
         }
         if let Some(e) = &self.actuation_delay {

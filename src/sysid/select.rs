@@ -479,9 +479,9 @@ pub(crate) fn select(
             }
         }
     }
-    // A named term with a richer form (the chamber's walls) is tried in it
-    // now: nested in the plain term, judged on the same gates against the
-    // model as it stands.
+    // A named term with a richer form (the chamber's walls, the lag's air
+    // coupling) is tried in it now: nested in the plain term, judged on the
+    // same gates against the model as it stands.
     let richer: Vec<EffectKind> = current
         .space
         .effects
@@ -490,6 +490,10 @@ pub(crate) fn select(
         .filter(|e| candidate(*e).extension.is_some() && !current.space.refined.contains(e))
         .collect();
     for effect in richer {
+        // The backward pass after an earlier richer form may have dropped it.
+        if !current.space.effects.contains(&effect) {
+            continue;
+        }
         round += 1;
         let (trial, fit) = refine(fitter, gates, round, &current, effect, progress);
         let keep = trial.accepted;
