@@ -343,8 +343,8 @@ fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
 /// A stop asked for while the daemon is still starting (here in its 3 s wait
 /// for an MCU that is not plugged in) stops it once it has started. It is
 /// started as a script starts a background job, with SIGINT ignored: until the
-/// daemon installs its handler a SIGINT is lost, and CI's check of the shipped
-/// configurations once hung on that (`kill -INT`, then `wait` for ever).
+/// daemon installs its handler a SIGINT is lost, and a script that then
+/// `wait`s for it waits for ever.
 #[test]
 fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
     use std::io::{BufRead, BufReader};

@@ -178,7 +178,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
 /// SIGTERM and SIGINT, caught from the moment this is made. Until a handler
 /// is installed a signal takes its inherited disposition, and a script's
 /// background job starts with SIGINT *ignored*: a `kill -INT` during start-up
-/// was lost and the daemon ran on (CI's shipped-configuration check hung on it).
+/// was lost and the daemon ran on. (A signal before even this is lost still:
+/// CI's shipped-configuration step hung on one, sent within milliseconds of
+/// the start, until each daemon had a log of its own.)
 struct StopSignals {
     #[cfg(unix)]
     streams: Option<(tokio::signal::unix::Signal, tokio::signal::unix::Signal)>,

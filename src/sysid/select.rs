@@ -64,7 +64,13 @@ pub(crate) const NOISE_FLOOR: f64 = 1.15;
 /// power pair explaining 1.26× on an enclosure recording, were accepted —
 /// both spurious (seeds 2 and 3 of docs/sysid.md); 1.5 was chosen on seeds
 /// 1–3 and checked on seeds 4–5.
-pub(crate) const EXPLAINED_OVER_NOISE: f64 = 1.5;
+const EXPLAINED_OVER_NOISE: f64 = 1.5;
+
+/// Whether `explained_c` (the held-out error a term takes away, in
+/// quadrature) stands above the measurement noise as the gate asks.
+pub(crate) fn explains_a_real_residual(explained_c: f64, noise_c: f64) -> bool {
+    explained_c >= EXPLAINED_OVER_NOISE * noise_c
+}
 
 /// BIC(larger) − BIC(smaller) on one footing: both with the effective sample
 /// size of the smaller model's residuals (autocorrelated residuals carry fewer
@@ -200,7 +206,7 @@ fn passes_but_for_pinning(
         .max(0.0)
         .sqrt();
     trial.holdout_gain >= gates.min_holdout_gain
-        && explained_c >= EXPLAINED_OVER_NOISE * gates.noise_c
+        && explains_a_real_residual(explained_c, gates.noise_c)
         && trial.delta_bic < -BIC_EVIDENCE
         && fit.holdout_rmse_c.is_finite()
 }

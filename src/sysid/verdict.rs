@@ -111,7 +111,7 @@ pub(crate) fn verdict(
             }
         })
         .collect();
-    let explains = explained_c >= select::EXPLAINED_OVER_NOISE * noise_c;
+    let explains = select::explains_a_real_residual(explained_c, noise_c);
     let traded = worst.as_ref().filter(|(_, r)| {
         r.abs() > UNIDENTIFIABLE_CORRELATION
             || (explains && r.abs() > TRADED_WHILE_EXPLAINING_CORRELATION)
