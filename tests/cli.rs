@@ -340,87 +340,173 @@ fn an_open_loop_hold_is_capped_at_the_ceiling_and_the_experiment_plays_on() {
     );
 }
 
-/// A stop asked for while the daemon is still starting (here in its 3 s wait
-/// for an MCU that is not plugged in) stops it once it has started. It is
-/// started as a script starts a background job, with SIGINT ignored: until the
-/// daemon installs its handler a SIGINT is lost, and a script that then
-/// `wait`s for it waits for ever.
-#[test]
-fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
-    use std::io::{BufRead, BufReader};
-    use std::time::{Duration, Instant};
-    /// Kills the daemon if the test fails before it has stopped.
-    struct Reap(std::process::Child);
-    impl Drop for Reap {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let mut daemon = Reap(
-        std::process::Command::new("sh")
-            .args([
-                "-c",
-                "trap '' INT; exec \"$0\" serve --listen \"$1\" --data-dir \"$2\" --serial-port /nonexistent/ttyMCU",
-                env!("CARGO_BIN_EXE_smagrip"),
-                // Any free port: the test never connects.
-                "127.0.0.1:0",
-                dir.path().to_str().unwrap(),
-            ])
+/// A `smagrip` started as a script starts a background job (`trap '' INT;
+/// exec …`: SIGINT ignored until the process installs its own handler), its
+/// stderr collected line by line, killed and reaped if the test fails first.
+struct Background {
+    child: std::process::Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    log: Vec<String>,
+    /// One bound on the whole test's liveness, not a speed figure.
+    deadline: std::time::Instant,
+}
+
+impl Background {
+    fn start(args: &[&str]) -> Background {
+        use std::io::{BufRead, BufReader};
+        let mut child = std::process::Command::new("sh")
+            .arg("-c")
+            .arg("trap '' INT; exec \"$0\" \"$@\"")
+            .arg(env!("CARGO_BIN_EXE_smagrip"))
+            .args(args)
             .env("SMAGRIP_LOG", "info")
+            .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
-            .unwrap(),
-    );
-    let stderr = BufReader::new(daemon.0.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            let _ = tx.send(line);
+            .unwrap();
+        let stderr = BufReader::new(child.stderr.take().unwrap());
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in stderr.lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        Background {
+            child,
+            lines,
+            log: Vec::new(),
+            deadline: std::time::Instant::now() + std::time::Duration::from_secs(90),
         }
-    });
-    // One bound on the whole test's liveness, not a speed figure.
-    let deadline = Instant::now() + Duration::from_secs(90);
-    let left = || deadline.saturating_duration_since(Instant::now());
+    }
+
+    fn left(&self) -> std::time::Duration {
+        self.deadline
+            .saturating_duration_since(std::time::Instant::now())
+    }
+
+    /// Reads its log up to the first line containing `text`, and what has come since.
+    fn wait_for(&mut self, text: &str) {
+        while !self.said(text) {
+            match self.lines.recv_timeout(self.left()) {
+                Ok(line) => self.log.push(line),
+                Err(e) => panic!("never said {text:?} ({e}): {:#?}", self.log),
+            }
+        }
+        self.log.extend(self.lines.try_iter());
+    }
+
+    fn said(&self, text: &str) -> bool {
+        self.log.iter().any(|l| l.contains(text))
+    }
+
+    fn signal(&self, signal: i32) {
+        // SAFETY: signalling our own child.
+        unsafe {
+            libc::kill(self.child.id() as i32, signal);
+        }
+    }
+
+    /// Its exit status, once its stderr has been read to the end.
+    fn exit(&mut self, why: &str) -> std::process::ExitStatus {
+        let status = loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                break status;
+            }
+            assert!(!self.left().is_zero(), "{why}: {:#?}", self.log);
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        };
+        // The reader ends at the process's end of its stderr.
+        self.log.extend(self.lines.iter());
+        status
+    }
+}
+
+impl Drop for Background {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A stop asked for while the daemon is still starting (here in its 3 s wait
+/// for an MCU that is not plugged in) stops it once it has started. Until the
+/// daemon installs its handler a SIGINT to a background job is lost, and a
+/// script that then `wait`s for it waits for ever.
+#[test]
+fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut daemon = Background::start(&[
+        "serve",
+        // Any free port: the test never connects.
+        "--listen",
+        "127.0.0.1:0",
+        "--data-dir",
+        dir.path().to_str().unwrap(),
+        "--serial-port",
+        "/nonexistent/ttyMCU",
+    ]);
     // The model is loaded once the handlers are in place, before the MCU's probe.
-    let mut log = Vec::new();
-    while !log
-        .iter()
-        .any(|l: &String| l.contains("DQN inference backend ready"))
-    {
-        match rx.recv_timeout(left()) {
-            Ok(line) => log.push(line),
-            Err(e) => panic!("no model loaded ({e}): {log:#?}"),
-        }
-    }
-    log.extend(rx.try_iter());
+    daemon.wait_for("DQN inference backend ready");
     assert!(
-        !log.iter().any(|l| l.contains("smagrip serving")),
-        "signalled while starting: {log:#?}"
+        !daemon.said("smagrip serving"),
+        "signalled while starting: {:#?}",
+        daemon.log
     );
-    // SAFETY: signalling our own child.
-    unsafe {
-        libc::kill(daemon.0.id() as i32, libc::SIGINT);
-    }
-    let status = loop {
-        if let Some(status) = daemon.0.try_wait().unwrap() {
-            break status;
-        }
+    daemon.signal(libc::SIGINT);
+    let status = daemon.exit("the SIGINT sent while starting was lost");
+    assert!(status.success(), "{status}: {:#?}", daemon.log);
+    assert!(
+        daemon.said("smagrip serving") && daemon.said("shutting down: heater off, fan on"),
+        "{:#?}",
+        daemon.log
+    );
+}
+
+/// `smagrip run` without a duration runs until it is told to stop: SIGTERM (a
+/// supervisor's stop) and SIGINT (Ctrl-C, or a script's `kill -INT` to its
+/// background job) both end it cleanly, its recording written to the last
+/// tick. Before, SIGTERM killed it outright and SIGINT was only caught once it
+/// was running.
+#[test]
+fn run_stops_cleanly_on_sigterm_and_on_a_sigint_during_set_up() {
+    let dir = tempfile::tempdir().unwrap();
+    for (signal, when) in [
+        (libc::SIGTERM, "control loop running"),
+        (libc::SIGINT, "DQN inference backend ready"),
+    ] {
+        let rec = dir.path().join(format!("run-{signal}.csv"));
+        let mut run =
+            Background::start(&["run", "--speed", "20", "--record", rec.to_str().unwrap()]);
+        run.wait_for(when);
+        run.signal(signal);
+        let status = run.exit(&format!("signal {signal} after {when:?} did not stop it"));
         assert!(
-            !left().is_zero(),
-            "the SIGINT sent while starting was lost: {log:#?}"
+            status.success(),
+            "signal {signal}: {status}: {:#?}",
+            run.log
         );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    // The reader ends at the daemon's end of its stderr.
-    log.extend(rx.iter());
-    assert!(status.success(), "{status}: {log:#?}");
-    let said = |text: &str| log.iter().any(|l| l.contains(text));
-    assert!(
-        said("smagrip serving") && said("shutting down: heater off, fan on"),
-        "{log:#?}"
-    );
+        assert!(
+            run.said("interrupted; stopping the loop") && run.said("run recorded to"),
+            "{:#?}",
+            run.log
+        );
+        // The file is complete: every row the loop ran is in it (none if the
+        // stop came before its first tick: then the header alone).
+        let rows = run
+            .log
+            .iter()
+            .find(|l| l.contains("run recorded to"))
+            .and_then(|l| l.split("rows=").nth(1))
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|n| n.parse::<usize>().ok())
+            .unwrap_or_else(|| panic!("no row count: {:#?}", run.log));
+        let text = std::fs::read_to_string(&rec).unwrap();
+        assert_eq!(text.lines().count(), rows + 1, "signal {signal}: {text}");
+        if rows > 0 {
+            let recording = smagrip::recording::Recording::read_path(&rec).unwrap();
+            assert_eq!(recording.rows.len(), rows, "signal {signal}");
+        }
+    }
 }
 
 /// `serve --check-config` says whether the daemon would start, and with what;

@@ -10,6 +10,7 @@ mod plant;
 mod reference;
 mod run;
 mod serve;
+mod signals;
 mod synth;
 mod sysid;
 mod train;

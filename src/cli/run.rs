@@ -2,6 +2,7 @@
 //! time (or lockstep), holding one setpoint or playing an identification
 //! experiment (`--schedule`), with the run recorded in the canonical CSV.
 
+use super::signals::StopSignals;
 use super::{ControllerArg, PlantArg};
 use anyhow::Context;
 use clap::Args;
@@ -37,7 +38,7 @@ pub struct RunArgs {
     /// Control period.
     #[arg(long, default_value_t = 0.5)]
     pub period_s: f64,
-    /// Stop after this much plant time (default: until Ctrl-C).
+    /// Stop after this much plant time (default: until Ctrl-C or SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
     /// Canonical recording of the run.
@@ -78,6 +79,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     runtime.block_on(async move {
+        // Before the model loads: a stop asked for while the run sets up stops
+        // it as soon as the loop is running, in the safe state, recorded.
+        let stop = StopSignals::listen();
         let cfg = CoreConfig {
             period_s: args.period_s,
             ..CoreConfig::default()
@@ -121,7 +125,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             schedule = ?args.schedule,
             ?pacing,
             record = %args.record.display(),
-            "control loop running; Ctrl-C stops it in the safe state"
+            "control loop running; Ctrl-C or SIGTERM stops it in the safe state"
         );
         let mut events = engine.handle.subscribe();
         let handle = engine.handle.clone();
@@ -146,16 +150,23 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 }
             }
         });
-        let stopper = tokio::spawn(async move {
-            if tokio::signal::ctrl_c().await.is_ok() {
+        let stats = engine.handle.stats().clone();
+        let finished = engine.join();
+        tokio::pin!(finished);
+        let core = tokio::select! {
+            core = &mut finished => core,
+            () = stop.recv() => {
                 tracing::info!("interrupted; stopping the loop");
                 handle.shutdown();
+                finished.await
             }
-        });
-        let stats = engine.handle.stats().clone();
-        drop(engine.join().await.context("control loop")?);
-        stopper.abort();
-        reporter.abort();
+        }
+        .context("control loop")?;
+        drop(core);
+        // The loop's last events reach the reporter; it ends when the last
+        // handle is gone and the channel closes.
+        drop(handle);
+        reporter.await.context("status reporter task failed")?;
         let written = recorder.await.context("recorder task failed")??;
         tracing::info!(
             rows = written,

@@ -1,6 +1,7 @@
 //! `smagrip serve`: the daemon.
 
 use super::ModelArg;
+use super::signals::StopSignals;
 use anyhow::Context;
 use clap::Args;
 use smagrip::control::ControllerKind;
@@ -173,49 +174,6 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         daemon.stop().await;
         Ok(())
     })
-}
-
-/// SIGTERM and SIGINT, caught from the moment this is made. Until a handler
-/// is installed a signal takes its inherited disposition, and a script's
-/// background job starts with SIGINT *ignored*: a `kill -INT` during start-up
-/// was lost and the daemon ran on. (A signal before even this is lost still:
-/// CI's shipped-configuration step hung on one, sent within milliseconds of
-/// the start, until each daemon had a log of its own.)
-struct StopSignals {
-    #[cfg(unix)]
-    streams: Option<(tokio::signal::unix::Signal, tokio::signal::unix::Signal)>,
-}
-
-impl StopSignals {
-    fn listen() -> StopSignals {
-        #[cfg(unix)]
-        {
-            use tokio::signal::unix::{SignalKind, signal};
-            let streams = match (
-                signal(SignalKind::terminate()),
-                signal(SignalKind::interrupt()),
-            ) {
-                (Ok(term), Ok(int)) => Some((term, int)),
-                _ => None,
-            };
-            StopSignals { streams }
-        }
-        #[cfg(not(unix))]
-        StopSignals {}
-    }
-
-    /// The first stop signal since [`StopSignals::listen`].
-    async fn recv(self) {
-        #[cfg(unix)]
-        if let Some((mut term, mut int)) = self.streams {
-            tokio::select! {
-                _ = term.recv() => {}
-                _ = int.recv() => {}
-            }
-            return;
-        }
-        let _ = tokio::signal::ctrl_c().await;
-    }
 }
 
 /// `--check-config`: what `serve` would start with, or why it would not.
