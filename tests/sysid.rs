@@ -301,9 +301,54 @@ fn single(effect: EffectKind) {
     assert_eq!(plant.effects.active(), vec![effect]);
 }
 
+/// The report's prediction 40 s ahead from the MPC's observer, under (the
+/// nominal, the improved) model.
+fn ahead_40_s(a: &Analysis) -> (f64, f64) {
+    let h = a
+        .report
+        .prediction
+        .horizons
+        .iter()
+        .find(|h| h.horizon_s == 40.0)
+        .expect("a 40 s horizon");
+    assert!(h.predictions > 500, "{h:?}");
+    (h.nominal_rmse_c, h.improved_rmse_c)
+}
+
 #[test]
 fn sensor_lag_alone_is_named_and_recovered() {
     single(EffectKind::SensorLag);
+}
+
+/// What re-anchoring on every reading can and cannot follow: a room that
+/// drifts is slow, and the nominal model re-anchored predicts it 40 s ahead
+/// almost at the noise although its free run is off by 0.6 °C; a lagging
+/// thermistor is fast, and no re-anchoring makes up for the missing lag.
+/// Either way the improved model predicts near the noise.
+#[test]
+fn the_observers_prediction_follows_a_slow_miss_but_not_missing_dynamics() {
+    let (drift, _) = analyse_synth(&[EffectKind::AmbientDrift], 1);
+    let (lag, _) = analyse_synth(&[EffectKind::SensorLag], 1);
+    for (a, what) in [(&drift, "drift"), (&lag, "lag")] {
+        let (_, improved) = ahead_40_s(a);
+        assert!(
+            improved < 2.5 * a.report.noise_c,
+            "{what}: improved {improved:.3} °C, noise {:.3}",
+            a.report.noise_c
+        );
+    }
+    let (nominal, _) = ahead_40_s(&drift);
+    assert!(
+        nominal < 0.25 * drift.report.nominal.holdout_rmse_c,
+        "drift: re-anchored {nominal:.3} vs free run {:.3}",
+        drift.report.nominal.holdout_rmse_c
+    );
+    let (nominal, _) = ahead_40_s(&lag);
+    assert!(
+        nominal > 0.8 * lag.report.nominal.holdout_rmse_c,
+        "lag: re-anchored {nominal:.3} vs free run {:.3}",
+        lag.report.nominal.holdout_rmse_c
+    );
 }
 
 #[test]

@@ -152,6 +152,23 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
             .as_ref()
             .map_or(String::new(), |p| format!(", plant file {p}"))
     );
+    if !r.prediction.horizons.is_empty() {
+        let ahead: Vec<String> = r
+            .prediction
+            .horizons
+            .iter()
+            .map(|h| {
+                format!(
+                    "{:.0} s {:.3} → {:.3} °C",
+                    h.horizon_s, h.nominal_rmse_c, h.improved_rmse_c
+                )
+            })
+            .collect();
+        println!(
+            "held out, predicted ahead from the MPC's observer (nominal → improved): {}",
+            ahead.join(", ")
+        );
+    }
     println!("analysis took {:.1} s", r.elapsed_s);
     Ok(())
 }

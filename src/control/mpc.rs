@@ -78,6 +78,7 @@ impl Default for MpcConfig {
 
 impl MpcConfig {
     pub fn validate(&self) -> Result<(), String> {
+        let o = &self.observer;
         for (field, v, lo, hi) in [
             ("mpc.horizon_s", self.horizon_s, 1.0, 600.0),
             ("mpc.prediction_step_s", self.prediction_step_s, 0.05, 5.0),
@@ -85,6 +86,39 @@ impl MpcConfig {
             ("mpc.overshoot_weight", self.overshoot_weight, 0.0, 1e6),
             ("mpc.overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
             ("mpc.reference_time_s", self.reference_time_s, 0.0, 600.0),
+            ("mpc.observer.spring_noise_c", o.spring_noise_c, 0.0, 10.0),
+            (
+                "mpc.observer.enclosure_noise_c",
+                o.enclosure_noise_c,
+                0.0,
+                10.0,
+            ),
+            (
+                "mpc.observer.disturbance_noise_w",
+                o.disturbance_noise_w,
+                0.0,
+                10.0,
+            ),
+            (
+                "mpc.observer.initial_disturbance_w",
+                o.initial_disturbance_w,
+                0.0,
+                100.0,
+            ),
+            ("mpc.observer.room_noise_c", o.room_noise_c, 0.0, 10.0),
+            ("mpc.observer.initial_room_c", o.initial_room_c, 0.0, 50.0),
+            (
+                "mpc.observer.state_noise_scale",
+                o.state_noise_scale,
+                0.0,
+                100.0,
+            ),
+            (
+                "mpc.observer.measurement_noise_c",
+                o.measurement_noise_c.unwrap_or(0.1),
+                1e-3,
+                10.0,
+            ),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(format!("{field} = {v} (allowed {lo}–{hi})"));
@@ -468,5 +502,22 @@ resistance_temp_coeff_per_k = 0.00295
             with < 0.3 * without,
             "overshoot {without:.2} °C against the setpoint, {with:.2} °C against the reference"
         );
+    }
+
+    #[test]
+    fn an_observer_setting_out_of_range_is_named() {
+        assert_eq!(MpcConfig::default().validate(), Ok(()));
+        let mut cfg = MpcConfig::default();
+        cfg.observer.room_noise_c = -1.0;
+        let err = cfg.validate().unwrap_err();
+        assert!(err.starts_with("mpc.observer.room_noise_c = -1"), "{err}");
+        let mut cfg = MpcConfig::default();
+        cfg.observer.state_noise_scale = f64::NAN;
+        let err = cfg.validate().unwrap_err();
+        assert!(err.starts_with("mpc.observer.state_noise_scale"), "{err}");
+        let mut cfg = MpcConfig::default();
+        cfg.observer.measurement_noise_c = Some(0.0);
+        let err = cfg.validate().unwrap_err();
+        assert!(err.starts_with("mpc.observer.measurement_noise_c"), "{err}");
     }
 }

@@ -10,11 +10,14 @@
 //! flow** into the spring (W), the disturbance that absorbs whatever the model
 //! gets wrong (h, heater power, ambient, a sensor's static error), so a
 //! controller that drives the model's prediction to the setpoint holds the
-//! *measurement* there without offset.
+//! *measurement* there without offset. On request (`room_noise_c`) it also
+//! estimates a **room offset** (°C): a room error is a heat flow that the fan
+//! scales (h·A·ΔT), which one constant heat flow cannot follow across a fan
+//! switch. `sysid`'s prediction scores use it; the MPC's defaults leave it off.
 //!
 //! Jacobians are finite differences of the model's own step, so every effect
 //! is linearised the same way and no hand-written derivative can drift from
-//! the physics. Cost: seven model steps per control period (µs).
+//! the physics. Cost: up to nine model steps per control period (µs).
 
 use crate::actions::{Action, Actuation};
 use crate::plant::{Plant, PlantParams, PlantState};
@@ -33,6 +36,17 @@ pub struct ObserverConfig {
     pub disturbance_noise_w: f64,
     /// Initial uncertainty of the unmodelled heat flow, W.
     pub initial_disturbance_w: f64,
+    /// Unmodelled room error, °C/√s: how fast a room offset may move. With
+    /// `initial_room_c` 0 too (the default) the room offset is not estimated.
+    /// A room error is a heat flow that changes with the fan (h·A·ΔT), which
+    /// the constant unmodelled heat cannot follow across a fan switch.
+    pub room_noise_c: f64,
+    /// Initial uncertainty of the room offset, °C.
+    pub initial_room_c: f64,
+    /// Multiplies the random walk of the model's own states (spring, sensor,
+    /// chamber air and walls, fan speed, phase fraction); 0 trusts the model's
+    /// dynamics entirely and leaves the corrections to the disturbances.
+    pub state_noise_scale: f64,
     /// Measurement noise, °C; `None` derives it from the plant file's sensor
     /// noise plus the ADC's quantisation.
     pub measurement_noise_c: Option<f64>,
@@ -45,14 +59,17 @@ impl Default for ObserverConfig {
             enclosure_noise_c: 0.01,
             disturbance_noise_w: 0.003,
             initial_disturbance_w: 0.1,
+            room_noise_c: 0.0,
+            initial_room_c: 0.0,
+            state_noise_scale: 1.0,
             measurement_noise_c: None,
         }
     }
 }
 
 /// Number of estimated quantities: spring, sensor, enclosure, fan speed,
-/// austenite fraction, unmodelled heat, the enclosure's walls.
-const N: usize = 7;
+/// austenite fraction, unmodelled heat, the enclosure's walls, the room's offset.
+const N: usize = 8;
 const SPRING: usize = 0;
 const SENSOR: usize = 1;
 const ENCLOSURE: usize = 2;
@@ -60,6 +77,7 @@ const FAN: usize = 3;
 const PHASE: usize = 4;
 const HEAT: usize = 5;
 const WALL: usize = 6;
+const ROOM: usize = 7;
 // Small dense matrices; the filter's algebra reads best with explicit
 // indices (hence `needless_range_loop` allowed on its three functions).
 type Mat = [[f64; N]; N];
@@ -81,6 +99,7 @@ pub struct PlantObserver {
     /// The model at the current estimate, commands in flight included.
     plant: Plant,
     heat_w: f64,
+    room_c: f64,
     p: Mat,
     active: [bool; N],
     /// Index measured by the thermistor.
@@ -89,7 +108,7 @@ pub struct PlantObserver {
     primed: bool,
 }
 
-fn to_vec(x: &PlantState, heat_w: f64) -> [f64; N] {
+fn to_vec(x: &PlantState, heat_w: f64, room_c: f64) -> [f64; N] {
     [
         x.spring_c,
         x.sensor_c,
@@ -98,10 +117,11 @@ fn to_vec(x: &PlantState, heat_w: f64) -> [f64; N] {
         x.austenite_fraction,
         heat_w,
         x.wall_c,
+        room_c,
     ]
 }
 
-fn from_vec(v: &[f64; N]) -> (PlantState, f64) {
+fn from_vec(v: &[f64; N]) -> (PlantState, f64, f64) {
     (
         PlantState {
             spring_c: v[SPRING],
@@ -112,6 +132,7 @@ fn from_vec(v: &[f64; N]) -> (PlantState, f64) {
             austenite_fraction: v[PHASE].clamp(0.0, 1.0),
         },
         v[HEAT],
+        v[ROOM],
     )
 }
 
@@ -127,6 +148,7 @@ impl PlantObserver {
             e.latent_heat.is_some(),
             true,
             e.enclosure_heating.is_some_and(|c| c.wall().is_some()),
+            cfg.room_noise_c > 0.0 || cfg.initial_room_c > 0.0,
         ];
         let sensor_std = params.sensor.noise_std_c;
         // One ADC count is ≈ 0.03–0.1 °C over the range; uniform quantisation error.
@@ -140,6 +162,7 @@ impl PlantObserver {
             plant: Plant::new(params.clone(), 0),
             params,
             heat_w: 0.0,
+            room_c: 0.0,
             p: [[0.0; N]; N],
             active,
             measured: if lag { SENSOR } else { SPRING },
@@ -152,6 +175,7 @@ impl PlantObserver {
     pub fn reset(&mut self) {
         self.plant = Plant::new(self.params.clone(), 0);
         self.heat_w = 0.0;
+        self.room_c = 0.0;
         self.p = [[0.0; N]; N];
         self.primed = false;
     }
@@ -164,17 +188,23 @@ impl PlantObserver {
     /// that just ended (`None` on the first tick), and the thermistor now
     /// reads `measured_c`.
     pub fn update(&mut self, applied: Option<Action>, dt_s: f64, measured_c: f64) {
+        self.update_actuated(applied.map(Action::actuation), dt_s, measured_c);
+    }
+
+    /// [`PlantObserver::update`] with what was applied as a duty and a fan
+    /// state (a recording's columns, which need not be one of the 12 actions).
+    pub fn update_actuated(&mut self, applied: Option<Actuation>, dt_s: f64, measured_c: f64) {
         if !measured_c.is_finite() {
             // Nothing to correct with; the prediction still advances.
             if self.primed
                 && let Some(a) = applied
             {
-                self.predict(a.actuation(), dt_s);
+                self.predict(a, dt_s);
             }
             return;
         }
         match (self.primed, applied) {
-            (true, Some(a)) if dt_s > 0.0 => self.predict(a.actuation(), dt_s),
+            (true, Some(a)) if dt_s > 0.0 => self.predict(a, dt_s),
             (true, _) => {}
             (false, _) => {
                 self.initialise(measured_c);
@@ -190,7 +220,18 @@ impl PlantObserver {
         self.plant.set_temperature(measured_c);
         self.heat_w = 0.0;
         self.plant.set_unmodelled_heat_w(0.0);
-        let init_std = [1.0, 0.5, 3.0, 0.5, 0.3, self.cfg.initial_disturbance_w, 3.0];
+        self.room_c = 0.0;
+        self.plant.set_room_offset_c(0.0);
+        let init_std = [
+            1.0,
+            0.5,
+            3.0,
+            0.5,
+            0.3,
+            self.cfg.initial_disturbance_w,
+            3.0,
+            self.cfg.initial_room_c,
+        ];
         self.p = [[0.0; N]; N];
         for i in 0..N {
             if self.active[i] {
@@ -203,19 +244,20 @@ impl PlantObserver {
     /// The model's step from an estimate vector.
     fn step_from(&self, v: &[f64; N], actuation: Actuation, dt_s: f64) -> [f64; N] {
         let mut plant = self.plant.clone();
-        let (state, heat_w) = from_vec(v);
+        let (state, heat_w, room_c) = from_vec(v);
         plant.set_state(state);
         plant.set_unmodelled_heat_w(heat_w);
+        plant.set_room_offset_c(room_c);
         plant.step(actuation, dt_s);
-        to_vec(&plant.state(), heat_w)
+        to_vec(&plant.state(), heat_w, room_c)
     }
 
     #[allow(clippy::needless_range_loop)]
     fn predict(&mut self, actuation: Actuation, dt_s: f64) {
-        let x = to_vec(&self.plant.state(), self.heat_w);
+        let x = to_vec(&self.plant.state(), self.heat_w, self.room_c);
         // Jacobian by forward differences of the model's own step.
         let base = self.step_from(&x, actuation, dt_s);
-        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-3];
+        let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-3, 1e-3];
         let mut f = [[0.0; N]; N];
         for j in 0..N {
             if !self.active[j] {
@@ -241,14 +283,16 @@ impl PlantObserver {
                 p[i][j] = (0..N).map(|k| fp[i][k] * f[j][k]).sum();
             }
         }
+        let k = self.cfg.state_noise_scale.max(0.0);
         let q = [
-            self.cfg.spring_noise_c,
-            self.cfg.spring_noise_c * 0.1,
-            self.cfg.enclosure_noise_c,
-            0.01,
-            0.01,
+            k * self.cfg.spring_noise_c,
+            k * self.cfg.spring_noise_c * 0.1,
+            k * self.cfg.enclosure_noise_c,
+            k * 0.01,
+            k * 0.01,
             self.cfg.disturbance_noise_w,
-            self.cfg.enclosure_noise_c,
+            k * self.cfg.enclosure_noise_c,
+            self.cfg.room_noise_c,
         ];
         for i in 0..N {
             if self.active[i] {
@@ -268,7 +312,7 @@ impl PlantObserver {
     #[allow(clippy::needless_range_loop)]
     fn correct(&mut self, measured_c: f64) {
         let m = self.measured;
-        let mut x = to_vec(&self.plant.state(), self.heat_w);
+        let mut x = to_vec(&self.plant.state(), self.heat_w, self.room_c);
         let innovation = measured_c - x[m];
         let s = self.p[m][m] + self.r_c2;
         if s <= 0.0 || !s.is_finite() {
@@ -292,10 +336,12 @@ impl PlantObserver {
                 self.p[j][i] = v;
             }
         }
-        let (state, heat_w) = from_vec(&x);
+        let (state, heat_w, room_c) = from_vec(&x);
         self.plant.set_state(state);
         self.heat_w = heat_w;
         self.plant.set_unmodelled_heat_w(heat_w);
+        self.room_c = room_c;
+        self.plant.set_room_offset_c(room_c);
     }
 
     /// The current estimate.

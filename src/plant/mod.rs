@@ -68,6 +68,8 @@ pub struct Plant {
     unmodelled_w: f64,
     /// Heat from neighbouring springs' chambers (W), set by [`CoupledPlants`] each step.
     coupled_w: f64,
+    /// The room's error no term models (°C): zero in simulation, an observer's estimate.
+    room_offset_c: f64,
 }
 
 const IDLE: Actuation = Actuation {
@@ -91,6 +93,7 @@ impl Plant {
             acting: IDLE,
             unmodelled_w: 0.0,
             coupled_w: 0.0,
+            room_offset_c: 0.0,
         }
     }
 
@@ -120,6 +123,11 @@ impl Plant {
     /// Add a constant heat flow into the spring that no term models (W).
     pub fn set_unmodelled_heat_w(&mut self, watts: f64) {
         self.unmodelled_w = watts;
+    }
+
+    /// A room this much warmer than the plant file's and its effects say (°C).
+    pub fn set_room_offset_c(&mut self, offset_c: f64) {
+        self.room_offset_c = offset_c;
     }
 
     /// Heat flowing in from neighbouring chambers over the next steps (W).
@@ -154,7 +162,7 @@ impl Plant {
             .ambient_drift
             .map_or(0.0, |d| d.rate_c_per_h * t_s / 3600.0);
         let cycle = p.effects.room_cycle.map_or(0.0, |c| c.offset_c(t_s));
-        p.environment.ambient_c + drift + cycle
+        p.environment.ambient_c + drift + cycle + self.room_offset_c
     }
 
     /// Put the spring (and its sensor) at a temperature, the chamber air at

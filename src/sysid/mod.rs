@@ -31,13 +31,15 @@
 //! starting grid, plant-file mapping), [`space`] (θ ↔ plant file), [`fit`]
 //! (data split, replayed residuals, one LM fit and its scores), [`select`]
 //! (the gates and the search), [`verdict`] (what the recording can tell about
-//! each candidate), [`regimes`] (residuals by regime), [`report`]
+//! each candidate), [`regimes`] (residuals by regime), [`predict`] (the
+//! held-out prediction from the MPC's observer), [`report`]
 //! and [`figures`] (plant file, Markdown, SVG); this file runs them in order.
 
 pub mod candidates;
 pub mod figures;
 pub mod fit;
 pub mod lm;
+pub mod predict;
 pub mod regimes;
 pub mod replay;
 pub mod report;
@@ -199,6 +201,10 @@ pub struct SysidReport {
     /// One verdict per candidate: found, not needed, or not identifiable (and how to tell).
     pub verdicts: Vec<Verdict>,
     pub improved: Improved,
+    /// Held-out error of the reading predicted some seconds ahead from the
+    /// MPC's observer, under both models ([`predict`]): what the plant file
+    /// is worth to a controller, next to the free run's error above.
+    pub prediction: predict::Predictions,
     pub elapsed_s: f64,
     /// The base plant's effects were refitted as they are (`--refit`), without a search.
     pub refit: bool,
@@ -509,6 +515,29 @@ pub fn analyse_with_progress(
                 .join(", ")
         }
     );
+    // As the held-out replay: the fitted models, with the fit's integrator.
+    let prediction = {
+        let (nominal_rooms, improved_rooms) = (
+            nominal.space.room_offsets_c(&nominal.theta),
+            current.space.room_offsets_c(&current.theta),
+        );
+        predict::horizon_scores(
+            &predict::Scored {
+                plant: &nominal.plant,
+                fit_rooms_c: &nominal_rooms,
+                holdout_rooms_c: &nominal_rooms,
+            },
+            &predict::Scored {
+                plant: &current.plant,
+                fit_rooms_c: &improved_rooms,
+                holdout_rooms_c: &improved_rooms,
+            },
+            &data.fit,
+            &data.holdout,
+            &data.holdout_ranges,
+            noise_c,
+        )
+    };
     let fitted = data
         .fit
         .segment_ranges()
@@ -555,6 +584,7 @@ pub fn analyse_with_progress(
             plant_file: None,
             mismatch: improved_mismatch,
         },
+        prediction,
         elapsed_s: started.elapsed().as_secs_f64(),
         refit: opts.refit,
         spring: None,
