@@ -42,6 +42,22 @@ pub struct RecordingRow {
 }
 
 impl RecordingRow {
+    /// A row of an open-loop run: `action` applied from `t_s` on, the
+    /// thermistor reading `temp_c`; no setpoint, room or true temperature.
+    pub fn open_loop(t_s: f64, action: Action, temp_c: f64) -> RecordingRow {
+        let a = action.actuation();
+        RecordingRow {
+            t_s,
+            setpoint_c: None,
+            action: Some(action),
+            duty_pct: a.duty_pct,
+            fan: a.fan,
+            temp_c,
+            ambient_c: None,
+            true_temp_c: None,
+        }
+    }
+
     /// The actuation applied during this period.
     pub fn actuation(&self) -> Actuation {
         Actuation {

@@ -465,8 +465,11 @@ fn a_sigint_while_the_daemon_starts_stops_it_once_it_has_started() {
 /// `smagrip run` without a duration runs until it is told to stop: SIGTERM (a
 /// supervisor's stop) and SIGINT (Ctrl-C, or a script's `kill -INT` to its
 /// background job) both end it cleanly, its recording written to the last
-/// tick. Before, SIGTERM killed it outright and SIGINT was only caught once it
-/// was running.
+/// tick. Before, SIGTERM killed it outright (that half fails on the old code
+/// every time) and SIGINT was only caught once it was running. The SIGINT goes
+/// as soon as the model is loaded, which may be just before the loop starts
+/// or just after: set-up is milliseconds here, so which is a race, and either
+/// way the run must stop.
 #[test]
 fn run_stops_cleanly_on_sigterm_and_on_a_sigint_during_set_up() {
     let dir = tempfile::tempdir().unwrap();

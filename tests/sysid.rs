@@ -311,7 +311,10 @@ fn ahead_40_s(a: &Analysis) -> (f64, f64) {
         .iter()
         .find(|h| h.horizon_s == 40.0)
         .expect("a 40 s horizon");
-    assert!(h.predictions > 500, "{h:?}");
+    assert!(
+        h.nominal_predictions > 500 && h.improved_predictions == h.nominal_predictions,
+        "{h:?}"
+    );
     (h.nominal_rmse_c, h.improved_rmse_c)
 }
 

@@ -163,11 +163,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         .context("control loop")?;
         drop(core);
-        // The loop's last events reach the reporter; it ends when the last
-        // handle is gone and the channel closes.
-        drop(handle);
-        reporter.await.context("status reporter task failed")?;
+        // The recording first: nothing the status lines do may cut it short.
         let written = recorder.await.context("recorder task failed")??;
+        // The loop's last events reach the reporter; it ends when the last
+        // handle is gone and the channel closes. A reporter that failed (its
+        // stdout closed) costs status lines, not the run.
+        drop(handle);
+        if let Err(e) = reporter.await {
+            tracing::warn!("status lines stopped: {e}");
+        }
         tracing::info!(
             rows = written,
             ticks = stats.ticks.load(std::sync::atomic::Ordering::Relaxed),

@@ -152,15 +152,18 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
             .as_ref()
             .map_or(String::new(), |p| format!(", plant file {p}"))
     );
-    if !r.prediction.horizons.is_empty() {
+    {
+        use smagrip::sysid::report::c_or_dash;
         let ahead: Vec<String> = r
             .prediction
             .horizons
             .iter()
             .map(|h| {
                 format!(
-                    "{:.0} s {:.3} → {:.3} °C",
-                    h.horizon_s, h.nominal_rmse_c, h.improved_rmse_c
+                    "{:.0} s {} → {} °C",
+                    h.horizon_s,
+                    c_or_dash(h.nominal_rmse_c),
+                    c_or_dash(h.improved_rmse_c)
                 )
             })
             .collect();

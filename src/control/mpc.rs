@@ -116,7 +116,7 @@ impl MpcConfig {
             (
                 "mpc.observer.measurement_noise_c",
                 o.measurement_noise_c.unwrap_or(0.1),
-                1e-3,
+                0.0,
                 10.0,
             ),
         ] {
@@ -516,8 +516,11 @@ resistance_temp_coeff_per_k = 0.00295
         let err = cfg.validate().unwrap_err();
         assert!(err.starts_with("mpc.observer.state_noise_scale"), "{err}");
         let mut cfg = MpcConfig::default();
-        cfg.observer.measurement_noise_c = Some(0.0);
+        cfg.observer.measurement_noise_c = Some(-0.1);
         let err = cfg.validate().unwrap_err();
         assert!(err.starts_with("mpc.observer.measurement_noise_c"), "{err}");
+        // 0 is allowed: the filter takes at least 1 m°C.
+        cfg.observer.measurement_noise_c = Some(0.0);
+        assert_eq!(cfg.validate(), Ok(()));
     }
 }

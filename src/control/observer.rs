@@ -17,7 +17,7 @@
 //!
 //! Jacobians are finite differences of the model's own step, so every effect
 //! is linearised the same way and no hand-written derivative can drift from
-//! the physics. Cost: up to nine model steps per control period (µs).
+//! the physics. Cost: up to ten model steps per control period (µs).
 
 use crate::actions::{Action, Actuation};
 use crate::plant::{Plant, PlantParams, PlantState};

@@ -516,6 +516,7 @@ pub fn analyse_with_progress(
         }
     );
     // As the held-out replay: the fitted models, with the fit's integrator.
+    let predicting = Instant::now();
     let prediction = {
         let (nominal_rooms, improved_rooms) = (
             nominal.space.room_offsets_c(&nominal.theta),
@@ -524,13 +525,11 @@ pub fn analyse_with_progress(
         predict::horizon_scores(
             &predict::Scored {
                 plant: &nominal.plant,
-                fit_rooms_c: &nominal_rooms,
-                holdout_rooms_c: &nominal_rooms,
+                rooms_c: &nominal_rooms,
             },
             &predict::Scored {
                 plant: &current.plant,
-                fit_rooms_c: &improved_rooms,
-                holdout_rooms_c: &improved_rooms,
+                rooms_c: &improved_rooms,
             },
             &data.fit,
             &data.holdout,
@@ -538,6 +537,10 @@ pub fn analyse_with_progress(
             noise_c,
         )
     };
+    tracing::debug!(
+        elapsed_ms = predicting.elapsed().as_secs_f64() * 1e3,
+        "held-out predictions from the observer"
+    );
     let fitted = data
         .fit
         .segment_ranges()

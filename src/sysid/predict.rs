@@ -32,16 +32,18 @@ pub struct HorizonScore {
     /// RMS of measured − predicted reading `horizon_s` ahead, °C.
     pub nominal_rmse_c: f64,
     pub improved_rmse_c: f64,
-    /// Predictions scored (origins whose target is held out too).
-    pub predictions: usize,
+    /// Predictions scored under each (origins whose target is held out too;
+    /// fewer where a model's prediction was not a number).
+    pub nominal_predictions: usize,
+    pub improved_predictions: usize,
 }
 
-/// RMS error of `params`' predictions `horizons_s` ahead (one figure per
-/// horizon, and the number of predictions), from every sample of `ranges`
-/// whose target is in the same range. Each segment of `trace` is filtered
-/// from its own first reading, in a room `room_offsets_c[k]` warmer than
-/// `params`' (missing: 0), with the observer's defaults but its measurement
-/// noise `noise_c`.
+/// RMS error of `params`' predictions `horizons_s` ahead (ascending; one
+/// figure per horizon, and the number of predictions), from every
+/// `origin_every`-th sample of each of `ranges` whose target is in the same
+/// range. Each segment of `trace` is filtered by an `observer` of its own
+/// from its first reading, in a room `room_offsets_c[k]` warmer than
+/// `params`' (missing: 0).
 pub fn prediction_rmse_c(
     params: &PlantParams,
     trace: &Trace,
@@ -51,6 +53,7 @@ pub fn prediction_rmse_c(
     observer: ObserverConfig,
     origin_every: usize,
 ) -> Vec<(f64, usize)> {
+    debug_assert!(horizons_s.is_sorted(), "horizons ascending: {horizons_s:?}");
     let origin_every = origin_every.max(1);
     let longest_s = horizons_s.iter().copied().fold(0.0, f64::max);
     let mut sq = vec![0.0; horizons_s.len()];
@@ -114,7 +117,7 @@ pub fn prediction_rmse_c(
 }
 
 /// How fast an observer lets its estimates move: the rates [`tune_observer`]
-/// chooses, each on a grid from still to the MPC's default.
+/// chooses, each from a small grid that starts at still (0).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct ObserverRates {
     /// Of the model's own states, as a multiple of the MPC's defaults.
@@ -133,11 +136,19 @@ impl ObserverRates {
             state_noise_scale: self.state_noise_scale,
             disturbance_noise_w: self.disturbance_noise_w,
             room_noise_c: self.room_noise_c,
-            initial_room_c: if self.room_noise_c > 0.0 { 1.0 } else { 0.0 },
+            initial_room_c: if self.room_noise_c > 0.0 {
+                INITIAL_ROOM_C
+            } else {
+                0.0
+            },
             ..ObserverConfig::default()
         }
     }
 }
+
+/// The room offset's initial uncertainty when one is estimated, °C: a room a
+/// degree off the plant file's is a large error.
+pub const INITIAL_ROOM_C: f64 = 1.0;
 
 /// The model's own states' random walk, × the MPC's defaults. 0 makes the
 /// filter a least-squares fit of the starting state: its prediction is the
@@ -158,11 +169,11 @@ pub const ROOM_GRID_C: [f64; 4] = [0.0, 1e-2, 3e-2, 1e-1];
 /// The horizon the observer's rates are chosen at: the MPC's default.
 pub const TUNING_HORIZON_S: f64 = 40.0;
 
-/// A model in the comparison: its plant and each segment's room offset.
+/// A model in the comparison: its plant and each recording's room offset
+/// (the fitted and the held-out trace have their segments in the same order).
 pub struct Scored<'a> {
     pub plant: &'a PlantParams,
-    pub fit_rooms_c: &'a [f64],
-    pub holdout_rooms_c: &'a [f64],
+    pub rooms_c: &'a [f64],
 }
 
 /// The observer's rates that predict `fit` best [`TUNING_HORIZON_S`] ahead
@@ -175,7 +186,7 @@ pub fn tune_observer(model: &Scored, fit: &Trace, noise_c: f64) -> ObserverRates
             model.plant,
             fit,
             &whole,
-            model.fit_rooms_c,
+            model.rooms_c,
             &[TUNING_HORIZON_S],
             rates.config(noise_c),
             8,
@@ -228,26 +239,37 @@ pub fn horizon_scores(
             m.plant,
             holdout,
             ranges,
-            m.holdout_rooms_c,
+            m.rooms_c,
             &HORIZONS_S,
             rates.config(noise_c),
             2,
         );
         (rates, scores)
     };
-    let ((nominal_observer, a), (improved_observer, b)) = (score(nominal), score(improved));
+    // The two models side by side (the machine this runs on has two cores or more).
+    let ((nominal_observer, a), (improved_observer, b)) = std::thread::scope(|s| {
+        let first = s.spawn(|| score(nominal));
+        let second = score(improved);
+        let first = first
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (first, second)
+    });
     Predictions {
         nominal_observer,
         improved_observer,
         horizons: HORIZONS_S
             .iter()
             .zip(a.iter().zip(&b))
-            .map(|(&horizon_s, (&(nom, n), &(imp, _)))| HorizonScore {
-                horizon_s,
-                nominal_rmse_c: nom,
-                improved_rmse_c: imp,
-                predictions: n,
-            })
+            .map(
+                |(&horizon_s, (&(nom, n_nom), &(imp, n_imp)))| HorizonScore {
+                    horizon_s,
+                    nominal_rmse_c: nom,
+                    improved_rmse_c: imp,
+                    nominal_predictions: n_nom,
+                    improved_predictions: n_imp,
+                },
+            )
             .collect(),
     }
 }
@@ -284,18 +306,12 @@ mod tests {
                 2 => Action::FAN_ON,
                 _ => Action::heat_level(4),
             };
-            let a = action.actuation();
-            rows.push(RecordingRow {
-                t_s: k as f64 * 0.5,
-                setpoint_c: None,
-                action: Some(action),
-                duty_pct: a.duty_pct,
-                fan: a.fan,
-                temp_c: plant.measure().temp_c,
-                ambient_c: None,
-                true_temp_c: None,
-            });
-            plant.step(a, 0.5);
+            rows.push(RecordingRow::open_loop(
+                k as f64 * 0.5,
+                action,
+                plant.measure().temp_c,
+            ));
+            plant.step(action.actuation(), 0.5);
         }
         Trace::from_rows(&rows)
     }
@@ -352,8 +368,7 @@ mod tests {
         let nominal = PlantParams::nominal();
         let model = Scored {
             plant: &nominal,
-            fit_rooms_c: &[],
-            holdout_rooms_c: &[],
+            rooms_c: &[],
         };
         let rates = tune_observer(&model, &trace, noise_c);
         let wrong = prediction_rmse_c(
@@ -385,8 +400,7 @@ mod tests {
         let free_run = free_run_rmse_c(&model, &trace, 1600..2400);
         let scored = Scored {
             plant: &model,
-            fit_rooms_c: &[],
-            holdout_rooms_c: &[],
+            rooms_c: &[],
         };
         let rates = tune_observer(&scored, &trace, noise_c);
         assert!(
@@ -423,16 +437,40 @@ mod tests {
         assert!(heat_only > 2.0 * ahead, "{heat_only} vs {ahead}");
     }
 
+    /// Two recordings, the second in a room 3 °C warmer: each is filtered
+    /// from its own start in its own room, as if alone, and scored on its own range.
     #[test]
-    fn a_segments_room_offset_is_its_plants_room() {
+    fn each_segment_is_predicted_alone_in_its_own_room() {
         let model = lagged();
-        let mut truth = model.clone();
-        truth.environment.ambient_c += 3.0;
-        let trace = record(&truth, 5, 800, 60);
+        let mut warmer = model.clone();
+        warmer.environment.ambient_c += 3.0;
+        let first = record(&model, 5, 800, 60);
+        let second = record(&warmer, 6, 800, 50);
+        let both = first.clone().then(&second);
         let cfg = observer_for(0.05, 0.0, 0.0);
-        let told = prediction_rmse_c(&model, &trace, &[400..800], &[3.0], &[40.0], cfg, 1);
-        let right = prediction_rmse_c(&truth, &trace, &[400..800], &[], &[40.0], cfg, 1);
-        assert_eq!(told, right);
+        let together = prediction_rmse_c(
+            &model,
+            &both,
+            &[400..800, 1200..1600],
+            &[0.0, 3.0],
+            &[40.0],
+            cfg,
+            1,
+        );
+        let alone = |p: &PlantParams, t: &Trace| {
+            prediction_rmse_c(p, t, &[400..800], &[], &[40.0], cfg, 1)[0]
+        };
+        let (a, b) = (alone(&model, &first), alone(&warmer, &second));
+        assert_eq!(together[0].1, a.1 + b.1);
+        let pooled =
+            ((a.0 * a.0 * a.1 as f64 + b.0 * b.0 * b.1 as f64) / (a.1 + b.1) as f64).sqrt();
+        assert!(
+            (together[0].0 - pooled).abs() < 1e-9,
+            "{together:?} vs {pooled}"
+        );
+        // Without its room the second recording is predicted worse.
+        let roomless = prediction_rmse_c(&model, &both, &[1200..1600], &[], &[40.0], cfg, 1);
+        assert!(roomless[0].0 > 2.0 * b.0, "{roomless:?} vs {b:?}");
     }
 
     #[test]

@@ -170,18 +170,12 @@ mod tests {
         let mut rows = Vec::new();
         for k in 0..400 {
             let action = Action::from_index((k / hold) % 12).unwrap_or(Action::OFF);
-            let a = action.actuation();
-            rows.push(RecordingRow {
-                t_s: k as f64 * 0.5,
-                setpoint_c: None,
-                action: Some(action),
-                duty_pct: a.duty_pct,
-                fan: a.fan,
-                temp_c: plant.sensed_temp_c(),
-                ambient_c: None,
-                true_temp_c: None,
-            });
-            plant.step(a, 0.5);
+            rows.push(RecordingRow::open_loop(
+                k as f64 * 0.5,
+                action,
+                plant.sensed_temp_c(),
+            ));
+            plant.step(action.actuation(), 0.5);
         }
         rows
     }

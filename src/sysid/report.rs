@@ -211,7 +211,7 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         r.improved.rmse_c,
         r.improved.holdout_rmse_c
     );
-    if !r.prediction.horizons.is_empty() {
+    {
         let _ = writeln!(
             out,
             "Predicted from the model-predictive controller's observer (re-anchored on every \
@@ -224,8 +224,11 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         for h in &r.prediction.horizons {
             let _ = writeln!(
                 out,
-                "| {:.0} | {:.3} | {:.3} | {} |",
-                h.horizon_s, h.nominal_rmse_c, h.improved_rmse_c, h.predictions
+                "| {:.0} | {} | {} | {} |",
+                h.horizon_s,
+                c_or_dash(h.nominal_rmse_c),
+                c_or_dash(h.improved_rmse_c),
+                h.improved_predictions
             );
         }
         let rates = |o: &super::predict::ObserverRates| {
@@ -236,7 +239,8 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         };
         let _ = writeln!(
             out,
-            "\nThe observer's rates, chosen on the fitted part at 40 s: nominal {}; improved {}.\n",
+            "\nThe observer's rates, chosen on the fitted part at {:.0} s: nominal {}; improved {}.\n",
+            super::predict::TUNING_HORIZON_S,
             rates(&r.prediction.nominal_observer),
             rates(&r.prediction.improved_observer)
         );
@@ -387,4 +391,14 @@ pub fn write_all(a: &mut Analysis, dir: &Path) -> Result<(), ReportError> {
         &serde_json::to_string_pretty(&a.report)?,
     )?;
     Ok(())
+}
+
+/// A temperature to three decimals, or "–" where there was nothing to score
+/// (a recording too short for the horizon).
+pub fn c_or_dash(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "–".to_owned()
+    }
 }
