@@ -1249,7 +1249,9 @@ fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
     // With the coupling kept, check_recovery holds it to the generator's fan part.
     assert_named_alone_and_recovered(&a, &truth, EffectKind::SensorLag);
     assert!(params(&a, EffectKind::SensorLag).contains_key("air_coupling_fan_on_ratio"));
-    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::SensorLag, "air coupling");
+    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::SensorLag, "air coupling", |e| {
+        e.sensor_lag.is_some_and(|l| l.air_coupling().is_some())
+    });
     assert!(
         plain_held_out > 2.2 * a.report.noise_c
             && a.report.improved.holdout_rmse_c < 0.8 * plain_held_out,
@@ -1257,17 +1259,17 @@ fn a_bead_the_fan_blows_over_is_the_lags_richer_form() {
         a.report.improved.holdout_rmse_c
     );
     assert_held_out_below(&a, 2.0);
-    assert!(
-        improved_plant(&a)
-            .effects
-            .sensor_lag
-            .is_some_and(|l| l.air_coupling().is_some())
-    );
 }
 
-/// The one richer form tried is `form` of `effect`, kept, and its finding
-/// says so; the held-out RMSE of the plain form it was judged against.
-fn the_richer_form_is_kept(a: &Analysis, effect: EffectKind, form: &str) -> f64 {
+/// The one richer form tried is `form` of `effect`, kept, its finding says
+/// so, and the improved plant file has it (`in_plant`, on the file as every
+/// consumer loads it); the held-out RMSE of the plain form it was judged against.
+fn the_richer_form_is_kept(
+    a: &Analysis,
+    effect: EffectKind,
+    form: &str,
+    in_plant: impl Fn(&smagrip::plant::effects::Effects) -> bool,
+) -> f64 {
     let richer: Vec<_> = a
         .report
         .candidates
@@ -1277,6 +1279,10 @@ fn the_richer_form_is_kept(a: &Analysis, effect: EffectKind, form: &str) -> f64 
     assert_eq!(richer.len(), 1, "{richer:?}");
     assert!(richer[0].accepted && richer[0].effects == [effect] && richer[0].form == Some(form));
     assert_a_finding_says(a, &format!("In its richer form ({form}"));
+    assert!(
+        in_plant(&improved_plant(a).effects),
+        "{form} not in the plant file"
+    );
     richer[0].holdout_rmse_c / (1.0 - richer[0].holdout_gain)
 }
 
@@ -1297,17 +1303,12 @@ fn the_chambers_walls_are_kept_when_they_explain_its_slow_warming() {
     assert_named_alone_and_recovered(&a, &truth, EffectKind::EnclosureHeating);
     let p = params(&a, EffectKind::EnclosureHeating);
     assert!(p.contains_key("wall_heat_capacity_j_per_k"), "{p:?}");
-    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::EnclosureHeating, "walls");
+    let plain_held_out = the_richer_form_is_kept(&a, EffectKind::EnclosureHeating, "walls", |e| {
+        e.enclosure_heating.is_some_and(|c| c.wall().is_some())
+    });
     assert!(
         plain_held_out > 2.5 * a.report.noise_c,
         "the plain term held out {plain_held_out:.3} °C"
     );
     assert_held_out_below(&a, 1.5);
-    // The plant file has them, and loads.
-    assert!(
-        improved_plant(&a)
-            .effects
-            .enclosure_heating
-            .is_some_and(|e| e.wall().is_some())
-    );
 }

@@ -152,26 +152,23 @@ pub fn run(args: SysidArgs) -> anyhow::Result<()> {
             .as_ref()
             .map_or(String::new(), |p| format!(", plant file {p}"))
     );
-    {
-        use smagrip::sysid::report::c_or_dash;
-        let ahead: Vec<String> = r
-            .prediction
-            .horizons
-            .iter()
-            .map(|h| {
-                format!(
-                    "{:.0} s {} → {} °C",
-                    h.horizon_s,
-                    c_or_dash(h.nominal_rmse_c),
-                    c_or_dash(h.improved_rmse_c)
-                )
-            })
-            .collect();
-        println!(
-            "held out, predicted ahead from the MPC's observer (nominal → improved): {}",
-            ahead.join(", ")
-        );
-    }
+    let ahead: Vec<String> = r
+        .prediction
+        .horizons
+        .iter()
+        .map(|h| {
+            format!(
+                "{:.0} s {} → {} °C",
+                h.horizon_s,
+                smagrip::sysid::report::c_or_dash(h.nominal_rmse_c),
+                smagrip::sysid::report::c_or_dash(h.improved_rmse_c)
+            )
+        })
+        .collect();
+    println!(
+        "held out, predicted ahead from the MPC's observer (nominal → improved): {}",
+        ahead.join(", ")
+    );
     println!("analysis took {:.1} s", r.elapsed_s);
     Ok(())
 }

@@ -78,48 +78,34 @@ impl Default for MpcConfig {
 
 impl MpcConfig {
     pub fn validate(&self) -> Result<(), String> {
+        let own = [
+            ("horizon_s", self.horizon_s, 1.0, 600.0),
+            ("prediction_step_s", self.prediction_step_s, 0.05, 5.0),
+            ("switch_cost", self.switch_cost, 0.0, 1e6),
+            ("overshoot_weight", self.overshoot_weight, 0.0, 1e6),
+            ("overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
+            ("reference_time_s", self.reference_time_s, 0.0, 600.0),
+        ]
+        .map(|(field, v, lo, hi)| (format!("mpc.{field}"), v, lo, hi));
         let o = &self.observer;
-        for (field, v, lo, hi) in [
-            ("mpc.horizon_s", self.horizon_s, 1.0, 600.0),
-            ("mpc.prediction_step_s", self.prediction_step_s, 0.05, 5.0),
-            ("mpc.switch_cost", self.switch_cost, 0.0, 1e6),
-            ("mpc.overshoot_weight", self.overshoot_weight, 0.0, 1e6),
-            ("mpc.overshoot_margin_c", self.overshoot_margin_c, 0.0, 10.0),
-            ("mpc.reference_time_s", self.reference_time_s, 0.0, 600.0),
-            ("mpc.observer.spring_noise_c", o.spring_noise_c, 0.0, 10.0),
+        let observer = [
+            ("spring_noise_c", o.spring_noise_c, 0.0, 10.0),
+            ("enclosure_noise_c", o.enclosure_noise_c, 0.0, 10.0),
+            ("disturbance_noise_w", o.disturbance_noise_w, 0.0, 10.0),
+            ("initial_disturbance_w", o.initial_disturbance_w, 0.0, 100.0),
+            ("room_noise_c", o.room_noise_c, 0.0, 10.0),
+            ("initial_room_c", o.initial_room_c, 0.0, 50.0),
+            ("state_noise_scale", o.state_noise_scale, 0.0, 100.0),
+            // Unset: derived from the plant file, always valid.
             (
-                "mpc.observer.enclosure_noise_c",
-                o.enclosure_noise_c,
-                0.0,
-                10.0,
-            ),
-            (
-                "mpc.observer.disturbance_noise_w",
-                o.disturbance_noise_w,
-                0.0,
-                10.0,
-            ),
-            (
-                "mpc.observer.initial_disturbance_w",
-                o.initial_disturbance_w,
-                0.0,
-                100.0,
-            ),
-            ("mpc.observer.room_noise_c", o.room_noise_c, 0.0, 10.0),
-            ("mpc.observer.initial_room_c", o.initial_room_c, 0.0, 50.0),
-            (
-                "mpc.observer.state_noise_scale",
-                o.state_noise_scale,
-                0.0,
-                100.0,
-            ),
-            (
-                "mpc.observer.measurement_noise_c",
+                "measurement_noise_c",
                 o.measurement_noise_c.unwrap_or(0.1),
                 0.0,
                 10.0,
             ),
-        ] {
+        ]
+        .map(|(field, v, lo, hi)| (format!("mpc.observer.{field}"), v, lo, hi));
+        for (field, v, lo, hi) in own.into_iter().chain(observer) {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(format!("{field} = {v} (allowed {lo}–{hi})"));
             }

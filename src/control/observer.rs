@@ -96,10 +96,9 @@ pub struct Estimate {
 pub struct PlantObserver {
     cfg: ObserverConfig,
     params: PlantParams,
-    /// The model at the current estimate, commands in flight included.
+    /// The model at the current estimate, its disturbances and commands in
+    /// flight included.
     plant: Plant,
-    heat_w: f64,
-    room_c: f64,
     p: Mat,
     active: [bool; N],
     /// Index measured by the thermistor.
@@ -108,32 +107,34 @@ pub struct PlantObserver {
     primed: bool,
 }
 
-fn to_vec(x: &PlantState, heat_w: f64, room_c: f64) -> [f64; N] {
+/// The estimate as a vector: the model's state and its two disturbances,
+/// all held by the plant itself.
+fn to_vec(plant: &Plant) -> [f64; N] {
+    let x = plant.state();
     [
         x.spring_c,
         x.sensor_c,
         x.enclosure_c,
         x.fan_speed,
         x.austenite_fraction,
-        heat_w,
+        plant.unmodelled_heat_w(),
         x.wall_c,
-        room_c,
+        plant.room_offset_c(),
     ]
 }
 
-fn from_vec(v: &[f64; N]) -> (PlantState, f64, f64) {
-    (
-        PlantState {
-            spring_c: v[SPRING],
-            sensor_c: v[SENSOR],
-            enclosure_c: v[ENCLOSURE],
-            wall_c: v[WALL],
-            fan_speed: v[FAN].clamp(0.0, 1.0),
-            austenite_fraction: v[PHASE].clamp(0.0, 1.0),
-        },
-        v[HEAT],
-        v[ROOM],
-    )
+/// Put the estimate `v` into `plant` (commands in flight are kept).
+fn set_vec(plant: &mut Plant, v: &[f64; N]) {
+    plant.set_state(PlantState {
+        spring_c: v[SPRING],
+        sensor_c: v[SENSOR],
+        enclosure_c: v[ENCLOSURE],
+        wall_c: v[WALL],
+        fan_speed: v[FAN].clamp(0.0, 1.0),
+        austenite_fraction: v[PHASE].clamp(0.0, 1.0),
+    });
+    plant.set_unmodelled_heat_w(v[HEAT]);
+    plant.set_room_offset_c(v[ROOM]);
 }
 
 impl PlantObserver {
@@ -161,8 +162,6 @@ impl PlantObserver {
             cfg,
             plant: Plant::new(params.clone(), 0),
             params,
-            heat_w: 0.0,
-            room_c: 0.0,
             p: [[0.0; N]; N],
             active,
             measured: if lag { SENSOR } else { SPRING },
@@ -174,8 +173,6 @@ impl PlantObserver {
     /// Forget everything; the next measurement initialises the estimate.
     pub fn reset(&mut self) {
         self.plant = Plant::new(self.params.clone(), 0);
-        self.heat_w = 0.0;
-        self.room_c = 0.0;
         self.p = [[0.0; N]; N];
         self.primed = false;
     }
@@ -217,11 +214,8 @@ impl PlantObserver {
     #[allow(clippy::needless_range_loop)]
     fn initialise(&mut self, measured_c: f64) {
         self.plant = Plant::new(self.params.clone(), 0);
+        // A fresh plant: no unmodelled heat, no room offset.
         self.plant.set_temperature(measured_c);
-        self.heat_w = 0.0;
-        self.plant.set_unmodelled_heat_w(0.0);
-        self.room_c = 0.0;
-        self.plant.set_room_offset_c(0.0);
         let init_std = [
             1.0,
             0.5,
@@ -244,17 +238,14 @@ impl PlantObserver {
     /// The model's step from an estimate vector.
     fn step_from(&self, v: &[f64; N], actuation: Actuation, dt_s: f64) -> [f64; N] {
         let mut plant = self.plant.clone();
-        let (state, heat_w, room_c) = from_vec(v);
-        plant.set_state(state);
-        plant.set_unmodelled_heat_w(heat_w);
-        plant.set_room_offset_c(room_c);
+        set_vec(&mut plant, v);
         plant.step(actuation, dt_s);
-        to_vec(&plant.state(), heat_w, room_c)
+        to_vec(&plant)
     }
 
     #[allow(clippy::needless_range_loop)]
     fn predict(&mut self, actuation: Actuation, dt_s: f64) {
-        let x = to_vec(&self.plant.state(), self.heat_w, self.room_c);
+        let x = to_vec(&self.plant);
         // Jacobian by forward differences of the model's own step.
         let base = self.step_from(&x, actuation, dt_s);
         let eps = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-3, 1e-3];
@@ -312,7 +303,7 @@ impl PlantObserver {
     #[allow(clippy::needless_range_loop)]
     fn correct(&mut self, measured_c: f64) {
         let m = self.measured;
-        let mut x = to_vec(&self.plant.state(), self.heat_w, self.room_c);
+        let mut x = to_vec(&self.plant);
         let innovation = measured_c - x[m];
         let s = self.p[m][m] + self.r_c2;
         if s <= 0.0 || !s.is_finite() {
@@ -336,12 +327,7 @@ impl PlantObserver {
                 self.p[j][i] = v;
             }
         }
-        let (state, heat_w, room_c) = from_vec(&x);
-        self.plant.set_state(state);
-        self.heat_w = heat_w;
-        self.plant.set_unmodelled_heat_w(heat_w);
-        self.room_c = room_c;
-        self.plant.set_room_offset_c(room_c);
+        set_vec(&mut self.plant, &x);
     }
 
     /// The current estimate.
@@ -349,7 +335,7 @@ impl PlantObserver {
         Estimate {
             spring_c: self.plant.true_temp_c(),
             sensed_c: self.plant.sensed_temp_c(),
-            unmodelled_heat_w: self.heat_w,
+            unmodelled_heat_w: self.plant.unmodelled_heat_w(),
         }
     }
 

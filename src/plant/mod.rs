@@ -125,9 +125,19 @@ impl Plant {
         self.unmodelled_w = watts;
     }
 
+    /// The heat flow set by [`Plant::set_unmodelled_heat_w`] (W).
+    pub fn unmodelled_heat_w(&self) -> f64 {
+        self.unmodelled_w
+    }
+
     /// A room this much warmer than the plant file's and its effects say (°C).
     pub fn set_room_offset_c(&mut self, offset_c: f64) {
         self.room_offset_c = offset_c;
+    }
+
+    /// The offset set by [`Plant::set_room_offset_c`] (°C).
+    pub fn room_offset_c(&self) -> f64 {
+        self.room_offset_c
     }
 
     /// Heat flowing in from neighbouring chambers over the next steps (W).

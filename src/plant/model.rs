@@ -197,6 +197,17 @@ impl ThermalModel {
         }
     }
 
+    /// The air around the spring and its bead: the chamber's when it has one,
+    /// else the room's.
+    #[inline(always)]
+    fn air_c(e: &Effects, x: &PlantState, u: &PlantInput) -> f64 {
+        if e.enclosure_heating.is_some() {
+            x.enclosure_c
+        } else {
+            u.ambient_c
+        }
+    }
+
     /// Target of the austenite fraction at a temperature, given where it is.
     #[inline(always)]
     fn phase_target(l: &LatentHeat, temp_c: f64, xi: f64) -> f64 {
@@ -221,12 +232,8 @@ impl ThermalModel {
             let r = 1.0 + pd.resistance_temp_coeff_per_k * (x.spring_c - RESISTANCE_REFERENCE_C);
             joule_w /= r.max(0.1);
         }
-        let sink_c = if e.enclosure_heating.is_some() {
-            x.enclosure_c
-        } else {
-            u.ambient_c
-        };
-        let convection_w = -self.spring_conductance_w_per_k(x, u) * (x.spring_c - sink_c);
+        let convection_w =
+            -self.spring_conductance_w_per_k(x, u) * (x.spring_c - Self::air_c(e, x, u));
         let radiation_w = e.radiation.map_or(0.0, |r| {
             let t = x.spring_c + KELVIN_OFFSET;
             let a = u.ambient_c + KELVIN_OFFSET;
@@ -280,12 +287,7 @@ impl ThermalModel {
         if let Some(s) = e.sensor_lag.filter(|s| s.tau_s > 0.0) {
             let mut drive_c = x.spring_c - x.sensor_c;
             if let Some(a) = s.air_coupling() {
-                let air_c = if e.enclosure_heating.is_some() {
-                    x.enclosure_c
-                } else {
-                    u.ambient_c
-                };
-                drive_c += self.fan_level(x, u) * a * (air_c - x.sensor_c);
+                drive_c += self.fan_level(x, u) * a * (Self::air_c(e, x, u) - x.sensor_c);
             }
             rate.sensor_c_per_s = drive_c / s.tau_s;
         }

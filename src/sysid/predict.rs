@@ -71,11 +71,10 @@ pub fn prediction_rmse_c(
             .filter(|r| r.start >= segment.start && r.end <= segment.end)
             .collect();
         for k in segment.clone() {
-            let applied = (k > segment.start).then(|| actuation(k - 1));
-            let dt_s = if k > segment.start {
-                trace.t_s[k] - trace.t_s[k - 1]
-            } else {
-                0.0
+            // What acted over the period that ended at this reading.
+            let (applied, dt_s) = match k.checked_sub(1).filter(|&j| j >= segment.start) {
+                Some(j) => (Some(actuation(j)), trace.t_s[k] - trace.t_s[j]),
+                None => (None, 0.0),
             };
             observer.update_actuated(applied, dt_s, trace.measured_c[k]);
             let Some(range) = scored.iter().find(|r| r.contains(&k)) else {

@@ -211,40 +211,38 @@ pub fn markdown(a: &Analysis, plant_file: &str) -> String {
         r.improved.rmse_c,
         r.improved.holdout_rmse_c
     );
-    {
+    let _ = writeln!(
+        out,
+        "Predicted from the model-predictive controller's observer (re-anchored on every \
+         reading, the recorded actuations applied), the held-out reading some seconds ahead \
+         (noise {:.3} °C):\n\n\
+         | horizon (s) | calibrated nominal (°C) | improved (°C) | predictions |\n\
+         |---|---|---|---|",
+        r.noise_c
+    );
+    for h in &r.prediction.horizons {
         let _ = writeln!(
             out,
-            "Predicted from the model-predictive controller's observer (re-anchored on every \
-             reading, the recorded actuations applied), the held-out reading some seconds ahead \
-             (noise {:.3} °C):\n\n\
-             | horizon (s) | calibrated nominal (°C) | improved (°C) | predictions |\n\
-             |---|---|---|---|",
-            r.noise_c
-        );
-        for h in &r.prediction.horizons {
-            let _ = writeln!(
-                out,
-                "| {:.0} | {} | {} | {} |",
-                h.horizon_s,
-                c_or_dash(h.nominal_rmse_c),
-                c_or_dash(h.improved_rmse_c),
-                h.improved_predictions
-            );
-        }
-        let rates = |o: &super::predict::ObserverRates| {
-            format!(
-                "states × {}, room {} °C/√s, unmodelled heat {} W/√s",
-                o.state_noise_scale, o.room_noise_c, o.disturbance_noise_w
-            )
-        };
-        let _ = writeln!(
-            out,
-            "\nThe observer's rates, chosen on the fitted part at {:.0} s: nominal {}; improved {}.\n",
-            super::predict::TUNING_HORIZON_S,
-            rates(&r.prediction.nominal_observer),
-            rates(&r.prediction.improved_observer)
+            "| {:.0} | {} | {} | {} |",
+            h.horizon_s,
+            c_or_dash(h.nominal_rmse_c),
+            c_or_dash(h.improved_rmse_c),
+            h.improved_predictions
         );
     }
+    let rates = |o: &super::predict::ObserverRates| {
+        format!(
+            "states × {}, room {} °C/√s, unmodelled heat {} W/√s",
+            o.state_noise_scale, o.room_noise_c, o.disturbance_noise_w
+        )
+    };
+    let _ = writeln!(
+        out,
+        "\nThe observer's rates, chosen on the fitted part at {:.0} s: nominal {}; improved {}.\n",
+        super::predict::TUNING_HORIZON_S,
+        rates(&r.prediction.nominal_observer),
+        rates(&r.prediction.improved_observer)
+    );
     let _ = writeln!(
         out,
         "![measured vs nominal vs improved](trajectories.svg)\n\n\
