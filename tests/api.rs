@@ -387,7 +387,22 @@ async fn grasp_jobs_run_end_to_end_and_can_be_cancelled() {
     for _ in 0..600 {
         job = s.get_json(&format!("/api/v1/grasp-jobs/{id}")).await;
         if job["state"] == "running" {
-            assert_eq!(s.get_json("/api/v1/status").await["state"], "grasping");
+            let status = s.get_json("/api/v1/status").await["state"].clone();
+            if status != "grasping" {
+                // The job may have ended between the two reads (CI saw
+                // "regulating" once): then its own record leaves "running"
+                // within moments; a job that runs on is the bug.
+                let mut ended = false;
+                for _ in 0..40 {
+                    let again = s.get_json(&format!("/api/v1/grasp-jobs/{id}")).await;
+                    if again["state"] != "running" {
+                        ended = true;
+                        break;
+                    }
+                    tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+                }
+                assert!(ended, "status {status} while the job runs");
+            }
         }
         if job["state"] != "queued" && job["state"] != "running" {
             break;
