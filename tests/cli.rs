@@ -167,6 +167,51 @@ fn errors_say_each_cause_once_and_redirected_logs_carry_no_colour_codes() {
     );
 }
 
+/// `synth --candidate-forms` refuses, naming it, an effect it has no candidate form for.
+#[test]
+fn synth_names_an_effect_without_a_candidate_form() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("r.csv");
+    let out = smagrip(&[
+        "synth",
+        "--effects",
+        "latent_heat,sensor_lag",
+        "--candidate-forms",
+        "sensor_lag,latent_heat",
+        "--minutes",
+        "2",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--candidate-forms: latent_heat has no candidate-form version"),
+        "{err}"
+    );
+    assert!(!csv.exists());
+    let out = smagrip(&[
+        "synth",
+        "--effects",
+        "latent_heat,sensor_lag",
+        "--candidate-forms",
+        "sensor_lag",
+        "--minutes",
+        "2",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let key: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("r.truth.json")).unwrap())
+            .unwrap();
+    assert_eq!(key["candidate_forms"], serde_json::json!(["sensor_lag"]));
+}
+
 /// `excite` writes the experiment a sysid report asks for; `run --schedule`
 /// plays it (open-loop rows carry no setpoint) and stops when it ends;
 /// `synth --schedule` drives the concealed plant with it.

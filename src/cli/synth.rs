@@ -40,6 +40,12 @@ pub struct SynthArgs {
         allow_negative_numbers = true
     )]
     pub room_offset_c: f64,
+    /// Diagnostic: draw these hidden effects in the form `sysid` fits instead of the
+    /// generator's own law (sensor_lag, actuation_delay, enclosure_heating, fan_dynamics,
+    /// ambient_drift, radiation, power_dependence), to tell a term's form from the search
+    /// (docs/sysid.md, "Form or search"). Not proof data: the proof is laws sysid lacks.
+    #[arg(long, value_name = "LIST")]
+    pub candidate_forms: Option<String>,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
@@ -63,8 +69,19 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         "--room-offset-c must be within ±15 °C, got {}",
         args.room_offset_c
     );
+    let candidate_forms = match &args.candidate_forms {
+        Some(list) => {
+            let kinds = EffectKind::parse_list(list)
+                .map_err(|e| anyhow::anyhow!("--candidate-forms: {e}"))?;
+            smagrip::synth::truth::check_candidate_forms(&kinds)
+                .map_err(|e| anyhow::anyhow!("--candidate-forms: {e}"))?;
+            kinds
+        }
+        None => Vec::new(),
+    };
     let cfg = SynthConfig {
         session: args.session,
+        candidate_forms,
         room_offset_c: args.room_offset_c,
         ventilated_chamber: args.ventilated_chamber,
         experiment,

@@ -43,6 +43,9 @@ pub struct SynthConfig {
     /// This session's room is this much warmer than the plant's draw, °C
     /// (the same gripper on another day).
     pub room_offset_c: f64,
+    /// Hidden effects drawn in the form sysid fits, not the generator's law
+    /// ([`TruthSpec::in_candidate_form`]; `synth --candidate-forms`).
+    pub candidate_forms: Vec<EffectKind>,
 }
 
 impl SynthConfig {
@@ -56,6 +59,7 @@ impl SynthConfig {
             ventilated_chamber: false,
             experiment: None,
             room_offset_c: 0.0,
+            candidate_forms: Vec::new(),
         }
     }
 }
@@ -76,6 +80,7 @@ const EXCITATION_CEILING_C: f64 = crate::experiment::DEFAULT_CEILING_C;
 pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     let mut spec = TruthSpec::draw(&cfg.effects, cfg.seed);
     spec.base.environment.ambient_c += cfg.room_offset_c;
+    spec.in_candidate_form(&cfg.candidate_forms);
     if let Some(e) = spec.hidden.enclosure_heating.as_mut() {
         e.ventilated = cfg.ventilated_chamber;
     }

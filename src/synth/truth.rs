@@ -151,6 +151,10 @@ pub struct TruthSpec {
     pub effects: Vec<EffectKind>,
     pub base: PlantParams,
     pub hidden: HiddenEffects,
+    /// Hidden effects drawn in the form `sysid` fits instead of the
+    /// generator's own law ([`TruthSpec::in_candidate_form`]): a diagnostic.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub candidate_forms: Vec<EffectKind>,
 }
 
 fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
@@ -253,7 +257,67 @@ impl TruthSpec {
             effects,
             base,
             hidden,
+            candidate_forms: Vec::new(),
         }
+    }
+
+    /// Draw `kinds` in (nearly) the form `sysid`'s candidate fits instead of
+    /// the generator's law, each from the parameters the seed drew: a one-stage
+    /// lag (the bead's contact; no housing, no air coupling), a delay without
+    /// jitter (its mean), one lumped chamber (air and walls as one mass, the
+    /// conductances in series), `h` linear in the fan's speed, a room rising
+    /// linearly at the sine's initial rate, a constant emissivity to the air,
+    /// and the resistance's linear coefficient alone.
+    ///
+    /// This is not the proof of the tool — the proof is that it finds laws it
+    /// does not have — but the diagnostic that tells a term's form from the
+    /// search: what the generator's laws cost against what the search misses
+    /// (docs/sysid.md, "Form or search"). `latent_heat` and `room_cycle` have
+    /// no such version (a cosine against linear ramps, a sine against a
+    /// triangle): they are left in the generator's law, and
+    /// [`check_candidate_forms`] is what refuses them on a command line.
+    pub fn in_candidate_form(&mut self, kinds: &[EffectKind]) {
+        for &kind in kinds {
+            if check_candidate_forms(&[kind]).is_err() {
+                continue;
+            }
+            let h = &mut self.hidden;
+            match kind {
+                EffectKind::SensorLag | EffectKind::EnclosureHeating | EffectKind::AmbientDrift => {
+                }
+                EffectKind::ActuationDelay => {
+                    if let Some(d) = h.actuation_delay.as_mut() {
+                        d.base_s += d.jitter_s / 2.0;
+                        d.jitter_s = 0.0;
+                    }
+                }
+                EffectKind::FanDynamics => {
+                    if let Some(f) = h.fan_dynamics.as_mut() {
+                        f.exponent = 1.0;
+                    }
+                }
+                EffectKind::Radiation => {
+                    if let Some(r) = h.radiation.as_mut() {
+                        r.per_k = 0.0;
+                        r.walls_below_air_c = 0.0;
+                    }
+                }
+                EffectKind::PowerDependence => {
+                    if let Some(r) = h.power_dependence.as_mut() {
+                        r.austenite_ratio = 1.0;
+                    }
+                }
+                EffectKind::LatentHeat | EffectKind::RoomCycle => continue,
+            }
+            if !self.candidate_forms.contains(&kind) {
+                self.candidate_forms.push(kind);
+            }
+        }
+        self.candidate_forms.sort();
+    }
+
+    fn in_candidate_form_of(&self, kind: EffectKind) -> bool {
+        self.candidate_forms.contains(&kind)
     }
 }
 
@@ -281,6 +345,20 @@ fn cosine(t: f64, lo: f64, hi: f64) -> (f64, f64) {
     }
 }
 
+/// `Err` naming the first of `kinds` that [`TruthSpec::in_candidate_form`]
+/// cannot draw in its candidate's form.
+pub fn check_candidate_forms(kinds: &[EffectKind]) -> Result<(), String> {
+    match kinds
+        .iter()
+        .find(|k| matches!(k, EffectKind::LatentHeat | EffectKind::RoomCycle))
+    {
+        Some(kind) => Err(format!(
+            "{kind} has no candidate-form version in the generator: its law and the candidate's differ in shape, not in a parameter"
+        )),
+        None => Ok(()),
+    }
+}
+
 /// A running concealed-effect plant.
 #[derive(Debug, Clone)]
 pub struct TruthPlant {
@@ -299,6 +377,10 @@ pub struct TruthPlant {
     wander_c: f64,
     pending: VecDeque<(f64, Actuation)>,
     acting: Actuation,
+    /// [`TruthSpec::candidate_forms`] of the laws that are branches, not parameters.
+    one_stage_lag: bool,
+    lumped_chamber: bool,
+    linear_room: bool,
 }
 
 impl TruthPlant {
@@ -324,6 +406,9 @@ impl TruthPlant {
                 duty_pct: 0.0,
                 fan: false,
             },
+            one_stage_lag: spec.in_candidate_form_of(EffectKind::SensorLag),
+            lumped_chamber: spec.in_candidate_form_of(EffectKind::EnclosureHeating),
+            linear_room: spec.in_candidate_form_of(EffectKind::AmbientDrift),
             spec,
         };
         plant.austenite = plant
@@ -348,9 +433,14 @@ impl TruthPlant {
 
     pub fn ambient_c(&self) -> f64 {
         let base = self.spec.base.environment.ambient_c;
+        let linear = self.linear_room;
         let drift = self.spec.hidden.ambient_drift.map_or(0.0, |r| {
-            r.amplitude_c
-                * ((2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin() - r.phase_rad.sin())
+            if linear {
+                r.amplitude_c * 2.0 * PI / r.period_s * r.phase_rad.cos() * self.t_s
+            } else {
+                r.amplitude_c
+                    * ((2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin() - r.phase_rad.sin())
+            }
         });
         let cycle = self.spec.hidden.room_cycle.map_or(0.0, |r| {
             r.amplitude_c * (2.0 * PI * self.t_s / r.period_s + r.phase_rad).sin()
@@ -462,7 +552,15 @@ impl TruthPlant {
         let c1 = c_spring + self.apparent_extra(q1, t_pred);
         let t_new = self.spring_c + h * 0.5 * (q0 / c0 + q1 / c1);
 
-        if let Some(e) = enclosure {
+        if let (Some(e), true) = (enclosure, self.lumped_chamber) {
+            let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
+            let g = 1.0
+                / (1.0 / e.air_to_wall_w_per_k
+                    + 1.0 / e.wall_w_per_k
+                    + 1.0 / e.wall_to_room_w_per_k);
+            self.air_c += h * (from_spring - g * (self.air_c - ambient))
+                / (e.air_heat_capacity_j_per_k + e.wall_heat_capacity_j_per_k);
+        } else if let Some(e) = enclosure {
             let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
             let node_c = e.wall_heat_capacity_j_per_k / 3.0;
             let g_inner = 3.0 * e.wall_w_per_k;
@@ -492,7 +590,10 @@ impl TruthPlant {
             };
             self.fan_speed += (target - self.fan_speed) * (1.0 - (-h / tau).exp());
         }
-        if let Some(s) = self.spec.hidden.sensor_lag {
+        if let (Some(s), true) = (self.spec.hidden.sensor_lag, self.one_stage_lag) {
+            self.bead_c += (self.spring_c - self.bead_c) * (1.0 - (-h / s.bead_tau_s).exp());
+            self.housing_c = self.bead_c;
+        } else if let Some(s) = self.spec.hidden.sensor_lag {
             let air_tau = if self.acting.fan {
                 s.air_tau_fan_on_s
             } else {
@@ -623,5 +724,141 @@ mod tests {
             2.0,
         );
         assert!(p.element_c() < p.true_temp_c() - 1.0);
+    }
+
+    /// The all-eight sessions of seeds 1–3 (40 minutes, `synth`'s excitation)
+    /// and what a perfect deterministic model of them would leave held out
+    /// (the last 30 %): the recorded actuations replayed through the
+    /// generator's own laws and parameters, with the delay at its mean and no
+    /// electronics wander or noise. It leaves the white noise, the wander
+    /// and the jitter, so it sits above the noise, and `sysid`'s ≤ 2× the noise
+    /// (issue #12) is within reach of a model with every law right. (Replayed
+    /// with the session's own jitter and wander, it leaves the white noise.)
+    #[test]
+    fn a_perfect_model_holds_all_eight_out_above_the_noise_and_within_twice_it() {
+        use crate::synth::{SynthConfig, generate};
+        let rms = |a: &[f64], b: &[f64]| {
+            (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+        };
+        for seed in 1..=3 {
+            let all_eight = EffectKind::ALL
+                .into_iter()
+                .filter(|e| *e != EffectKind::RoomCycle)
+                .collect();
+            let cfg = SynthConfig::new(all_eight, seed, 40.0);
+            let (recording, spec) = generate(&cfg);
+            let noise_c = spec.base.sensor.noise_std_c;
+            let session_seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(cfg.session);
+            // The same random numbers as the session: its very jitter.
+            let mut same = TruthPlant::new(spec.clone(), session_seed);
+            let mut mean_delay = spec.clone();
+            mean_delay.in_candidate_form(&[EffectKind::ActuationDelay]);
+            let mut perfect = TruthPlant::new(mean_delay, 7);
+            let (mut read, mut with_jitter, mut floor) = (Vec::new(), Vec::new(), Vec::new());
+            for row in &recording.rows {
+                read.push(row.temp_c);
+                with_jitter.push(same.element_c() + same.wander_c);
+                floor.push(perfect.element_c());
+                let _ = same.measure();
+                let act = Actuation {
+                    duty_pct: row.duty_pct,
+                    fan: row.fan,
+                };
+                same.step(act, cfg.period_s);
+                perfect.step(act, cfg.period_s);
+            }
+            let h = (read.len() as f64 * 0.7) as usize;
+            let white = rms(&read[h..], &with_jitter[h..]);
+            let perfect_c = rms(&read[h..], &floor[h..]);
+            println!(
+                "all eight, seed {seed}: held out, perfect model {perfect_c:.3} °C; the noise alone {white:.3} °C"
+            );
+            assert!(white < 1.1 * noise_c, "seed {seed}: {white}");
+            assert!(
+                perfect_c > 1.3 * noise_c && perfect_c < 2.0 * noise_c,
+                "seed {seed}: {perfect_c} against {noise_c}"
+            );
+        }
+    }
+
+    /// `in_candidate_form` draws each law as the candidate sysid fits, from the
+    /// seed's own parameters, and leaves the two it has no such form for.
+    #[test]
+    fn candidate_forms_are_the_candidates_laws_on_the_seeds_parameters() {
+        let kinds = [
+            EffectKind::SensorLag,
+            EffectKind::ActuationDelay,
+            EffectKind::AmbientDrift,
+            EffectKind::LatentHeat,
+        ];
+        let drawn = TruthSpec::draw(&kinds, 4);
+        let mut spec = drawn.clone();
+        spec.in_candidate_form(&kinds);
+        assert_eq!(
+            spec.candidate_forms,
+            vec![
+                EffectKind::SensorLag,
+                EffectKind::ActuationDelay,
+                EffectKind::AmbientDrift
+            ]
+        );
+        let (d0, d) = (
+            drawn.hidden.actuation_delay.expect("drawn"),
+            spec.hidden.actuation_delay.expect("drawn"),
+        );
+        assert_eq!(d.jitter_s, 0.0);
+        assert!((d.base_s - (d0.base_s + d0.jitter_s / 2.0)).abs() < 1e-12);
+        let err = check_candidate_forms(&[EffectKind::Radiation, EffectKind::LatentHeat])
+            .expect_err("latent heat has no candidate form");
+        assert!(err.starts_with("latent_heat"), "{err}");
+        assert!(check_candidate_forms(&[EffectKind::Radiation]).is_ok());
+
+        // One-stage lag (the bead's contact alone) and a linear room: after a
+        // heating step the reading is the spring filtered once, and the room
+        // rises at the sine's initial rate.
+        let lag = spec.hidden.sensor_lag.expect("drawn");
+        let room = spec.hidden.ambient_drift.expect("drawn");
+        let spec = TruthSpec {
+            hidden: HiddenEffects {
+                latent_heat: None,
+                actuation_delay: None,
+                ..spec.hidden
+            },
+            ..spec
+        };
+        let base_c = spec.base.environment.ambient_c;
+        let (mut one, mut two) = (
+            TruthPlant::new(spec.clone(), 1),
+            TruthPlant::new(
+                TruthSpec {
+                    candidate_forms: Vec::new(),
+                    ..spec
+                },
+                1,
+            ),
+        );
+        let mut filtered = one.true_temp_c();
+        let (mut worst_one, mut worst_two) = (0.0f64, 0.0f64);
+        for _ in 0..400 {
+            let heat = Actuation {
+                duty_pct: 80.0,
+                fan: false,
+            };
+            let spring_before = one.true_temp_c();
+            one.step(heat, 0.05);
+            two.step(heat, 0.05);
+            let spring = 0.5 * (spring_before + one.true_temp_c());
+            filtered += (spring - filtered) * (1.0 - (-0.05 / lag.bead_tau_s).exp());
+            worst_one = worst_one.max((one.element_c() - filtered).abs());
+            worst_two = worst_two.max((two.element_c() - filtered).abs());
+        }
+        assert!(
+            worst_one < 0.02,
+            "one stage: {worst_one} °C off a first-order lag"
+        );
+        assert!(worst_two > 0.1, "two stages: {worst_two} °C off it");
+        let rate_c_per_s = room.amplitude_c * 2.0 * PI / room.period_s * room.phase_rad.cos();
+        assert!((one.ambient_c() - base_c - rate_c_per_s * one.t_s()).abs() < 1e-9);
+        assert!((two.ambient_c() - one.ambient_c()).abs() > 0.0);
     }
 }

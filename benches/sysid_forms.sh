@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Form or search (docs/sysid.md): all eight effects with one of the generator's laws drawn in the
+# form sysid fits (`synth --candidate-forms`), or all seven that have one, then `smagrip sysid`;
+# one tab-separated line each:
+#   forms, seed, held-out RMSE improved, × noise, fit RMSE, named
+#
+#   SEEDS="1 2" bash benches/sysid_forms.sh [SMAGRIP_BINARY] [WORK_DIR] > forms.tsv
+#
+# About 10 s per line on 2 cores (release build).
+set -euo pipefail
+BIN=${1:-target/release/smagrip}
+WORK=${2:-target/sysid-forms}
+mkdir -p "$WORK"
+ALL=sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
+SEVEN=sensor_lag,actuation_delay,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
+for forms in none sensor_lag actuation_delay enclosure_heating fan_dynamics ambient_drift radiation \
+  power_dependence "$SEVEN"; do
+  for s in ${SEEDS:-1 2}; do
+    f="$WORK/$(echo "$forms" | tr , +)-$s.csv"
+    [ -f "$f" ] || "$BIN" synth --effects "$ALL" --seed "$s" --minutes 40 \
+      $([ "$forms" = none ] || echo --candidate-forms "$forms") --out "$f" >/dev/null 2>&1
+    "$BIN" sysid --recording "$f" --json 2>/dev/null | python3 -c '
+import json, sys
+forms, s = sys.argv[1], sys.argv[2]
+j = json.load(sys.stdin)
+i = j["improved"]
+label = "all seven" if forms.count(",") == 6 else forms
+print("\t".join([label, s, "%.3f" % i["holdout_rmse_c"], "%.1f" % (i["holdout_rmse_c"] / j["noise_c"]),
+                 "%.3f" % i["rmse_c"], "%d: %s" % (len(i["effects"]), ",".join(i["effects"]))]))
+' "$forms" "$s"
+  done
+done
