@@ -5,20 +5,25 @@
 #   forms, seed, held-out RMSE improved, × noise, fit RMSE, named
 #
 #   SEEDS="1 2" bash benches/sysid_forms.sh [SMAGRIP_BINARY] [WORK_DIR] > forms.tsv
+#   EFFECTS=<list>    hide these instead of all eight
+#   FORMS="a b,c"     the form lists to run instead of each one and all seven
+#   WITHOUT_WANDER=1  leave out the electronics' slow wander (synth --without-wander);
+#                     use another WORK_DIR, the recordings differ
 #
 # About 10 s per line on 2 cores (release build).
 set -euo pipefail
 BIN=${1:-target/release/smagrip}
 WORK=${2:-target/sysid-forms}
 mkdir -p "$WORK"
-ALL=sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
+ALL=${EFFECTS:-sensor_lag,actuation_delay,latent_heat,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence}
 SEVEN=sensor_lag,actuation_delay,enclosure_heating,fan_dynamics,ambient_drift,radiation,power_dependence
-for forms in none sensor_lag actuation_delay enclosure_heating fan_dynamics ambient_drift radiation \
-  power_dependence "$SEVEN"; do
+for forms in ${FORMS:-none sensor_lag actuation_delay enclosure_heating fan_dynamics ambient_drift radiation \
+  power_dependence $SEVEN}; do
   for s in ${SEEDS:-1 2}; do
     f="$WORK/$(echo "$forms" | tr , +)-$s.csv"
     [ -f "$f" ] || "$BIN" synth --effects "$ALL" --seed "$s" --minutes 40 \
-      $([ "$forms" = none ] || echo --candidate-forms "$forms") --out "$f" >/dev/null 2>&1
+      $([ "$forms" = none ] || echo --candidate-forms "$forms") ${WITHOUT_WANDER:+--without-wander} \
+      --out "$f" >/dev/null 2>&1
     "$BIN" sysid --recording "$f" --json 2>/dev/null | python3 -c '
 import json, sys
 forms, s = sys.argv[1], sys.argv[2]

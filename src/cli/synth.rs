@@ -46,6 +46,10 @@ pub struct SynthArgs {
     /// (docs/sysid.md, "Form or search"). Not proof data: the proof is laws sysid lacks.
     #[arg(long, value_name = "LIST")]
     pub candidate_forms: Option<String>,
+    /// Diagnostic: leave out the thermistor electronics' slow wander (±0.04 °C over minutes,
+    /// which the noise estimate does not see; docs/sysid.md, "Form or search").
+    #[arg(long)]
+    pub without_wander: bool,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
@@ -82,6 +86,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     let cfg = SynthConfig {
         session: args.session,
         candidate_forms,
+        without_wander: args.without_wander,
         room_offset_c: args.room_offset_c,
         ventilated_chamber: args.ventilated_chamber,
         experiment,

@@ -46,6 +46,9 @@ pub struct SynthConfig {
     /// Hidden effects drawn in the form sysid fits, not the generator's law
     /// ([`TruthSpec::in_candidate_form`]; `synth --candidate-forms`).
     pub candidate_forms: Vec<EffectKind>,
+    /// The thermistor electronics' slow wander is left out (`synth --without-wander`):
+    /// a diagnostic, like `candidate_forms`.
+    pub without_wander: bool,
 }
 
 impl SynthConfig {
@@ -60,6 +63,7 @@ impl SynthConfig {
             experiment: None,
             room_offset_c: 0.0,
             candidate_forms: Vec::new(),
+            without_wander: false,
         }
     }
 }
@@ -81,6 +85,9 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     let mut spec = TruthSpec::draw(&cfg.effects, cfg.seed);
     spec.base.environment.ambient_c += cfg.room_offset_c;
     spec.in_candidate_form(&cfg.candidate_forms);
+    if cfg.without_wander {
+        spec.electronics_wander_step_c = 0.0;
+    }
     if let Some(e) = spec.hidden.enclosure_heating.as_mut() {
         e.ventilated = cfg.ventilated_chamber;
     }

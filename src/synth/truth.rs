@@ -155,7 +155,20 @@ pub struct TruthSpec {
     /// generator's own law ([`TruthSpec::in_candidate_form`]): a diagnostic.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub candidate_forms: Vec<EffectKind>,
+    /// The thermistor electronics' slow wander, added to every reading: an
+    /// AR(1) offset with this standard deviation per control period
+    /// ([`WANDER_STEP_C`]; 0 with `synth --without-wander`, a diagnostic) and
+    /// [`WANDER_POLE`] from one period to the next.
+    pub electronics_wander_step_c: f64,
 }
+
+/// The electronics' wander per control period (0.5 s), °C: with
+/// [`WANDER_POLE`] a stationary ±0.04 °C that changes over minutes
+/// (correlation time ≈ 100 s). The noise estimate from second differences
+/// does not see it.
+pub const WANDER_STEP_C: f64 = 0.004;
+/// The wander's AR(1) pole per control period.
+pub const WANDER_POLE: f64 = 0.995;
 
 fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
     rng.random_range(lo..=hi)
@@ -258,6 +271,7 @@ impl TruthSpec {
             base,
             hidden,
             candidate_forms: Vec::new(),
+            electronics_wander_step_c: WANDER_STEP_C,
         }
     }
 
@@ -390,8 +404,8 @@ impl TruthPlant {
         let mut plant = TruthPlant {
             sensor,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            electronics_wander: Normal::new(0.0, 0.004)
-                .expect("a constant, valid standard deviation"),
+            electronics_wander: Normal::new(0.0, spec.electronics_wander_step_c.max(0.0))
+                .unwrap_or_else(|_| Normal::new(0.0, WANDER_STEP_C).expect("a valid constant")),
             t_s: 0.0,
             spring_c: ambient,
             bead_c: ambient,
@@ -481,7 +495,7 @@ impl TruthPlant {
             self.substep(h);
         }
         let step = self.electronics_wander.sample(&mut self.rng);
-        self.wander_c = 0.995 * self.wander_c + step;
+        self.wander_c = WANDER_POLE * self.wander_c + step;
     }
 
     fn heater_w(&self, t: f64) -> f64 {
@@ -860,5 +874,39 @@ mod tests {
         let rate_c_per_s = room.amplitude_c * 2.0 * PI / room.period_s * room.phase_rad.cos();
         assert!((one.ambient_c() - base_c - rate_c_per_s * one.t_s()).abs() < 1e-9);
         assert!((two.ambient_c() - one.ambient_c()).abs() > 0.0);
+    }
+
+    /// The electronics' wander is a slow offset on the reading (its lag-1
+    /// autocorrelation, with the white noise, ≈ 0.4), and `without_wander`
+    /// leaves white noise alone.
+    #[test]
+    fn the_electronics_wander_is_slow_and_can_be_left_out() {
+        let lag1 = |spec: TruthSpec| {
+            let mut p = TruthPlant::new(spec, 3);
+            let off = Actuation {
+                duty_pct: 0.0,
+                fan: false,
+            };
+            let d: Vec<f64> = (0..4000)
+                .map(|_| {
+                    let (_, read) = p.measure();
+                    let e = read - p.element_c();
+                    p.step(off, 0.5);
+                    e
+                })
+                .collect();
+            let m = d.iter().sum::<f64>() / d.len() as f64;
+            let var: f64 = d.iter().map(|x| (x - m).powi(2)).sum();
+            d.windows(2).map(|w| (w[0] - m) * (w[1] - m)).sum::<f64>() / var
+        };
+        let spec = TruthSpec::draw(&[], 5);
+        assert_eq!(spec.electronics_wander_step_c, WANDER_STEP_C);
+        let with = lag1(spec.clone());
+        let without = lag1(TruthSpec {
+            electronics_wander_step_c: 0.0,
+            ..spec
+        });
+        assert!(with > 0.25, "{with}");
+        assert!(without.abs() < 0.1, "{without}");
     }
 }
