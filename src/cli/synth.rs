@@ -47,7 +47,7 @@ pub struct SynthArgs {
     #[arg(long, value_name = "LIST")]
     pub candidate_forms: Option<String>,
     /// Diagnostic: leave out the thermistor electronics' slow wander (±0.04 °C over minutes,
-    /// which the noise estimate does not see; docs/sysid.md, "Form or search").
+    /// which the noise estimate does not see; docs/sysid.md, "The electronics' wander").
     #[arg(long)]
     pub without_wander: bool,
     /// Canonical CSV to write; the answer key goes beside it as FILE.truth.json.

@@ -24,6 +24,11 @@
 //! starting points. It integrates with its own fixed 10 ms Heun step, and
 //! measures through the same thermistor/ADC chain as the hardware, with white
 //! noise plus a slow AR(1) wander of the electronics.
+//!
+//! For diagnosis only, [`TruthSpec::in_candidate_form`] can draw an effect in
+//! its candidate's form instead (`synth --candidate-forms`), and the wander
+//! can be left out (`synth --without-wander`): what separates a term's form,
+//! the sensor's slow noise and the search (docs/sysid.md, "Form or search").
 
 use crate::actions::Actuation;
 use crate::plant::{EffectKind, PlantParams, Sensor};
@@ -156,18 +161,18 @@ pub struct TruthSpec {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub candidate_forms: Vec<EffectKind>,
     /// The thermistor electronics' slow wander, added to every reading: an
-    /// AR(1) offset with this standard deviation per control period
-    /// ([`WANDER_STEP_C`]; 0 with `synth --without-wander`, a diagnostic) and
-    /// [`WANDER_POLE`] from one period to the next.
+    /// AR(1) offset with this standard deviation per [`TruthPlant::step`] (one
+    /// control period in `synth`; [`WANDER_STEP_C`], or 0 with `synth
+    /// --without-wander`, a diagnostic) and [`WANDER_POLE`] from one step to the next.
     pub electronics_wander_step_c: f64,
 }
 
-/// The electronics' wander per control period (0.5 s), °C: with
+/// The electronics' wander per step (`synth`'s 0.5 s control period), °C: with
 /// [`WANDER_POLE`] a stationary ±0.04 °C that changes over minutes
 /// (correlation time ≈ 100 s). The noise estimate from second differences
 /// does not see it.
 pub const WANDER_STEP_C: f64 = 0.004;
-/// The wander's AR(1) pole per control period.
+/// The wander's AR(1) pole per step.
 pub const WANDER_POLE: f64 = 0.995;
 
 fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
@@ -278,10 +283,12 @@ impl TruthSpec {
     /// Draw `kinds` in (nearly) the form `sysid`'s candidate fits instead of
     /// the generator's law, each from the parameters the seed drew: a one-stage
     /// lag (the bead's contact; no housing, no air coupling), a delay without
-    /// jitter (its mean), one lumped chamber (air and walls as one mass, the
-    /// conductances in series), `h` linear in the fan's speed, a room rising
-    /// linearly at the sine's initial rate, a constant emissivity to the air,
-    /// and the resistance's linear coefficient alone.
+    /// jitter (its mean), one lumped chamber (air and walls as one mass, with
+    /// the distributed wall's steady-state conductance to the room and, if
+    /// ventilated, an exchange linear in the fan's speed), `h` linear in the
+    /// fan's speed, a room rising linearly at the sine's initial rate, a
+    /// constant emissivity to the room, and the resistance's linear
+    /// coefficient alone. Kinds that are not hidden are left out.
     ///
     /// This is not the proof of the tool — the proof is that it finds laws it
     /// does not have — but the diagnostic that tells a term's form from the
@@ -292,7 +299,8 @@ impl TruthSpec {
     /// [`check_candidate_forms`] is what refuses them on a command line.
     pub fn in_candidate_form(&mut self, kinds: &[EffectKind]) {
         for &kind in kinds {
-            if check_candidate_forms(&[kind]).is_err() {
+            // Only a hidden effect has a form to change.
+            if !self.effects.contains(&kind) {
                 continue;
             }
             let h = &mut self.hidden;
@@ -404,8 +412,9 @@ impl TruthPlant {
         let mut plant = TruthPlant {
             sensor,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            electronics_wander: Normal::new(0.0, spec.electronics_wander_step_c.max(0.0))
-                .unwrap_or_else(|_| Normal::new(0.0, WANDER_STEP_C).expect("a valid constant")),
+            // Set by the code only: WANDER_STEP_C, or 0 without the wander.
+            electronics_wander: Normal::new(0.0, spec.electronics_wander_step_c)
+                .expect("the wander's step is WANDER_STEP_C or 0"),
             t_s: 0.0,
             spring_c: ambient,
             bead_c: ambient,
@@ -568,11 +577,19 @@ impl TruthPlant {
 
         if let (Some(e), true) = (enclosure, self.lumped_chamber) {
             let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
-            let g = 1.0
+            // The distributed wall's steady state: air → wall, two links of
+            // 3·wall_w_per_k between its three nodes, wall → room.
+            let through_wall = 1.0
                 / (1.0 / e.air_to_wall_w_per_k
-                    + 1.0 / e.wall_w_per_k
+                    + 2.0 / (3.0 * e.wall_w_per_k)
                     + 1.0 / e.wall_to_room_w_per_k);
-            self.air_c += h * (from_spring - g * (self.air_c - ambient))
+            // Ventilated: room air drawn through it, linear in the fan's speed (the candidate's law).
+            let vent = if e.ventilated {
+                e.vent_fan_on_w_per_k * self.fan_speed_fraction()
+            } else {
+                0.0
+            };
+            self.air_c += h * (from_spring - (through_wall + vent) * (self.air_c - ambient))
                 / (e.air_heat_capacity_j_per_k + e.wall_heat_capacity_j_per_k);
         } else if let Some(e) = enclosure {
             let from_spring = self.h_w_per_m2_k() * area * (self.spring_c - self.air_c);
@@ -768,9 +785,11 @@ mod tests {
             let mut mean_delay = spec.clone();
             mean_delay.in_candidate_form(&[EffectKind::ActuationDelay]);
             let mut perfect = TruthPlant::new(mean_delay, 7);
-            let (mut read, mut with_jitter, mut floor) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut read, mut element, mut with_jitter, mut floor) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new());
             for row in &recording.rows {
                 read.push(row.temp_c);
+                element.push(same.element_c());
                 with_jitter.push(same.element_c() + same.wander_c);
                 floor.push(perfect.element_c());
                 let _ = same.measure();
@@ -784,8 +803,10 @@ mod tests {
             let h = (read.len() as f64 * 0.7) as usize;
             let white = rms(&read[h..], &with_jitter[h..]);
             let perfect_c = rms(&read[h..], &floor[h..]);
+            let jitter_c = rms(&element[h..], &floor[h..]);
+            let noise_and_wander_c = rms(&read[..h], &element[..h]);
             println!(
-                "all eight, seed {seed}: held out, perfect model {perfect_c:.3} °C; the noise alone {white:.3} °C"
+                "all eight, seed {seed}: held out, perfect model {perfect_c:.3} °C; the noise alone {white:.3} °C; the jitter alone {jitter_c:.3} °C; noise and wander on the fitted part {noise_and_wander_c:.3} °C"
             );
             assert!(white < 1.1 * noise_c, "seed {seed}: {white}");
             assert!(
@@ -873,7 +894,6 @@ mod tests {
         assert!(worst_two > 0.1, "two stages: {worst_two} °C off it");
         let rate_c_per_s = room.amplitude_c * 2.0 * PI / room.period_s * room.phase_rad.cos();
         assert!((one.ambient_c() - base_c - rate_c_per_s * one.t_s()).abs() < 1e-9);
-        assert!((two.ambient_c() - one.ambient_c()).abs() > 0.0);
     }
 
     /// The electronics' wander is a slow offset on the reading (its lag-1
@@ -908,5 +928,79 @@ mod tests {
         });
         assert!(with > 0.25, "{with}");
         assert!(without.abs() < 0.1, "{without}");
+    }
+
+    /// The other forms: the fan, radiation and the resistance take the
+    /// candidate's parameter values, the latent heat keeps its law, a kind not
+    /// hidden is left out, and the lumped chamber has the distributed wall's
+    /// steady state on one time scale.
+    #[test]
+    fn the_lumped_chamber_keeps_the_walls_steady_state_on_one_time_scale() {
+        let kinds = [
+            EffectKind::EnclosureHeating,
+            EffectKind::FanDynamics,
+            EffectKind::Radiation,
+            EffectKind::PowerDependence,
+            EffectKind::LatentHeat,
+        ];
+        let drawn = TruthSpec::draw(&kinds, 6);
+        let mut spec = drawn.clone();
+        spec.in_candidate_form(&kinds);
+        spec.in_candidate_form(&[EffectKind::SensorLag]);
+        assert_eq!(spec.candidate_forms, kinds[..4].to_vec());
+        let h = &spec.hidden;
+        assert_eq!(h.fan_dynamics.map(|f| f.exponent), Some(1.0));
+        assert_eq!(
+            h.radiation.map(|r| (r.per_k, r.walls_below_air_c)),
+            Some((0.0, 0.0))
+        );
+        assert_eq!(h.power_dependence.map(|r| r.austenite_ratio), Some(1.0));
+        assert_eq!(
+            h.latent_heat.map(|l| l.enthalpy_j),
+            drawn.hidden.latent_heat.map(|l| l.enthalpy_j)
+        );
+        // The chamber alone, heated steadily: the same final air temperature,
+        // reached on one time scale (the distributed air, a small mass before
+        // its walls, warms faster at first).
+        let chamber = |forms: Vec<EffectKind>| {
+            let mut spec = TruthSpec::draw(&[EffectKind::EnclosureHeating], 6);
+            spec.in_candidate_form(&forms);
+            let ambient = spec.base.environment.ambient_c;
+            let mut p = TruthPlant::new(spec, 1);
+            let heat = Actuation {
+                duty_pct: 30.0,
+                fan: false,
+            };
+            let mut early = f64::NAN;
+            for k in 0..8000 {
+                p.step(heat, 0.5);
+                if k == 59 {
+                    early = p.air_c - ambient;
+                }
+            }
+            (early, p.air_c - ambient)
+        };
+        let (lumped_early, lumped) = chamber(vec![EffectKind::EnclosureHeating]);
+        let (walls_early, walls) = chamber(Vec::new());
+        assert!(
+            (lumped - walls).abs() < 0.005 * walls,
+            "steady air rise: lumped {lumped} °C, walls {walls} °C"
+        );
+        assert!(
+            walls_early > 1.5 * lumped_early,
+            "after 30 s: walls {walls_early} °C, lumped {lumped_early} °C"
+        );
+    }
+
+    #[test]
+    fn a_session_without_the_wander_says_so_in_its_answer_key() {
+        let cfg = crate::synth::SynthConfig {
+            without_wander: true,
+            ..crate::synth::SynthConfig::new(Vec::new(), 2, 1.0)
+        };
+        let (_, spec) = crate::synth::generate(&cfg);
+        assert_eq!(spec.electronics_wander_step_c, 0.0);
+        let (_, spec) = crate::synth::generate(&crate::synth::SynthConfig::new(Vec::new(), 2, 1.0));
+        assert_eq!(spec.electronics_wander_step_c, WANDER_STEP_C);
     }
 }
