@@ -52,6 +52,11 @@ pub struct SynthConfig {
 }
 
 impl SynthConfig {
+    /// Seeds the session's plant (its noise, wander and jitter) and excitation.
+    pub fn session_seed(&self) -> u64 {
+        self.seed.wrapping_mul(1_000_003).wrapping_add(self.session)
+    }
+
     pub fn new(effects: Vec<EffectKind>, seed: u64, minutes: f64) -> SynthConfig {
         SynthConfig {
             effects,
@@ -91,7 +96,7 @@ pub fn generate(cfg: &SynthConfig) -> (Recording, TruthSpec) {
     if let Some(e) = spec.hidden.enclosure_heating.as_mut() {
         e.ventilated = cfg.ventilated_chamber;
     }
-    let session_seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(cfg.session);
+    let session_seed = cfg.session_seed();
     let mut plant = TruthPlant::new(spec.clone(), session_seed);
     let mut rng = ChaCha8Rng::seed_from_u64(session_seed ^ 0xE7C1_7A71);
     let duration_s = cfg

@@ -300,13 +300,17 @@ impl TruthSpec {
     pub fn in_candidate_form(&mut self, kinds: &[EffectKind]) {
         for &kind in kinds {
             // Only a hidden effect has a form to change.
-            if !self.effects.contains(&kind) {
+            if !self.effects.contains(&kind) || !has_candidate_form(kind) {
                 continue;
             }
             let h = &mut self.hidden;
             match kind {
-                EffectKind::SensorLag | EffectKind::EnclosureHeating | EffectKind::AmbientDrift => {
-                }
+                // Branches of the plant, not parameters (or no form at all).
+                EffectKind::SensorLag
+                | EffectKind::EnclosureHeating
+                | EffectKind::AmbientDrift
+                | EffectKind::LatentHeat
+                | EffectKind::RoomCycle => {}
                 EffectKind::ActuationDelay => {
                     if let Some(d) = h.actuation_delay.as_mut() {
                         d.base_s += d.jitter_s / 2.0;
@@ -329,7 +333,6 @@ impl TruthSpec {
                         r.austenite_ratio = 1.0;
                     }
                 }
-                EffectKind::LatentHeat | EffectKind::RoomCycle => continue,
             }
             if !self.candidate_forms.contains(&kind) {
                 self.candidate_forms.push(kind);
@@ -370,15 +373,18 @@ fn cosine(t: f64, lo: f64, hi: f64) -> (f64, f64) {
 /// `Err` naming the first of `kinds` that [`TruthSpec::in_candidate_form`]
 /// cannot draw in its candidate's form.
 pub fn check_candidate_forms(kinds: &[EffectKind]) -> Result<(), String> {
-    match kinds
-        .iter()
-        .find(|k| matches!(k, EffectKind::LatentHeat | EffectKind::RoomCycle))
-    {
+    match kinds.iter().find(|k| !has_candidate_form(**k)) {
         Some(kind) => Err(format!(
             "{kind} has no candidate-form version in the generator: its law and the candidate's differ in shape, not in a parameter"
         )),
         None => Ok(()),
     }
+}
+
+/// Whether [`TruthSpec::in_candidate_form`] can draw `kind` in its candidate's
+/// form: all but the latent heat and the room cycle.
+fn has_candidate_form(kind: EffectKind) -> bool {
+    !matches!(kind, EffectKind::LatentHeat | EffectKind::RoomCycle)
 }
 
 /// A running concealed-effect plant.
@@ -779,9 +785,8 @@ mod tests {
             let cfg = SynthConfig::new(all_eight, seed, 40.0);
             let (recording, spec) = generate(&cfg);
             let noise_c = spec.base.sensor.noise_std_c;
-            let session_seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(cfg.session);
             // The same random numbers as the session: its very jitter.
-            let mut same = TruthPlant::new(spec.clone(), session_seed);
+            let mut same = TruthPlant::new(spec.clone(), cfg.session_seed());
             let mut mean_delay = spec.clone();
             mean_delay.in_candidate_form(&[EffectKind::ActuationDelay]);
             let mut perfect = TruthPlant::new(mean_delay, 7);
